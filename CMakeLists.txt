@@ -1,0 +1,73 @@
+cmake_minimum_required(VERSION 3.21)
+project(gea VERSION 0.1.0 LANGUAGES CXX
+        DESCRIPTION "Header-only building blocks of GEA, the generalist embodied agent")
+
+option(GEA_BUILD_TESTS "Build gea's tests" ${PROJECT_IS_TOP_LEVEL})
+option(GEA_BUILD_EXAMPLES "Build gea's examples" ${PROJECT_IS_TOP_LEVEL})
+option(GEA_BUILD_BENCHMARKS "Build gea's benchmarks" ${PROJECT_IS_TOP_LEVEL})
+option(GEA_INSTALL "Generate gea's install target" ${PROJECT_IS_TOP_LEVEL})
+option(GEA_USE_CBLAS "Route gea's large products through a CBLAS library (defines GEA_USE_CBLAS on gea::gea)" OFF)
+
+include(GNUInstallDirs)
+
+# Eigen 5 changed its version scheme, so a versioned find_package can reject a
+# good Eigen: find it unversioned and check the version here.
+find_package(Eigen3 REQUIRED NO_MODULE)
+if(DEFINED Eigen3_VERSION AND Eigen3_VERSION VERSION_LESS 3.4)
+  message(FATAL_ERROR "gea needs Eigen >= 3.4, found ${Eigen3_VERSION}")
+endif()
+find_package(nlohmann_json 3.9 REQUIRED)
+
+add_library(gea INTERFACE)
+add_library(gea::gea ALIAS gea)
+target_compile_features(gea INTERFACE cxx_std_17)
+target_include_directories(gea INTERFACE
+  $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>
+  $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
+target_link_libraries(gea INTERFACE Eigen3::Eigen nlohmann_json::nlohmann_json)
+
+if(GEA_USE_CBLAS)
+  find_package(BLAS REQUIRED)
+  target_compile_definitions(gea INTERFACE GEA_USE_CBLAS)
+  target_link_libraries(gea INTERFACE BLAS::BLAS)
+endif()
+
+# gea::vision adds OpenCV for <gea/vision.hpp>; the core never includes OpenCV.
+find_package(OpenCV 4 QUIET COMPONENTS core imgproc imgcodecs)
+if(OpenCV_FOUND)
+  add_library(gea_vision INTERFACE)
+  add_library(gea::vision ALIAS gea_vision)
+  set_target_properties(gea_vision PROPERTIES EXPORT_NAME vision)
+  target_link_libraries(gea_vision INTERFACE gea ${OpenCV_LIBS})
+  target_include_directories(gea_vision INTERFACE ${OpenCV_INCLUDE_DIRS})
+endif()
+
+if(GEA_BUILD_TESTS)
+  enable_testing()
+  add_subdirectory(tests)
+endif()
+if(GEA_BUILD_EXAMPLES)
+  add_subdirectory(examples)
+endif()
+if(GEA_BUILD_BENCHMARKS)
+  add_subdirectory(benchmarks)
+endif()
+
+if(GEA_INSTALL)
+  include(CMakePackageConfigHelpers)
+  install(DIRECTORY include/gea DESTINATION ${CMAKE_INSTALL_INCLUDEDIR})
+  set(gea_targets gea)
+  if(TARGET gea_vision)
+    list(APPEND gea_targets gea_vision)
+  endif()
+  install(TARGETS ${gea_targets} EXPORT geaTargets)
+  set(GEA_CMAKE_DIR ${CMAKE_INSTALL_DATADIR}/cmake/gea)
+  install(EXPORT geaTargets NAMESPACE gea:: DESTINATION ${GEA_CMAKE_DIR})
+  configure_package_config_file(cmake/geaConfig.cmake.in
+    ${CMAKE_CURRENT_BINARY_DIR}/geaConfig.cmake INSTALL_DESTINATION ${GEA_CMAKE_DIR})
+  write_basic_package_version_file(${CMAKE_CURRENT_BINARY_DIR}/geaConfigVersion.cmake
+    COMPATIBILITY SameMinorVersion ARCH_INDEPENDENT)
+  install(FILES ${CMAKE_CURRENT_BINARY_DIR}/geaConfig.cmake
+                ${CMAKE_CURRENT_BINARY_DIR}/geaConfigVersion.cmake
+          DESTINATION ${GEA_CMAKE_DIR})
+endif()

@@ -1,0 +1,32 @@
+# One Google Benchmark binary, gea_bench, from every benchmarks/*.cpp. The peers
+# (libtorch from libtorch-dev, FAISS from libfaiss-dev) are measured in the same
+# binary on the same data when found; GEA_BENCH_HAVE_TORCH / GEA_BENCH_HAVE_FAISS
+# tell the sources which are present.
+find_package(benchmark REQUIRED)
+find_package(Torch QUIET)
+find_package(faiss QUIET)
+
+file(GLOB bench_sources CONFIGURE_DEPENDS "${CMAKE_CURRENT_SOURCE_DIR}/*.cpp")
+add_executable(gea_bench ${bench_sources})
+target_link_libraries(gea_bench PRIVATE gea::gea benchmark::benchmark)
+if(TARGET gea::vision)
+  target_link_libraries(gea_bench PRIVATE gea::vision)
+  target_compile_definitions(gea_bench PRIVATE GEA_BENCH_HAVE_VISION)
+endif()
+if(GEA_NATIVE)
+  target_compile_options(gea_bench PRIVATE -march=native)
+endif()
+if(Torch_FOUND)
+  target_link_libraries(gea_bench PRIVATE ${TORCH_LIBRARIES})
+  target_compile_definitions(gea_bench PRIVATE GEA_BENCH_HAVE_TORCH)
+  message(STATUS "gea_bench: libtorch found, measured as a peer")
+else()
+  message(STATUS "gea_bench: libtorch not found (apt-get install libtorch-dev), peer cases skipped")
+endif()
+if(faiss_FOUND)
+  target_link_libraries(gea_bench PRIVATE faiss)
+  target_compile_definitions(gea_bench PRIVATE GEA_BENCH_HAVE_FAISS)
+  message(STATUS "gea_bench: FAISS found, measured as a peer")
+else()
+  message(STATUS "gea_bench: FAISS not found (apt-get install libfaiss-dev), peer cases skipped")
+endif()

@@ -1,0 +1,9 @@
+// gea/gea.hpp: every core header of gea. <gea/vision.hpp> (OpenCV) is not
+// included here; include it yourself and link gea::vision.
+#pragma once
+
+#include "gea/error.hpp"
+#include "gea/matrix.hpp"
+#include "gea/mlp.hpp"
+#include "gea/random.hpp"
+#include "gea/tokens.hpp"

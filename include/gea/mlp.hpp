@@ -1,0 +1,300 @@
+// gea/mlp.hpp: a multi-layer perceptron with backprop, laid out like PyTorch.
+//
+// GEA's action tokenizer uses two of them (gea_facts.md, "Action tokenizer"):
+// the encoder {21, 4096, 4096, 4096, 1024} and the decoder
+// {1024, 4096, 4096, 4096, 21}, 4 Linear layers each; the RL value head is
+// {in, 2048, 2048, 2048, 1}. The paper does not name the activation, so it is
+// a parameter.
+//
+// Each Linear stores weight [out x in] row-major and bias [out], as
+// torch.nn.Linear, inside one flat parameter buffer (weight then bias, layer
+// after layer); gradients live in a second buffer of the same layout. A batch
+// is N x features, one sample per row.
+#pragma once
+
+#include <Eigen/Core>
+#include <cmath>
+#include <cstdint>
+#include <string>
+#include <string_view>
+#include <vector>
+
+#include "gea/detail/gemm.hpp"
+#include "gea/error.hpp"
+#include "gea/matrix.hpp"
+#include "gea/random.hpp"
+
+namespace gea {
+
+/// The activation between layers (none after the last).
+enum class Activation { identity, relu, gelu, gelu_tanh, silu, tanh };
+
+inline const char* to_string(Activation a) {
+  switch (a) {
+    case Activation::identity: return "identity";
+    case Activation::relu: return "relu";
+    case Activation::gelu: return "gelu";
+    case Activation::gelu_tanh: return "gelu_tanh";
+    case Activation::silu: return "silu";
+    case Activation::tanh: return "tanh";
+  }
+  return "?";
+}
+
+inline Activation activation_from_string(std::string_view name) {
+  for (auto a : {Activation::identity, Activation::relu, Activation::gelu, Activation::gelu_tanh,
+                 Activation::silu, Activation::tanh})
+    if (name == to_string(a)) return a;
+  detail::fail<value_error>("gea::activation_from_string(): unknown activation '", name,
+                            "' (expected identity, relu, gelu, gelu_tanh, silu or tanh)");
+}
+
+namespace detail {
+
+// Element-wise activation and its derivative, with torch's formulas: gelu is
+// the erf form, gelu_tanh torch's approximate='tanh'; relu'(0) = 0 as autograd.
+template <class Scalar>
+void activate(Activation a, const Scalar* x, Scalar* y, Index n) {
+  constexpr Scalar half(0.5), one(1);
+  const Scalar inv_sqrt2 = Scalar(0.70710678118654752440);
+  const Scalar k0 = Scalar(0.79788456080286535588), k1 = Scalar(0.044715);
+  switch (a) {
+    case Activation::identity:
+      for (Index i = 0; i < n; ++i) y[i] = x[i];
+      break;
+    case Activation::relu:
+      for (Index i = 0; i < n; ++i) y[i] = x[i] > Scalar(0) ? x[i] : Scalar(0);
+      break;
+    case Activation::gelu:
+      for (Index i = 0; i < n; ++i) y[i] = half * x[i] * (one + std::erf(x[i] * inv_sqrt2));
+      break;
+    case Activation::gelu_tanh:
+      for (Index i = 0; i < n; ++i) {
+        const Scalar v = x[i];
+        y[i] = half * v * (one + std::tanh(k0 * (v + k1 * v * v * v)));
+      }
+      break;
+    case Activation::silu:
+      for (Index i = 0; i < n; ++i) y[i] = x[i] / (one + std::exp(-x[i]));
+      break;
+    case Activation::tanh:
+      for (Index i = 0; i < n; ++i) y[i] = std::tanh(x[i]);
+      break;
+  }
+}
+
+/// g[i] *= act'(x[i]) where y = act(x) (y is given so tanh need not recompute).
+template <class Scalar>
+void activate_backward(Activation a, const Scalar* x, const Scalar* y, Scalar* g, Index n) {
+  constexpr Scalar half(0.5), one(1);
+  const Scalar inv_sqrt2 = Scalar(0.70710678118654752440);
+  const Scalar inv_sqrt_2pi = Scalar(0.39894228040143267794);
+  const Scalar k0 = Scalar(0.79788456080286535588), k1 = Scalar(0.044715);
+  switch (a) {
+    case Activation::identity:
+      break;
+    case Activation::relu:
+      for (Index i = 0; i < n; ++i)
+        if (!(x[i] > Scalar(0))) g[i] = Scalar(0);
+      break;
+    case Activation::gelu:
+      for (Index i = 0; i < n; ++i) {
+        const Scalar v = x[i];
+        const Scalar cdf = half * (one + std::erf(v * inv_sqrt2));
+        const Scalar pdf = inv_sqrt_2pi * std::exp(-half * v * v);
+        g[i] *= cdf + v * pdf;
+      }
+      break;
+    case Activation::gelu_tanh:
+      for (Index i = 0; i < n; ++i) {
+        const Scalar v = x[i];
+        const Scalar t = std::tanh(k0 * (v + k1 * v * v * v));
+        const Scalar dinner = k0 * (one + Scalar(3) * k1 * v * v);
+        g[i] *= half * (one + t) + half * v * (one - t * t) * dinner;
+      }
+      break;
+    case Activation::silu:
+      for (Index i = 0; i < n; ++i) {
+        const Scalar s = one / (one + std::exp(-x[i]));
+        g[i] *= s * (one + x[i] * (one - s));
+      }
+      break;
+    case Activation::tanh:
+      for (Index i = 0; i < n; ++i) g[i] *= one - y[i] * y[i];
+      break;
+  }
+}
+
+}  // namespace detail
+
+/// A stack of Linear layers with one activation between them.
+template <class Scalar>
+class MlpT {
+ public:
+  using Matrix = RowMatrix<Scalar>;
+  using VectorType = Vector<Scalar>;
+  using WeightMap = Eigen::Map<Matrix>;
+  using ConstWeightMap = Eigen::Map<const Matrix>;
+  using BiasMap = Eigen::Map<VectorType>;
+  using ConstBiasMap = Eigen::Map<const VectorType>;
+
+  MlpT() = default;
+
+  /// widths = {in, h1, ..., out}: widths.size() - 1 Linear layers. Weights are
+  /// drawn as torch.nn.Linear draws them (uniform in +-1/sqrt(in)) from `seed`.
+  explicit MlpT(std::vector<Index> widths, Activation activation = Activation::relu,
+                std::uint64_t seed = 0)
+      : widths_(std::move(widths)), activation_(activation) {
+    if (widths_.size() < 2)
+      detail::fail<shape_error>("gea::Mlp::Mlp(): need at least {in, out} widths, got ",
+                                widths_.size());
+    for (std::size_t i = 0; i < widths_.size(); ++i)
+      if (widths_[i] <= 0)
+        detail::fail<shape_error>("gea::Mlp::Mlp(): width ", i, " must be positive, got ",
+                                  widths_[i]);
+    offsets_.resize(widths_.size());
+    Index total = 0;
+    for (Index l = 0; l < num_layers(); ++l) {
+      offsets_[l] = total;
+      total += widths_[l + 1] * widths_[l] + widths_[l + 1];
+    }
+    offsets_.back() = total;
+    params_ = VectorType::Zero(total);
+    grads_ = VectorType::Zero(total);
+    pre_.resize(num_layers());
+    act_.resize(num_layers());
+    delta_.resize(num_layers());
+    plans_.resize(3 * num_layers());
+    reset_parameters(seed);
+  }
+
+  Index num_layers() const { return static_cast<Index>(widths_.size()) - 1; }
+  const std::vector<Index>& widths() const { return widths_; }
+  Index in_features() const { return widths_.front(); }
+  Index out_features() const { return widths_.back(); }
+  Activation activation() const { return activation_; }
+
+  /// All parameters, flat: layer 0 weight [out x in] row-major, layer 0 bias, layer 1 ...
+  VectorType& parameters() { return params_; }
+  const VectorType& parameters() const { return params_; }
+  /// Gradients, same layout as parameters().
+  VectorType& gradients() { return grads_; }
+  const VectorType& gradients() const { return grads_; }
+  Index num_parameters() const { return params_.size(); }
+
+  /// Offsets of layer l's weight and bias inside the flat buffers.
+  Index weight_offset(Index l) const { return offsets_[check_layer(l)]; }
+  Index bias_offset(Index l) const { return offsets_[check_layer(l)] + widths_[l + 1] * widths_[l]; }
+
+  WeightMap weight(Index l) { return {params_.data() + weight_offset(l), widths_[l + 1], widths_[l]}; }
+  ConstWeightMap weight(Index l) const {
+    return {params_.data() + weight_offset(l), widths_[l + 1], widths_[l]};
+  }
+  BiasMap bias(Index l) { return {params_.data() + bias_offset(l), widths_[l + 1]}; }
+  ConstBiasMap bias(Index l) const { return {params_.data() + bias_offset(l), widths_[l + 1]}; }
+  WeightMap weight_grad(Index l) { return {grads_.data() + weight_offset(l), widths_[l + 1], widths_[l]}; }
+  BiasMap bias_grad(Index l) { return {grads_.data() + bias_offset(l), widths_[l + 1]}; }
+
+  /// torch.nn.Linear's default init: weight and bias uniform in +-1/sqrt(in).
+  void reset_parameters(std::uint64_t seed) {
+    Rng rng(seed);
+    for (Index l = 0; l < num_layers(); ++l) {
+      const double bound = 1.0 / std::sqrt(static_cast<double>(widths_[l]));
+      Scalar* p = params_.data() + offsets_[l];
+      const Index n = widths_[l + 1] * widths_[l] + widths_[l + 1];
+      for (Index i = 0; i < n; ++i) p[i] = static_cast<Scalar>(rng.uniform(-bound, bound));
+    }
+    has_cache_ = false;
+  }
+
+  /// In training mode forward() keeps what backward() needs (the default).
+  void set_training(bool on) {
+    training_ = on;
+    if (!on) has_cache_ = false;
+  }
+  bool training() const { return training_; }
+
+  void zero_grad() { grads_.setZero(); }
+
+  /// Y = MLP(X) for X of N x in_features(). The returned reference stays valid
+  /// until the next forward(). After the first call at a batch size, nothing
+  /// is allocated.
+  const Matrix& forward(const Eigen::Ref<const Matrix>& x) {
+    static constexpr const char* where = "gea::Mlp::forward()";
+    if (num_layers() == 0) detail::fail<logic_error>(where, ": the MLP has no layers");
+    detail::require_cols(x, in_features(), where, "input");
+    const Index n = x.rows();
+    input_.resize(n, in_features());
+    input_ = x;
+    const Matrix* in = &input_;
+    for (Index l = 0; l < num_layers(); ++l) {
+      Matrix& pre = pre_[l];
+      pre.resize(n, widths_[l + 1]);
+      // pre = in * W^T + b: one GEMM on contiguous row-major buffers.
+      pre.rowwise() = bias(l).transpose();
+      plans_[3 * l].run(false, true, n, widths_[l + 1], widths_[l], Scalar(1), in->data(),
+                        widths_[l], weight(l).data(), widths_[l], Scalar(1), pre.data(),
+                        widths_[l + 1]);
+      if (l + 1 == num_layers()) break;
+      Matrix& act = act_[l];
+      act.resize(n, widths_[l + 1]);
+      detail::activate(activation_, pre.data(), act.data(), pre.size());
+      in = &act;
+    }
+    has_cache_ = training_;
+    return pre_.back();
+  }
+
+  /// Given dL/dY for the last training-mode forward(), accumulates parameter
+  /// gradients into gradients() and returns dL/dX (valid until the next call).
+  const Matrix& backward(const Eigen::Ref<const Matrix>& dy) {
+    static constexpr const char* where = "gea::Mlp::backward()";
+    if (!has_cache_)
+      detail::fail<logic_error>(where, ": call forward() in training mode first");
+    const Index n = input_.rows();
+    detail::require_shape(dy, n, out_features(), where, "output gradient");
+    const Index last = num_layers() - 1;
+    delta_[last].resize(n, out_features());
+    delta_[last] = dy;
+    for (Index l = last; l >= 0; --l) {
+      const Matrix& g = delta_[l];
+      const Matrix& in = l == 0 ? input_ : act_[l - 1];
+      const Index out_w = widths_[l + 1], in_w = widths_[l];
+      // dW += g^T in, db += column sums of g
+      plans_[3 * l + 1].run(true, false, out_w, in_w, n, Scalar(1), g.data(), out_w, in.data(),
+                            in_w, Scalar(1), weight_grad(l).data(), in_w);
+      bias_grad(l).transpose() += g.colwise().sum();
+      // dIn = g W
+      Matrix& d_in = l == 0 ? grad_input_ : delta_[l - 1];
+      d_in.resize(n, in_w);
+      plans_[3 * l + 2].run(false, false, n, in_w, out_w, Scalar(1), g.data(), out_w,
+                            weight(l).data(), in_w, Scalar(0), d_in.data(), in_w);
+      if (l > 0)
+        detail::activate_backward(activation_, pre_[l - 1].data(), act_[l - 1].data(),
+                                  d_in.data(), d_in.size());
+    }
+    return grad_input_;
+  }
+
+ private:
+  Index check_layer(Index l) const {
+    if (l < 0 || l >= num_layers())
+      detail::fail<value_error>("gea::Mlp: layer ", l, " is outside [0, ", num_layers(), ")");
+    return l;
+  }
+
+  std::vector<Index> widths_;
+  std::vector<Index> offsets_;
+  Activation activation_ = Activation::relu;
+  VectorType params_, grads_;
+  Matrix input_, grad_input_;
+  std::vector<Matrix> pre_, act_, delta_;
+  std::vector<detail::GemmPlan<Scalar>> plans_;
+  bool training_ = true;
+  bool has_cache_ = false;
+};
+
+using Mlp = MlpT<float>;
+using MlpD = MlpT<double>;
+
+}  // namespace gea

@@ -1,0 +1,13 @@
+# A project that uses gea the two supported ways:
+#   cmake -S tests/consumer -B b -DCMAKE_PREFIX_PATH=<gea install prefix>   (find_package)
+#   cmake -S tests/consumer -B b -DGEA_CONSUMER_SUBDIR=<gea source tree>    (add_subdirectory)
+cmake_minimum_required(VERSION 3.21)
+project(gea_consumer CXX)
+set(GEA_CONSUMER_SUBDIR "" CACHE PATH "gea source tree to use through add_subdirectory")
+if(GEA_CONSUMER_SUBDIR)
+  add_subdirectory(${GEA_CONSUMER_SUBDIR} gea)
+else()
+  find_package(gea CONFIG REQUIRED)
+endif()
+add_executable(consumer main.cpp)
+target_link_libraries(consumer PRIVATE gea::gea)

@@ -1,0 +1,62 @@
+#include <catch2/catch.hpp>
+
+#include <gea/random.hpp>
+#include <vector>
+
+TEST_CASE("Rng streams are fixed by the seed", "[random]") {
+  gea::Rng a(42), b(42), c(43);
+  for (int i = 0; i < 100; ++i) {
+    const auto x = a.next_u64();
+    REQUIRE(x == b.next_u64());
+    (void)c;
+  }
+  gea::Rng d(42), e(43);
+  int same = 0;
+  for (int i = 0; i < 100; ++i) same += d.next_u64() == e.next_u64();
+  REQUIRE(same == 0);
+  // The first draws of seed 0 are pinned so that a change of generator shows.
+  gea::Rng z(0);
+  REQUIRE(z.next_u64() == 0x99ec5f36cb75f2b4ULL);
+}
+
+TEST_CASE("Rng::below is uniform and in range", "[random]") {
+  gea::Rng rng(7);
+  std::vector<int> counts(6, 0);
+  const int n = 600000;
+  for (int i = 0; i < n; ++i) {
+    const auto v = rng.below(6);
+    REQUIRE(v < 6);
+    ++counts[v];
+  }
+  for (int k : counts) REQUIRE(std::abs(k - n / 6) < 5 * std::sqrt(n / 6.0));
+  REQUIRE_THROWS_AS(rng.below(0), gea::value_error);
+}
+
+TEST_CASE("Rng::uniform01 and normal have the right moments", "[random]") {
+  gea::Rng rng(1);
+  double s = 0, s2 = 0, u = 0;
+  const int n = 200000;
+  for (int i = 0; i < n; ++i) {
+    const double x = rng.normal();
+    s += x;
+    s2 += x * x;
+    const double y = rng.uniform01();
+    REQUIRE(y >= 0.0);
+    REQUIRE(y < 1.0);
+    u += y;
+  }
+  REQUIRE(std::abs(s / n) < 0.01);
+  REQUIRE(std::abs(s2 / n - 1.0) < 0.02);
+  REQUIRE(std::abs(u / n - 0.5) < 0.005);
+}
+
+TEST_CASE("Rng::shuffle is a permutation", "[random]") {
+  gea::Rng rng(3);
+  std::vector<int> v(50);
+  for (int i = 0; i < 50; ++i) v[i] = i;
+  rng.shuffle(v.begin(), v.end());
+  std::vector<int> sorted = v;
+  std::sort(sorted.begin(), sorted.end());
+  for (int i = 0; i < 50; ++i) REQUIRE(sorted[i] == i);
+  REQUIRE(v != sorted);
+}

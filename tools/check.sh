@@ -1,0 +1,32 @@
+#!/usr/bin/env bash
+# Builds and runs every test: the Release suite (examples included), the same
+# suite under AddressSanitizer + UndefinedBehaviorSanitizer, and the two kinds
+# of consumer project (find_package after install, and add_subdirectory).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+tools/deps.sh --peers
+jobs=$(nproc)
+
+echo "== Release build and tests"
+cmake -S . -B build/release -DCMAKE_BUILD_TYPE=Release
+cmake --build build/release -j "$jobs"
+ctest --test-dir build/release --output-on-failure
+
+echo "== Debug build with ASan + UBSan (tests tagged [large] skipped)"
+san="-fsanitize=address,undefined -fno-sanitize-recover=all -fno-omit-frame-pointer -O1"
+cmake -S . -B build/sanitize -DCMAKE_BUILD_TYPE=Debug -DCMAKE_CXX_FLAGS="$san" \
+      -DGEA_BUILD_BENCHMARKS=OFF -DGEA_TEST_SKIP_LARGE=ON
+cmake --build build/sanitize -j "$jobs"
+ASAN_OPTIONS=detect_leaks=1 UBSAN_OPTIONS=print_stacktrace=1 \
+  ctest --test-dir build/sanitize --output-on-failure
+
+echo "== Consumers"
+rm -rf build/prefix build/consumer-*
+cmake --install build/release --prefix build/prefix >/dev/null
+cmake -S tests/consumer -B build/consumer-installed -DCMAKE_PREFIX_PATH="$PWD/build/prefix"
+cmake --build build/consumer-installed -j "$jobs"
+build/consumer-installed/consumer
+cmake -S tests/consumer -B build/consumer-subdir -DGEA_CONSUMER_SUBDIR="$PWD"
+cmake --build build/consumer-subdir -j "$jobs"
+build/consumer-subdir/consumer
+echo "== All checks passed"

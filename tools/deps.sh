@@ -1,0 +1,27 @@
+#!/usr/bin/env bash
+# Installs the Debian 12 packages gea needs that are not installed yet.
+#   tools/deps.sh          build, test and example dependencies
+#   tools/deps.sh --peers  also the benchmark peers (libtorch, FAISS)
+#   tools/deps.sh --golden also PyTorch for regenerating tests/data
+set -euo pipefail
+packages=(g++ cmake make libeigen3-dev nlohmann-json3-dev catch2 libbenchmark-dev
+          libopenblas-dev libopencv-dev)
+for arg in "$@"; do
+  case "$arg" in
+    --peers) packages+=(libtorch-dev libfaiss-dev) ;;
+    --golden) packages+=(python3-torch python3-numpy) ;;
+    *) echo "tools/deps.sh: unknown option $arg" >&2; exit 2 ;;
+  esac
+done
+missing=()
+for p in "${packages[@]}"; do
+  dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
+done
+if [ ${#missing[@]} -eq 0 ]; then
+  exit 0
+fi
+sudo=""
+[ "$(id -u)" -eq 0 ] || sudo="sudo"
+echo "tools/deps.sh: installing ${missing[*]}"
+$sudo apt-get update -qq
+DEBIAN_FRONTEND=noninteractive $sudo apt-get install -y -qq --no-install-recommends "${missing[@]}"
