@@ -5,5 +5,7 @@
 #include "gea/error.hpp"
 #include "gea/matrix.hpp"
 #include "gea/mlp.hpp"
+#include "gea/optim.hpp"
 #include "gea/random.hpp"
+#include "gea/safetensors.hpp"
 #include "gea/tokens.hpp"

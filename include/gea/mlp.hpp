@@ -168,7 +168,7 @@ class MlpT {
     reset_parameters(seed);
   }
 
-  Index num_layers() const { return static_cast<Index>(widths_.size()) - 1; }
+  Index num_layers() const { return widths_.empty() ? 0 : static_cast<Index>(widths_.size()) - 1; }
   const std::vector<Index>& widths() const { return widths_; }
   Index in_features() const { return widths_.front(); }
   Index out_features() const { return widths_.back(); }

@@ -1,0 +1,206 @@
+// gea/optim.hpp: AdamW, learning-rate schedules and gradient clipping over a
+// flat parameter buffer.
+//
+// GEA trains the action tokenizer with AdamW, cosine decay to 0 after a linear
+// warmup over the first 10% of updates, and the RL stage with AdamW without a
+// schedule (gea_facts.md). AdamW here is torch.optim.AdamW's update to the
+// letter: decoupled decay p -= lr*wd*p before the Adam step, bias-corrected
+// moments, eps added after the square root.
+#pragma once
+
+#include <Eigen/Core>
+#include <algorithm>
+#include <cmath>
+#include <cstdint>
+#include <vector>
+
+#include "gea/error.hpp"
+#include "gea/matrix.hpp"
+
+namespace gea {
+
+struct AdamWOptions {
+  double lr = 1e-3;
+  double beta1 = 0.9;
+  double beta2 = 0.999;
+  double eps = 1e-8;
+  double weight_decay = 1e-2;
+
+  void validate(const char* where) const {
+    auto bad = [&](const char* name, double v, const char* range) {
+      detail::fail<value_error>(where, ": ", name, " must be ", range, ", got ", v);
+    };
+    if (!(lr >= 0.0) || !std::isfinite(lr)) bad("lr", lr, "finite and >= 0");
+    if (!(beta1 >= 0.0 && beta1 < 1.0)) bad("beta1", beta1, "in [0, 1)");
+    if (!(beta2 >= 0.0 && beta2 < 1.0)) bad("beta2", beta2, "in [0, 1)");
+    if (!(eps >= 0.0) || !std::isfinite(eps)) bad("eps", eps, "finite and >= 0");
+    if (!(weight_decay >= 0.0) || !std::isfinite(weight_decay))
+      bad("weight_decay", weight_decay, "finite and >= 0");
+  }
+};
+
+/// AdamW over a flat buffer of n parameters. Weight decay may differ by range
+/// (parameter groups): set_weight_decay(offset, size, 0) for biases, say.
+template <class Scalar>
+class AdamWT {
+ public:
+  using VectorType = Vector<Scalar>;
+
+  AdamWT() = default;
+  explicit AdamWT(Index n, AdamWOptions options = {}) : options_(options) {
+    options_.validate("gea::AdamW::AdamW()");
+    if (n < 0) detail::fail<value_error>("gea::AdamW::AdamW(): size must be >= 0, got ", n);
+    m_ = VectorType::Zero(n);
+    v_ = VectorType::Zero(n);
+    decay_ = Vector<double>::Constant(n, options_.weight_decay);
+  }
+
+  Index size() const { return m_.size(); }
+  const AdamWOptions& options() const { return options_; }
+  std::int64_t steps() const { return step_; }
+
+  /// Weight decay `wd` for parameters [offset, offset + count).
+  void set_weight_decay(Index offset, Index count, double wd) {
+    static constexpr const char* where = "gea::AdamW::set_weight_decay()";
+    if (offset < 0 || count < 0 || offset + count > size())
+      detail::fail<value_error>(where, ": range [", offset, ", ", offset + count,
+                                ") is outside the ", size(), " parameters");
+    if (!(wd >= 0.0) || !std::isfinite(wd))
+      detail::fail<value_error>(where, ": weight decay must be finite and >= 0, got ", wd);
+    decay_.segment(offset, count).setConstant(wd);
+  }
+  double weight_decay(Index i) const { return decay_(i); }
+
+  /// One update at the options' learning rate.
+  void step(Eigen::Ref<VectorType> params, const Eigen::Ref<const VectorType>& grads) {
+    step(params, grads, options_.lr);
+  }
+
+  /// One update at learning rate `lr` (from a schedule), as torch.optim.AdamW
+  /// (single-tensor path): p *= 1 - lr*wd; m = lerp(m, g, 1 - b1);
+  /// v = b2*v + (1 - b2)*g*g; p -= lr/(1 - b1^t) * m / (sqrt(v)/sqrt(1 - b2^t) + eps).
+  void step(Eigen::Ref<VectorType> params, const Eigen::Ref<const VectorType>& grads, double lr) {
+    static constexpr const char* where = "gea::AdamW::step()";
+    if (params.size() != size() || grads.size() != size())
+      detail::fail<shape_error>(where, ": expected ", size(), " parameters and gradients, got ",
+                                params.size(), " and ", grads.size());
+    if (!(lr >= 0.0) || !std::isfinite(lr))
+      detail::fail<value_error>(where, ": lr must be finite and >= 0, got ", lr);
+    ++step_;
+    const double b1 = options_.beta1, b2 = options_.beta2;
+    const double bias1 = 1.0 - std::pow(b1, double(step_));
+    const double bias2_sqrt = std::sqrt(1.0 - std::pow(b2, double(step_)));
+    const auto step_size = Scalar(lr / bias1);
+    const auto w1 = Scalar(1.0 - b1), s2 = Scalar(b2), w2 = Scalar(1.0 - b2);
+    const auto bc2 = Scalar(bias2_sqrt), eps = Scalar(options_.eps);
+    Scalar* p = params.data();
+    const Scalar* g = grads.data();
+    Scalar* m = m_.data();
+    Scalar* v = v_.data();
+    const double* wd = decay_.data();
+    for (Index i = 0; i < size(); ++i) {
+      if (wd[i] != 0.0) p[i] *= Scalar(1.0 - lr * wd[i]);
+      m[i] += w1 * (g[i] - m[i]);  // torch's lerp with weight < 0.5
+      v[i] = v[i] * s2 + w2 * g[i] * g[i];
+      const Scalar denom = std::sqrt(v[i]) / bc2 + eps;
+      p[i] += -step_size * (m[i] / denom);
+    }
+  }
+
+  /// The moments and step count, for checkpoints.
+  const VectorType& first_moment() const { return m_; }
+  const VectorType& second_moment() const { return v_; }
+
+  /// Restores state saved from first_moment(), second_moment() and steps().
+  void restore(const Eigen::Ref<const VectorType>& m, const Eigen::Ref<const VectorType>& v,
+               std::int64_t steps) {
+    static constexpr const char* where = "gea::AdamW::restore()";
+    if (m.size() != size() || v.size() != size())
+      detail::fail<shape_error>(where, ": expected moments of ", size(), " values, got ", m.size(),
+                                " and ", v.size());
+    if (steps < 0) detail::fail<value_error>(where, ": steps must be >= 0, got ", steps);
+    detail::require_finite(m, where, "first moment");
+    detail::require_finite(v, where, "second moment");
+    if ((v.array() < Scalar(0)).any())
+      detail::fail<value_error>(where, ": second moment has a negative value");
+    m_ = m;
+    v_ = v;
+    step_ = steps;
+  }
+
+ private:
+  AdamWOptions options_;
+  VectorType m_, v_;
+  Vector<double> decay_;
+  std::int64_t step_ = 0;
+};
+
+using AdamW = AdamWT<float>;
+
+// Schedules return the learning rate for update `step` (0-based, the value to
+// use for the step-th call of AdamW::step), as Hugging Face transformers'
+// LambdaLR schedules multiply the peak rate.
+
+/// A constant rate, with an optional linear warmup from 0.
+struct ConstantSchedule {
+  double peak_lr = 1e-3;
+  std::int64_t warmup_steps = 0;
+
+  double lr(std::int64_t step) const {
+    if (step < warmup_steps) return peak_lr * double(step) / double(std::max<std::int64_t>(1, warmup_steps));
+    return peak_lr;
+  }
+};
+
+/// get_linear_schedule_with_warmup: 0 -> peak over warmup, then linearly to 0 at total.
+struct LinearSchedule {
+  double peak_lr = 1e-3;
+  std::int64_t warmup_steps = 0;
+  std::int64_t total_steps = 1;
+
+  double lr(std::int64_t step) const {
+    if (step < warmup_steps) return peak_lr * double(step) / double(std::max<std::int64_t>(1, warmup_steps));
+    const double rest = double(total_steps - step) / double(std::max<std::int64_t>(1, total_steps - warmup_steps));
+    return peak_lr * std::max(0.0, rest);
+  }
+};
+
+/// get_cosine_schedule_with_warmup (num_cycles 0.5): 0 -> peak over warmup,
+/// then half a cosine to 0 at total. GEA: warmup = 10% of the updates. Past
+/// total_steps the rate stays 0 (Hugging Face's formula would rise again).
+struct CosineWarmupSchedule {
+  double peak_lr = 1e-3;
+  std::int64_t warmup_steps = 0;
+  std::int64_t total_steps = 1;
+
+  /// GEA's setting: warmup over the first 10% of `total` updates.
+  static CosineWarmupSchedule gea(double peak_lr, std::int64_t total) {
+    return {peak_lr, total / 10, total};
+  }
+
+  double lr(std::int64_t step) const {
+    if (step < warmup_steps) return peak_lr * double(step) / double(std::max<std::int64_t>(1, warmup_steps));
+    const double progress = std::min(
+        1.0, double(step - warmup_steps) / double(std::max<std::int64_t>(1, total_steps - warmup_steps)));
+    constexpr double pi = 3.14159265358979323846;
+    return peak_lr * std::max(0.0, 0.5 * (1.0 + std::cos(pi * 2.0 * 0.5 * progress)));
+  }
+};
+
+/// torch.nn.utils.clip_grad_norm_ over one flat buffer: scales the gradients by
+/// max_norm / (norm + 1e-6) when that is below 1, returns the norm before.
+/// A non-finite norm is a value_error when error_if_nonfinite (torch's flag).
+template <class Scalar>
+double clip_grad_norm(Eigen::Ref<Vector<Scalar>> grads, double max_norm,
+                      bool error_if_nonfinite = false) {
+  if (!(max_norm >= 0.0))
+    detail::fail<value_error>("gea::clip_grad_norm(): max_norm must be >= 0, got ", max_norm);
+  const double norm = static_cast<double>(grads.norm());
+  if (error_if_nonfinite && !std::isfinite(norm))
+    detail::fail<value_error>("gea::clip_grad_norm(): the gradient norm is ", norm);
+  const double coef = max_norm / (norm + 1e-6);
+  if (coef < 1.0) grads *= Scalar(coef);
+  return norm;
+}
+
+}  // namespace gea

@@ -1,0 +1,493 @@
+// gea/safetensors.hpp: reading and writing safetensors checkpoints.
+//
+// The format: an unsigned 64-bit little-endian header length n, n bytes of
+// JSON mapping each tensor name to {"dtype", "shape", "data_offsets": [begin,
+// end)} (plus an optional "__metadata__" map of strings), then the tensors'
+// raw little-endian row-major bytes, offsets counted from the end of the
+// header. A rank-2 tensor maps onto gea::RowMatrix with no transpose, so a
+// torch.nn.Linear weight [out, in] loads as it is.
+//
+// Loading validates the whole file before it returns, and never reads outside
+// it: header length, JSON, dtypes, that shape x dtype size equals each byte
+// range, that the ranges tile the data section with no overlap, gap or
+// overrun, and that names are unique. Every failure is a gea::format_error
+// naming the file and, where there is one, the tensor.
+#pragma once
+
+#include <Eigen/Core>
+#include <algorithm>
+#include <cstdint>
+#include <cstdio>
+#include <cstring>
+#include <fstream>
+#include <limits>
+#include <map>
+#include <nlohmann/json.hpp>
+#include <set>
+#include <string>
+#include <type_traits>
+#include <vector>
+
+#include "gea/error.hpp"
+#include "gea/matrix.hpp"
+
+namespace gea {
+
+namespace detail {
+
+struct DtypeInfo {
+  const char* name;
+  std::size_t size;
+  bool is_float;
+  bool readable;  // gea converts it on load
+};
+
+inline const DtypeInfo* find_dtype(const std::string& name) {
+  static const DtypeInfo table[] = {
+      {"F64", 8, true, true},   {"F32", 4, true, true},      {"F16", 2, true, true},
+      {"BF16", 2, true, true},  {"I64", 8, false, true},     {"I32", 4, false, true},
+      {"I16", 2, false, true},  {"I8", 1, false, true},      {"U64", 8, false, true},
+      {"U32", 4, false, true},  {"U16", 2, false, true},     {"U8", 1, false, true},
+      {"BOOL", 1, false, true}, {"F8_E4M3", 1, true, false}, {"F8_E5M2", 1, true, false},
+  };
+  for (const auto& d : table)
+    if (name == d.name) return &d;
+  return nullptr;
+}
+
+inline bool host_is_little_endian() {
+  const std::uint16_t one = 1;
+  unsigned char first = 0;
+  std::memcpy(&first, &one, 1);
+  return first == 1;
+}
+
+inline float half_to_float(std::uint16_t h) {
+  const std::uint32_t sign = std::uint32_t(h & 0x8000u) << 16;
+  std::uint32_t exp = (h >> 10) & 0x1fu;
+  std::uint32_t mant = h & 0x3ffu;
+  std::uint32_t bits;
+  if (exp == 0x1f) {
+    bits = sign | 0x7f800000u | (mant << 13);  // Inf or NaN
+  } else if (exp != 0) {
+    bits = sign | ((exp + 112u) << 23) | (mant << 13);
+  } else if (mant == 0) {
+    bits = sign;  // +-0
+  } else {        // subnormal half: normalise
+    exp = 113;
+    while ((mant & 0x400u) == 0) {
+      mant <<= 1;
+      --exp;
+    }
+    bits = sign | (exp << 23) | ((mant & 0x3ffu) << 13);
+  }
+  float f;
+  std::memcpy(&f, &bits, 4);
+  return f;
+}
+
+inline float bf16_to_float(std::uint16_t b) {
+  const std::uint32_t bits = std::uint32_t(b) << 16;
+  float f;
+  std::memcpy(&f, &bits, 4);
+  return f;
+}
+
+template <class T>
+T load_le(const unsigned char* p) {
+  T v;
+  std::memcpy(&v, p, sizeof(T));
+  return v;
+}
+
+template <class S>
+constexpr const char* dtype_of() {
+  if constexpr (std::is_same_v<S, float>) return "F32";
+  else if constexpr (std::is_same_v<S, double>) return "F64";
+  else if constexpr (std::is_same_v<S, std::int32_t>) return "I32";
+  else if constexpr (std::is_same_v<S, std::int64_t>) return "I64";
+  else if constexpr (std::is_same_v<S, std::uint8_t>) return "U8";
+  else if constexpr (std::is_same_v<S, std::int8_t>) return "I8";
+  else static_assert(sizeof(S) == 0, "gea::SafetensorsWriter: unsupported element type");
+}
+
+inline std::string shape_string(const std::vector<std::int64_t>& shape) {
+  std::string s = "[";
+  for (std::size_t i = 0; i < shape.size(); ++i) s += (i ? ", " : "") + std::to_string(shape[i]);
+  return s + "]";
+}
+
+}  // namespace detail
+
+/// A safetensors file read into memory and validated.
+class SafetensorsFile {
+ public:
+  struct TensorInfo {
+    std::string dtype;
+    std::vector<std::int64_t> shape;
+    std::size_t begin = 0, end = 0;  // byte range inside the data section
+  };
+
+  /// Reads and validates `path`; throws io_error if it cannot be read and
+  /// format_error if it is not a well-formed safetensors file.
+  static SafetensorsFile load(const std::string& path) {
+    std::ifstream in(path, std::ios::binary);
+    if (!in)
+      detail::fail<io_error>("gea::SafetensorsFile::load(): cannot open '", path, "'");
+    in.seekg(0, std::ios::end);
+    const auto file_size = static_cast<std::uint64_t>(in.tellg());
+    in.seekg(0);
+    std::vector<unsigned char> bytes(file_size);
+    if (file_size > 0 && !in.read(reinterpret_cast<char*>(bytes.data()), std::streamsize(file_size)))
+      detail::fail<io_error>("gea::SafetensorsFile::load(): cannot read '", path, "'");
+    return parse(std::move(bytes), path);
+  }
+
+  /// Validates an in-memory file; `name` is used in messages.
+  static SafetensorsFile parse(std::vector<unsigned char> bytes, const std::string& name = "<memory>") {
+    SafetensorsFile f;
+    f.path_ = name;
+    f.bytes_ = std::move(bytes);
+    f.validate();
+    return f;
+  }
+
+  const std::string& path() const { return path_; }
+  bool contains(const std::string& name) const { return tensors_.count(name) != 0; }
+  std::vector<std::string> names() const {
+    std::vector<std::string> out;
+    for (const auto& kv : tensors_) out.push_back(kv.first);
+    return out;
+  }
+  const std::map<std::string, std::string>& metadata() const { return metadata_; }
+  const TensorInfo& info(const std::string& name) const { return find(name, "info()"); }
+  const std::vector<std::int64_t>& shape(const std::string& name) const { return info(name).shape; }
+  const std::string& dtype(const std::string& name) const { return info(name).dtype; }
+
+  /// Throws format_error unless tensor `name` has exactly `shape`.
+  void require_shape(const std::string& name, const std::vector<std::int64_t>& shape) const {
+    const TensorInfo& t = find(name, "require_shape()");
+    if (t.shape != shape)
+      fail("require_shape()", name, "has shape " + detail::shape_string(t.shape) + ", expected " +
+                                        detail::shape_string(shape));
+  }
+
+  /// All elements of `name`, any rank, row-major, converted to S (integers to
+  /// floats is allowed, floats to integers is not).
+  template <class S>
+  std::vector<S> tensor(const std::string& name) const {
+    const TensorInfo& t = find(name, "tensor()");
+    std::vector<S> out(element_count(t));
+    convert(t, name, out.data());
+    return out;
+  }
+
+  /// A rank-2 tensor as a row-major matrix; rows / cols of -1 accept any size.
+  template <class S>
+  RowMatrix<S> matrix(const std::string& name, Index rows = -1, Index cols = -1) const {
+    const TensorInfo& t = find(name, "matrix()");
+    if (t.shape.size() != 2)
+      fail("matrix()", name, "has rank " + std::to_string(t.shape.size()) + ", expected 2");
+    if ((rows >= 0 && t.shape[0] != rows) || (cols >= 0 && t.shape[1] != cols))
+      fail("matrix()", name, "has shape " + detail::shape_string(t.shape) + ", expected [" +
+                                 (rows >= 0 ? std::to_string(rows) : "any") + ", " +
+                                 (cols >= 0 ? std::to_string(cols) : "any") + "]");
+    RowMatrix<S> m(Index(t.shape[0]), Index(t.shape[1]));
+    convert(t, name, m.data());
+    return m;
+  }
+
+  /// A rank-1 tensor as a vector; size -1 accepts any length.
+  template <class S>
+  Vector<S> vector(const std::string& name, Index size = -1) const {
+    const TensorInfo& t = find(name, "vector()");
+    if (t.shape.size() != 1)
+      fail("vector()", name, "has rank " + std::to_string(t.shape.size()) + ", expected 1");
+    if (size >= 0 && t.shape[0] != size)
+      fail("vector()", name, "has shape " + detail::shape_string(t.shape) + ", expected [" +
+                                 std::to_string(size) + "]");
+    Vector<S> v(Index(t.shape[0]));
+    convert(t, name, v.data());
+    return v;
+  }
+
+  /// Zero-copy view of a tensor stored exactly as S (e.g. F32 for float):
+  /// map it with Eigen::Map. Valid while this object lives.
+  template <class S>
+  const S* data(const std::string& name) const {
+    const TensorInfo& t = find(name, "data()");
+    if (t.dtype != detail::dtype_of<S>())
+      fail("data()", name, "is " + t.dtype + ", not " + detail::dtype_of<S>());
+    const unsigned char* p = bytes_.data() + data_start_ + t.begin;
+    if (reinterpret_cast<std::uintptr_t>(p) % alignof(S) != 0)
+      fail("data()", name, "is not aligned for a zero-copy view; use tensor() instead");
+    return reinterpret_cast<const S*>(p);
+  }
+
+ private:
+  [[noreturn]] void fail(const char* entry, const std::string& tensor, const std::string& what) const {
+    detail::fail<format_error>("gea::SafetensorsFile::", entry, ": '", path_, "': tensor '", tensor,
+                               "' ", what);
+  }
+  [[noreturn]] void fail_file(const std::string& what) const {
+    detail::fail<format_error>("gea::SafetensorsFile::load(): '", path_, "': ", what);
+  }
+
+  const TensorInfo& find(const std::string& name, const char* entry) const {
+    auto it = tensors_.find(name);
+    if (it == tensors_.end()) fail(entry, name, "is missing");
+    return it->second;
+  }
+
+  static std::size_t element_count(const TensorInfo& t) {
+    std::size_t n = 1;
+    for (auto d : t.shape) n *= std::size_t(d);
+    return n;
+  }
+
+  template <class S>
+  void convert(const TensorInfo& t, const std::string& name, S* out) const {
+    const detail::DtypeInfo* d = detail::find_dtype(t.dtype);
+    GEA_ASSERT(d != nullptr);
+    if (!d->readable) fail("tensor()", name, "has dtype " + t.dtype + ", which gea does not convert");
+    if (d->is_float && !std::is_floating_point_v<S>)
+      fail("tensor()", name, "is " + t.dtype + " and cannot be read as integers");
+    const unsigned char* p = bytes_.data() + data_start_ + t.begin;
+    const std::size_t n = element_count(t);
+    const std::string& dt = t.dtype;
+    auto each = [&](auto tag) {
+      using T = decltype(tag);
+      for (std::size_t i = 0; i < n; ++i) out[i] = static_cast<S>(detail::load_le<T>(p + i * sizeof(T)));
+    };
+    if (dt == "F32") each(float{});
+    else if (dt == "F64") each(double{});
+    else if (dt == "I64") each(std::int64_t{});
+    else if (dt == "I32") each(std::int32_t{});
+    else if (dt == "I16") each(std::int16_t{});
+    else if (dt == "I8") each(std::int8_t{});
+    else if (dt == "U64") each(std::uint64_t{});
+    else if (dt == "U32") each(std::uint32_t{});
+    else if (dt == "U16") each(std::uint16_t{});
+    else if (dt == "U8") each(std::uint8_t{});
+    else if (dt == "BOOL") {
+      for (std::size_t i = 0; i < n; ++i) out[i] = static_cast<S>(p[i] != 0);
+    } else if (dt == "F16" || dt == "BF16") {
+      const bool half = dt == "F16";
+      for (std::size_t i = 0; i < n; ++i) {
+        const auto h = detail::load_le<std::uint16_t>(p + 2 * i);
+        out[i] = static_cast<S>(half ? detail::half_to_float(h) : detail::bf16_to_float(h));
+      }
+    } else {
+      GEA_ASSERT(false);
+    }
+  }
+
+  void validate() {
+    if (!detail::host_is_little_endian())
+      fail_file("gea reads safetensors only on little-endian machines");
+    const std::uint64_t size = bytes_.size();
+    if (size < 8) fail_file("file of " + std::to_string(size) + " bytes is shorter than the 8-byte header length");
+    const auto n = detail::load_le<std::uint64_t>(bytes_.data());
+    if (n > size - 8)
+      fail_file("header length " + std::to_string(n) + " is larger than the file (" +
+                std::to_string(size) + " bytes)");
+    data_start_ = 8 + std::size_t(n);
+    const std::size_t data_size = std::size_t(size) - data_start_;
+
+    // Duplicate keys are legal JSON that nlohmann would silently collapse:
+    // catch them while parsing.
+    std::set<std::string> seen;
+    std::string duplicate;
+    nlohmann::json::parser_callback_t cb = [&](int depth, nlohmann::json::parse_event_t event,
+                                               nlohmann::json& parsed) {
+      if (depth == 1 && event == nlohmann::json::parse_event_t::key && parsed.is_string()) {
+        const auto& k = parsed.get_ref<const std::string&>();
+        if (!seen.insert(k).second && duplicate.empty()) duplicate = k;
+      }
+      return true;
+    };
+    nlohmann::json header;
+    try {
+      const char* begin = reinterpret_cast<const char*>(bytes_.data() + 8);
+      header = nlohmann::json::parse(begin, begin + n, cb);
+    } catch (const nlohmann::json::exception& e) {
+      fail_file(std::string("header is not valid JSON: ") + e.what());
+    }
+    if (!duplicate.empty()) fail_file("tensor name '" + duplicate + "' appears twice in the header");
+    if (!header.is_object()) fail_file("header must be a JSON object");
+
+    for (auto it = header.begin(); it != header.end(); ++it) {
+      const std::string& name = it.key();
+      const nlohmann::json& v = it.value();
+      if (name == "__metadata__") {
+        if (!v.is_object()) fail_file("__metadata__ must be an object of strings");
+        for (auto m = v.begin(); m != v.end(); ++m) {
+          if (!m.value().is_string()) fail_file("__metadata__ value '" + m.key() + "' is not a string");
+          metadata_[m.key()] = m.value().get<std::string>();
+        }
+        continue;
+      }
+      tensors_[name] = parse_entry(name, v, data_size);
+    }
+
+    // The ranges must tile the data section exactly.
+    std::vector<std::pair<const std::string*, const TensorInfo*>> order;
+    for (const auto& kv : tensors_) order.emplace_back(&kv.first, &kv.second);
+    std::sort(order.begin(), order.end(), [](const auto& a, const auto& b) {
+      return a.second->begin != b.second->begin ? a.second->begin < b.second->begin
+                                                : a.second->end < b.second->end;
+    });
+    std::size_t cursor = 0;
+    for (const auto& [name, t] : order) {
+      if (t->begin < cursor)
+        fail("load()", *name, "overlaps the tensor before it (starts at byte " +
+                                  std::to_string(t->begin) + ", previous ends at " + std::to_string(cursor) + ")");
+      if (t->begin > cursor)
+        fail("load()", *name, "leaves a gap before it (starts at byte " + std::to_string(t->begin) +
+                                  ", previous ends at " + std::to_string(cursor) + ")");
+      cursor = t->end;
+    }
+    if (cursor != data_size)
+      fail_file("data section has " + std::to_string(data_size) + " bytes but the tensors cover " +
+                std::to_string(cursor));
+  }
+
+  TensorInfo parse_entry(const std::string& name, const nlohmann::json& v, std::size_t data_size) const {
+    if (!v.is_object()) fail("load()", name, "entry is not an object");
+    if (!v.contains("dtype") || !v["dtype"].is_string()) fail("load()", name, "has no string 'dtype'");
+    if (!v.contains("shape") || !v["shape"].is_array()) fail("load()", name, "has no array 'shape'");
+    if (!v.contains("data_offsets") || !v["data_offsets"].is_array() || v["data_offsets"].size() != 2)
+      fail("load()", name, "has no 'data_offsets' pair");
+    TensorInfo t;
+    t.dtype = v["dtype"].get<std::string>();
+    const detail::DtypeInfo* d = detail::find_dtype(t.dtype);
+    if (!d) fail("load()", name, "has unknown dtype '" + t.dtype + "'");
+    std::uint64_t count = 1;
+    for (const auto& dim : v["shape"]) {
+      if (!dim.is_number_unsigned()) fail("load()", name, "has a shape entry that is not a non-negative integer");
+      const auto x = dim.get<std::uint64_t>();
+      if (x != 0 && count > std::numeric_limits<std::uint64_t>::max() / 16 / x)
+        fail("load()", name, "has a shape too large to address");
+      count *= x;
+      t.shape.push_back(std::int64_t(x));
+    }
+    for (const auto& o : v["data_offsets"])
+      if (!o.is_number_unsigned()) fail("load()", name, "has a data offset that is not a non-negative integer");
+    const auto b = v["data_offsets"][0].get<std::uint64_t>();
+    const auto e = v["data_offsets"][1].get<std::uint64_t>();
+    if (e < b) fail("load()", name, "has data_offsets [" + std::to_string(b) + ", " + std::to_string(e) + ") that run backwards");
+    if (e > data_size)
+      fail("load()", name, "runs past the end of the file (ends at data byte " + std::to_string(e) +
+                               " of " + std::to_string(data_size) + ")");
+    const std::uint64_t expected = count * d->size;
+    if (e - b != expected)
+      fail("load()", name, "has shape " + detail::shape_string(t.shape) + " x " + t.dtype + " = " +
+                               std::to_string(expected) + " bytes but a byte range of " + std::to_string(e - b));
+    t.begin = std::size_t(b);
+    t.end = std::size_t(e);
+    return t;
+  }
+
+  std::string path_;
+  std::vector<unsigned char> bytes_;
+  std::size_t data_start_ = 0;
+  std::map<std::string, TensorInfo> tensors_;
+  std::map<std::string, std::string> metadata_;
+};
+
+/// Collects tensors and writes one safetensors file (F32, F64, I32, I64, I8, U8).
+class SafetensorsWriter {
+ public:
+  /// A rank-2 tensor from any Eigen matrix (stored row-major whatever its layout).
+  template <class Derived>
+  void add(const std::string& name, const Eigen::MatrixBase<Derived>& m) {
+    using S = typename Derived::Scalar;
+    const RowMatrix<S> rm = m;
+    add_tensor<S>(name, {std::int64_t(rm.rows()), std::int64_t(rm.cols())}, rm.data());
+  }
+
+  /// A rank-1 tensor from an Eigen vector (row or column).
+  template <class Derived>
+  void add_vector(const std::string& name, const Eigen::MatrixBase<Derived>& v) {
+    using S = typename Derived::Scalar;
+    if (v.rows() != 1 && v.cols() != 1)
+      detail::fail<shape_error>("gea::SafetensorsWriter::add_vector(): '", name, "' is ", v.rows(),
+                                " x ", v.cols(), ", not a vector");
+    const Vector<S> c = v.reshaped();
+    add_tensor<S>(name, {std::int64_t(c.size())}, c.data());
+  }
+
+  /// Any rank from a row-major buffer of prod(shape) elements.
+  template <class S>
+  void add_tensor(const std::string& name, std::vector<std::int64_t> shape, const S* data) {
+    static constexpr const char* where = "gea::SafetensorsWriter::add_tensor()";
+    if (name.empty() || name == "__metadata__")
+      detail::fail<value_error>(where, ": '", name, "' is not a valid tensor name");
+    for (const auto& e : entries_)
+      if (e.name == name) detail::fail<value_error>(where, ": tensor '", name, "' was already added");
+    std::size_t count = 1;
+    for (auto d : shape) {
+      if (d < 0) detail::fail<shape_error>(where, ": '", name, "' has a negative dimension");
+      count *= std::size_t(d);
+    }
+    Entry e{name, detail::dtype_of<S>(), std::move(shape), {}};
+    e.bytes.resize(count * sizeof(S));
+    if (count) std::memcpy(e.bytes.data(), data, e.bytes.size());
+    entries_.push_back(std::move(e));
+  }
+
+  void set_metadata(const std::string& key, const std::string& value) { metadata_[key] = value; }
+
+  /// The file's bytes.
+  std::vector<unsigned char> serialize() const {
+    if (!detail::host_is_little_endian())
+      detail::fail<format_error>("gea::SafetensorsWriter: writes only on little-endian machines");
+    nlohmann::json header = nlohmann::json::object();
+    std::size_t offset = 0;
+    for (const auto& e : entries_) {
+      header[e.name] = {{"dtype", e.dtype}, {"shape", e.shape}, {"data_offsets", {offset, offset + e.bytes.size()}}};
+      offset += e.bytes.size();
+    }
+    if (!metadata_.empty()) header["__metadata__"] = metadata_;
+    std::string text = header.dump();
+    text.append((8 - text.size() % 8) % 8, ' ');  // keep the data 8-byte aligned
+    std::vector<unsigned char> out(8 + text.size() + offset);
+    const std::uint64_t n = text.size();
+    std::memcpy(out.data(), &n, 8);
+    std::memcpy(out.data() + 8, text.data(), text.size());
+    std::size_t at = 8 + text.size();
+    for (const auto& e : entries_) {
+      if (!e.bytes.empty()) std::memcpy(out.data() + at, e.bytes.data(), e.bytes.size());
+      at += e.bytes.size();
+    }
+    return out;
+  }
+
+  /// Writes the file through a temporary beside it, renamed into place, so
+  /// that a failed write never leaves a truncated checkpoint at `path`.
+  void save(const std::string& path) const {
+    const std::vector<unsigned char> bytes = serialize();
+    const std::string tmp = path + ".tmp";
+    {
+      std::ofstream out(tmp, std::ios::binary | std::ios::trunc);
+      if (!out) detail::fail<io_error>("gea::SafetensorsWriter::save(): cannot open '", tmp, "'");
+      out.write(reinterpret_cast<const char*>(bytes.data()), std::streamsize(bytes.size()));
+      if (!out) detail::fail<io_error>("gea::SafetensorsWriter::save(): cannot write '", tmp, "'");
+    }
+    if (std::rename(tmp.c_str(), path.c_str()) != 0) {
+      std::remove(tmp.c_str());
+      detail::fail<io_error>("gea::SafetensorsWriter::save(): cannot rename '", tmp, "' to '", path, "'");
+    }
+  }
+
+ private:
+  struct Entry {
+    std::string name, dtype;
+    std::vector<std::int64_t> shape;
+    std::vector<unsigned char> bytes;
+  };
+  std::vector<Entry> entries_;
+  std::map<std::string, std::string> metadata_;
+};
+
+}  // namespace gea

@@ -1,0 +1,97 @@
+#include <catch2/catch.hpp>
+
+#include <gea/optim.hpp>
+#include <gea/safetensors.hpp>
+
+#include "gea_test.hpp"
+
+TEST_CASE("AdamW with cosine warmup follows torch.optim.AdamW", "[optim][golden]") {
+  const auto f = gea::SafetensorsFile::load(gea_test::data("adamw_trajectory.safetensors"));
+  const double peak = std::stod(f.metadata().at("peak_lr"));
+  const double wd = std::stod(f.metadata().at("weight_decay"));
+  const gea::Index n_decay = std::stol(f.metadata().at("decay_count"));
+  const auto grads = f.matrix<float>("grads");
+  const auto expected = f.matrix<float>("params");
+  const auto lrs = f.vector<double>("lr");
+  gea::Vector<float> p = f.vector<float>("init");
+  gea::AdamW opt(p.size(), {peak, 0.9, 0.999, 1e-8, wd});
+  opt.set_weight_decay(n_decay, p.size() - n_decay, 0.0);
+  const gea::CosineWarmupSchedule sched{peak, 2, 10};
+  for (gea::Index s = 0; s < grads.rows(); ++s) {
+    INFO("step " << s);
+    REQUIRE(sched.lr(s) == Approx(lrs(s)).epsilon(1e-12));
+    opt.step(p, grads.row(s).transpose(), sched.lr(s));
+    REQUIRE(gea_test::rel_err(p.transpose(), expected.row(s)) < 1e-6);
+  }
+  REQUIRE(opt.steps() == 10);
+}
+
+TEST_CASE("AdamW state restores to the same trajectory", "[optim]") {
+  gea::Vector<double> p = gea::Vector<double>::LinSpaced(6, -1, 1);
+  gea::Vector<double> q = p;
+  gea::AdamWT<double> a(6), b(6);
+  gea::Vector<double> g = gea::Vector<double>::Constant(6, 0.3);
+  for (int i = 0; i < 3; ++i) a.step(p, g);
+  b.restore(a.first_moment(), a.second_moment(), a.steps());
+  q = p;
+  a.step(p, g * 2);
+  b.step(q, g * 2);
+  REQUIRE(p == q);
+  REQUIRE_THROWS_AS(b.restore(gea::Vector<double>::Zero(5), gea::Vector<double>::Zero(6), 1), gea::shape_error);
+  REQUIRE_THROWS_AS(b.restore(gea::Vector<double>::Zero(6), gea::Vector<double>::Constant(6, -1), 1),
+                    gea::value_error);
+}
+
+TEST_CASE("AdamW weight decay is decoupled", "[optim]") {
+  // With zero gradients Adam's step is 0, so only p *= 1 - lr*wd remains.
+  gea::Vector<double> p = gea::Vector<double>::Constant(4, 2.0);
+  gea::AdamWT<double> opt(4, {0.1, 0.9, 0.999, 1e-8, 0.5});
+  opt.set_weight_decay(2, 2, 0.0);
+  opt.step(p, gea::Vector<double>::Zero(4));
+  REQUIRE(p(0) == Approx(2.0 * (1 - 0.1 * 0.5)));
+  REQUIRE(p(3) == 2.0);
+}
+
+TEST_CASE("AdamW rejects bad options and inputs", "[optim][errors]") {
+  REQUIRE_THROWS_AS(gea::AdamW(3, {-1.0}), gea::value_error);
+  REQUIRE_THROWS_AS(gea::AdamW(3, {1e-3, 1.0}), gea::value_error);
+  REQUIRE_THROWS_AS(gea::AdamW(3, {1e-3, 0.9, 0.999, 1e-8, std::nan("")}), gea::value_error);
+  gea::AdamW opt(3);
+  gea::Vector<float> p = gea::Vector<float>::Zero(3);
+  REQUIRE_THROWS_AS(opt.step(p, gea::Vector<float>::Zero(4)), gea::shape_error);
+  REQUIRE_THROWS_AS(opt.step(p, gea::Vector<float>::Zero(3), -1.0), gea::value_error);
+  REQUIRE_THROWS_AS(opt.set_weight_decay(2, 2, 0.0), gea::value_error);
+}
+
+TEST_CASE("Schedules follow Hugging Face's definitions", "[optim]") {
+  const auto c = gea::CosineWarmupSchedule::gea(1.0, 100);
+  REQUIRE(c.warmup_steps == 10);
+  REQUIRE(c.lr(0) == 0.0);
+  REQUIRE(c.lr(5) == Approx(0.5));
+  REQUIRE(c.lr(10) == Approx(1.0));
+  REQUIRE(c.lr(55) == Approx(0.5));
+  REQUIRE(c.lr(100) == Approx(0.0).margin(1e-15));
+  REQUIRE(c.lr(150) == 0.0);
+  const gea::LinearSchedule l{2.0, 4, 12};
+  REQUIRE(l.lr(2) == Approx(1.0));
+  REQUIRE(l.lr(8) == Approx(1.0));
+  REQUIRE(l.lr(12) == 0.0);
+  const gea::ConstantSchedule k{0.3, 3};
+  REQUIRE(k.lr(1) == Approx(0.1));
+  REQUIRE(k.lr(1000) == 0.3);
+}
+
+TEST_CASE("clip_grad_norm follows torch.nn.utils.clip_grad_norm_", "[optim]") {
+  gea::Vector<float> g(2);
+  g << 3.0f, 4.0f;
+  REQUIRE(gea::clip_grad_norm<float>(g, 1.0) == Approx(5.0));
+  REQUIRE(g(0) == Approx(3.0 / (5.0 + 1e-6)));
+  gea::Vector<float> small(2);
+  small << 0.3f, 0.4f;
+  gea::clip_grad_norm<float>(small, 1.0);
+  REQUIRE(small(1) == 0.4f);
+  gea::Vector<float> bad(2);
+  bad << 1.0f, std::numeric_limits<float>::infinity();
+  REQUIRE_THROWS_AS(gea::clip_grad_norm<float>(bad, 1.0, true), gea::value_error);
+  REQUIRE_THROWS_AS(gea::clip_grad_norm<float>(g, -1.0), gea::value_error);
+}
