@@ -6,6 +6,7 @@ option(GEA_BUILD_TESTS "Build gea's tests" ${PROJECT_IS_TOP_LEVEL})
 option(GEA_BUILD_EXAMPLES "Build gea's examples" ${PROJECT_IS_TOP_LEVEL})
 option(GEA_BUILD_BENCHMARKS "Build gea's benchmarks" ${PROJECT_IS_TOP_LEVEL})
 option(GEA_INSTALL "Generate gea's install target" ${PROJECT_IS_TOP_LEVEL})
+option(GEA_NATIVE "Compile gea's own examples and benchmarks (never gea::gea) with -march=native" ON)
 option(GEA_USE_CBLAS "Route gea's large products through a CBLAS library (defines GEA_USE_CBLAS on gea::gea)" OFF)
 
 include(GNUInstallDirs)

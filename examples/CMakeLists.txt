@@ -2,7 +2,6 @@
 # builds on its own against an installed gea (find_package(gea)). Here, inside
 # gea's build, each one calls gea_example_setup() to get gea's native flags and
 # a CTest entry that runs it on a small default.
-option(GEA_NATIVE "Compile gea's own examples and benchmarks with -march=native" ON)
 
 # gea_example_setup(<target> [ARGS <arguments for the test run>...])
 function(gea_example_setup target)

@@ -50,6 +50,21 @@ class GemmPlan {
 #endif
     scale_output(m, n, beta, c, ldc);
     if (k == 0) return;
+    if (m == 1) {
+      // One row: a matrix-vector product, which needs no packing of op(B).
+      using VecMap = Eigen::Map<const Eigen::Matrix<Scalar, Eigen::Dynamic, 1>, 0, Eigen::InnerStride<>>;
+      using OutMap = Eigen::Map<Eigen::Matrix<Scalar, Eigen::Dynamic, 1>>;
+      const VecMap x(a, k, Eigen::InnerStride<>(trans_a ? lda : 1));
+      OutMap y(c, n);
+      if (trans_b) {
+        Eigen::Map<const RowMatrix<Scalar>, 0, Eigen::OuterStride<>> bt(b, n, k, Eigen::OuterStride<>(ldb));
+        y.noalias() += alpha * (bt * x);
+      } else {
+        Eigen::Map<const RowMatrix<Scalar>, 0, Eigen::OuterStride<>> bm(b, k, n, Eigen::OuterStride<>(ldb));
+        y.noalias() += alpha * (bm.transpose() * x);
+      }
+      return;
+    }
     prepare(m, n, k);
     constexpr int R = Eigen::RowMajor, C = Eigen::ColMajor;
     // op(A) of a row-major buffer is row-major; its transpose is column-major.
