@@ -2,6 +2,7 @@
 // included here; include it yourself and link gea::vision.
 #pragma once
 
+#include "gea/action.hpp"
 #include "gea/error.hpp"
 #include "gea/matrix.hpp"
 #include "gea/mlp.hpp"

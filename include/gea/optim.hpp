@@ -52,7 +52,7 @@ class AdamWT {
     if (n < 0) detail::fail<value_error>("gea::AdamW::AdamW(): size must be >= 0, got ", n);
     m_ = VectorType::Zero(n);
     v_ = VectorType::Zero(n);
-    decay_ = Vector<double>::Constant(n, options_.weight_decay);
+    groups_ = {{0, n, options_.weight_decay}};
   }
 
   Index size() const { return m_.size(); }
@@ -67,9 +67,28 @@ class AdamWT {
                                 ") is outside the ", size(), " parameters");
     if (!(wd >= 0.0) || !std::isfinite(wd))
       detail::fail<value_error>(where, ": weight decay must be finite and >= 0, got ", wd);
-    decay_.segment(offset, count).setConstant(wd);
+    if (count == 0) return;
+    // Keep groups_ a sorted, disjoint cover of [0, size()): cut out the range, insert it.
+    std::vector<Group> next;
+    const Index end = offset + count;
+    for (const Group& g : groups_) {
+      const Index g_end = g.offset + g.count;
+      if (g_end <= offset || g.offset >= end) {
+        next.push_back(g);
+        continue;
+      }
+      if (g.offset < offset) next.push_back({g.offset, offset - g.offset, g.decay});
+      if (g.offset <= offset) next.push_back({offset, count, wd});
+      if (g_end > end) next.push_back({end, g_end - end, g.decay});
+    }
+    groups_ = std::move(next);
   }
-  double weight_decay(Index i) const { return decay_(i); }
+  /// The weight decay of parameter i.
+  double weight_decay(Index i) const {
+    for (const Group& g : groups_)
+      if (i >= g.offset && i < g.offset + g.count) return g.decay;
+    detail::fail<value_error>("gea::AdamW::weight_decay(): parameter ", i, " is outside [0, ", size(), ")");
+  }
 
   /// One update at the options' learning rate.
   void step(Eigen::Ref<VectorType> params, const Eigen::Ref<const VectorType>& grads) {
@@ -93,17 +112,20 @@ class AdamWT {
     const auto step_size = Scalar(lr / bias1);
     const auto w1 = Scalar(1.0 - b1), s2 = Scalar(b2), w2 = Scalar(1.0 - b2);
     const auto bc2 = Scalar(bias2_sqrt), eps = Scalar(options_.eps);
-    Scalar* p = params.data();
-    const Scalar* g = grads.data();
-    Scalar* m = m_.data();
-    Scalar* v = v_.data();
-    const double* wd = decay_.data();
-    for (Index i = 0; i < size(); ++i) {
-      if (wd[i] != 0.0) p[i] *= Scalar(1.0 - lr * wd[i]);
-      m[i] += w1 * (g[i] - m[i]);  // torch's lerp with weight < 0.5
-      v[i] = v[i] * s2 + w2 * g[i] * g[i];
-      const Scalar denom = std::sqrt(v[i]) / bc2 + eps;
-      p[i] += -step_size * (m[i] / denom);
+    for (const Group& grp : groups_) {
+      Scalar* p = params.data() + grp.offset;
+      const Scalar* g = grads.data() + grp.offset;
+      Scalar* m = m_.data() + grp.offset;
+      Scalar* v = v_.data() + grp.offset;
+      const auto shrink = Scalar(1.0 - lr * grp.decay);
+      const bool decay = grp.decay != 0.0;
+      for (Index i = 0; i < grp.count; ++i) {
+        if (decay) p[i] *= shrink;
+        m[i] += w1 * (g[i] - m[i]);  // torch's lerp with weight < 0.5
+        v[i] = v[i] * s2 + w2 * g[i] * g[i];
+        const Scalar denom = std::sqrt(v[i]) / bc2 + eps;
+        p[i] += -step_size * (m[i] / denom);
+      }
     }
   }
 
@@ -129,9 +151,13 @@ class AdamWT {
   }
 
  private:
+  struct Group {
+    Index offset, count;
+    double decay;
+  };
   AdamWOptions options_;
   VectorType m_, v_;
-  Vector<double> decay_;
+  std::vector<Group> groups_;
   std::int64_t step_ = 0;
 };
 

@@ -95,3 +95,13 @@ TEST_CASE("clip_grad_norm follows torch.nn.utils.clip_grad_norm_", "[optim]") {
   REQUIRE_THROWS_AS(gea::clip_grad_norm<float>(bad, 1.0, true), gea::value_error);
   REQUIRE_THROWS_AS(gea::clip_grad_norm<float>(g, -1.0), gea::value_error);
 }
+
+TEST_CASE("AdamW weight-decay groups can overlap and split", "[optim]") {
+  gea::AdamW opt(10, {1e-3, 0.9, 0.999, 1e-8, 0.1});
+  opt.set_weight_decay(2, 4, 0.0);  // [2, 6)
+  opt.set_weight_decay(4, 4, 0.3);  // [4, 8)
+  opt.set_weight_decay(9, 1, 0.5);
+  const double expected[10] = {0.1, 0.1, 0.0, 0.0, 0.3, 0.3, 0.3, 0.3, 0.1, 0.5};
+  for (int i = 0; i < 10; ++i) REQUIRE(opt.weight_decay(i) == expected[i]);
+  REQUIRE_THROWS_AS(opt.weight_decay(10), gea::value_error);
+}

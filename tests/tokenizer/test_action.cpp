@@ -1,0 +1,111 @@
+#include <catch2/catch.hpp>
+
+#include <gea/action.hpp>
+
+#include "gea_test.hpp"
+
+TEST_CASE("pad_actions and truncate_actions", "[action]") {
+  gea::RowMatrix<float> a(2, 4);
+  a << 1, 2, 3, 4, 5, 6, 7, 8;
+  const auto p = gea::pad_actions(a);
+  REQUIRE(p.rows() == 2);
+  REQUIRE(p.cols() == 21);
+  REQUIRE(p.leftCols(4) == a);
+  REQUIRE(p.rightCols(17).isZero());
+  REQUIRE(gea::truncate_actions(p, 4) == a);
+  REQUIRE(gea::pad_actions(a, 4) == a);
+  GEA_REQUIRE_THROWS(gea::pad_actions(gea::RowMatrix<float>::Zero(1, 22)), gea::shape_error,
+                     Catch::Contains("22 dims"));
+  REQUIRE_THROWS_AS(gea::truncate_actions(p, 22), gea::shape_error);
+  REQUIRE_THROWS_AS(gea::truncate_actions(p, -1), gea::shape_error);
+}
+
+TEST_CASE("min-max normalisation maps the bounds to [-1, 1] and back", "[action]") {
+  gea::Vector<double> lo(3), hi(3);
+  lo << -2, 0, 5;
+  hi << 2, 10, 5;  // the last dim is constant
+  const auto n = gea::Normalizer::min_max(lo, hi);
+  gea::RowMatrix<double> x(3, 3);
+  x << -2, 0, 5, 2, 10, 5, 0, 2.5, 5;
+  const auto y = n.normalize(x);
+  REQUIRE(y(0, 0) == -1.0);
+  REQUIRE(y(1, 0) == 1.0);
+  REQUIRE(y(2, 0) == 0.0);
+  REQUIRE(y(2, 1) == Approx(-0.5));
+  REQUIRE(y.col(2).isZero());  // constant dim -> 0
+  REQUIRE(gea_test::rel_err(n.denormalize(y), x) < 1e-15);
+}
+
+TEST_CASE("values outside the range are clipped or extrapolated, as chosen", "[action]") {
+  gea::Vector<double> lo(1), hi(1);
+  lo << 0;
+  hi << 1;
+  gea::RowMatrix<double> x(2, 1);
+  x << -1, 3;
+  const auto clip = gea::Normalizer::min_max(lo, hi, gea::OutOfRange::clip);
+  const auto ext = gea::Normalizer::min_max(lo, hi, gea::OutOfRange::extrapolate);
+  const auto yc = clip.normalize(x);
+  REQUIRE(yc(0, 0) == -1.0);
+  REQUIRE(yc(1, 0) == 1.0);
+  REQUIRE(clip.denormalize(yc)(1, 0) == 1.0);  // clipping loses what was outside
+  const auto ye = ext.normalize(x);
+  REQUIRE(ye(0, 0) == -3.0);
+  REQUIRE(ye(1, 0) == 5.0);
+  REQUIRE(ext.denormalize(ye) == x);
+  // A decoder output beyond [-1, 1] is clipped back into the bounds on decode.
+  gea::RowMatrix<double> wild(1, 1);
+  wild << 1.7;
+  REQUIRE(clip.denormalize(wild)(0, 0) == 1.0);
+}
+
+TEST_CASE("percentile fitting follows numpy's linear interpolation", "[action]") {
+  gea::RowMatrix<double> data(101, 2);
+  for (int i = 0; i <= 100; ++i) {
+    data(i, 0) = i;          // 0..100: percentile p is p
+    data(i, 1) = 100 - i;    // order does not matter
+  }
+  const auto n = gea::Normalizer::fit_min_max(data, 1.0, 99.0);
+  REQUIRE(n.first()(0) == Approx(1.0));
+  REQUIRE(n.second()(0) == Approx(99.0));
+  REQUIRE(n.first()(1) == Approx(1.0));
+  gea::RowMatrix<double> small(4, 1);
+  small << 10, 0, 30, 20;
+  // numpy.percentile([0, 10, 20, 30], 25) = 7.5
+  REQUIRE(gea::Normalizer::fit_min_max(small, 25.0, 100.0).first()(0) == Approx(7.5));
+  REQUIRE_THROWS_AS(gea::Normalizer::fit_min_max(small, 50.0, 10.0), gea::value_error);
+  REQUIRE_THROWS_AS(gea::Normalizer::fit_min_max(gea::RowMatrix<double>(0, 1)), gea::shape_error);
+  small(0, 0) = std::nan("");
+  REQUIRE_THROWS_AS(gea::Normalizer::fit_min_max(small), gea::value_error);
+}
+
+TEST_CASE("mean/std normalisation and passthrough dims", "[action]") {
+  gea::RowMatrix<double> data(4, 2);
+  data << 1, 1, 3, -1, 5, 1, 7, -1;
+  auto n = gea::Normalizer::fit_mean_std(data);
+  REQUIRE(n.first()(0) == Approx(4.0));
+  REQUIRE(n.second()(0) == Approx(std::sqrt(5.0)));
+  n.set_passthrough(1);
+  const auto y = n.normalize(data);
+  REQUIRE(y.col(1) == data.col(1));
+  REQUIRE(std::abs(y.col(0).mean()) < 1e-12);
+  REQUIRE(gea_test::rel_err(n.denormalize(y), data) < 1e-15);
+  REQUIRE_THROWS_AS(n.set_passthrough(2), gea::value_error);
+  REQUIRE_THROWS_AS(n.normalize(gea::RowMatrix<double>::Zero(1, 3)), gea::shape_error);
+  gea::Vector<double> m(1), s(1);
+  m << 0;
+  s << -1;
+  REQUIRE_THROWS_AS(gea::Normalizer::mean_std(m, s), gea::value_error);
+}
+
+TEST_CASE("the embodiment registry validates and names what it knows", "[action]") {
+  gea::EmbodimentRegistry reg;
+  reg.add({"meta_world", 4});
+  reg.add({"calvin", 7});
+  REQUIRE(reg.size() == 2);
+  REQUIRE(reg.get("calvin").dim == 7);
+  GEA_REQUIRE_THROWS(reg.get("franka"), gea::value_error,
+                     Catch::Contains("'franka'") && Catch::Contains("calvin, meta_world"));
+  REQUIRE_THROWS_AS(reg.add({"too_wide", 22}), gea::value_error);
+  REQUIRE_THROWS_AS(reg.add({"", 3}), gea::value_error);
+  REQUIRE_THROWS_AS(reg.add(gea::Embodiment{"mismatch", 3, gea::Normalizer::none(4)}), gea::shape_error);
+}
