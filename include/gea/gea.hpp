@@ -6,6 +6,7 @@
 #include "gea/error.hpp"
 #include "gea/matrix.hpp"
 #include "gea/mlp.hpp"
+#include "gea/npy.hpp"
 #include "gea/optim.hpp"
 #include "gea/random.hpp"
 #include "gea/safetensors.hpp"

@@ -115,10 +115,24 @@ def dtype_fixture():
     safetensors_io.save(os.path.join(OUT, "dtypes.safetensors"), tensors, {"source": "tools/golden/core.py"})
 
 
+def npy_fixtures():
+    # Arrays as numpy writes them, for gea::load_npy.
+    import numpy as np
+    base = np.arange(12, dtype=np.float64).reshape(3, 4) / 4.0 - 1.0
+    np.save(os.path.join(OUT, "npy_f4.npy"), base.astype("<f4"))
+    np.save(os.path.join(OUT, "npy_f8_big_endian.npy"), base.astype(">f8"))
+    np.save(os.path.join(OUT, "npy_f8_fortran.npy"), np.asfortranarray(base))
+    np.save(os.path.join(OUT, "npy_i8.npy"), (base * 4).astype("<i8"))
+    np.save(os.path.join(OUT, "npy_1d.npy"), base[0].astype("<f4"))
+    np.save(os.path.join(OUT, "npy_3d.npy"), np.zeros((2, 2, 2), dtype="<f4"))
+    np.save(os.path.join(OUT, "npy_u1.npy"), np.zeros((2, 2), dtype="u1"))
+
+
 if __name__ == "__main__":
     os.makedirs(OUT, exist_ok=True)
     for i, (name, act) in enumerate(ACTIVATIONS.items()):
         mlp_fixture(name, act, 100 + i)
     adamw_fixture()
     dtype_fixture()
+    npy_fixtures()
     print("wrote fixtures to", os.path.normpath(OUT))

@@ -1,0 +1,182 @@
+// gea/npy.hpp: reading and writing 2-d NumPy .npy files (format versions 1-3).
+//
+// Action datasets are often dumped from Python as one [N, d] array per
+// embodiment; load_npy() reads float32 / float64 / int32 / int64 arrays in
+// either byte order and C or Fortran order into a row-major matrix. Anything
+// else (other dtypes, ranks other than 1 or 2, a short file) is a
+// gea::format_error naming the file.
+#pragma once
+
+#include <Eigen/Core>
+#include <cctype>
+#include <cstdint>
+#include <cstring>
+#include <fstream>
+#include <string>
+#include <vector>
+
+#include "gea/error.hpp"
+#include "gea/matrix.hpp"
+
+namespace gea {
+
+namespace detail {
+
+struct NpyHeader {
+  char byte_order = '<';  // '<', '>' or '|'
+  char kind = 'f';        // 'f' float, 'i' signed int
+  std::size_t item = 4;
+  bool fortran = false;
+  std::vector<std::int64_t> shape;
+};
+
+// Parses the Python-literal header dict: {'descr': '<f4', 'fortran_order': False, 'shape': (3, 4), }
+inline NpyHeader parse_npy_header(const std::string& h, const std::string& path) {
+  auto bad = [&](const std::string& what) -> void {
+    fail<format_error>("gea::load_npy(): '", path, "': ", what, " in header ", h);
+  };
+  auto value_of = [&](const std::string& key) -> std::string {
+    const auto k = h.find("'" + key + "'");
+    if (k == std::string::npos) bad("no '" + key + "'");
+    auto colon = h.find(':', k);
+    if (colon == std::string::npos) bad("no value for '" + key + "'");
+    ++colon;
+    while (colon < h.size() && std::isspace(static_cast<unsigned char>(h[colon]))) ++colon;
+    std::size_t end = colon;
+    if (colon < h.size() && h[colon] == '(') {
+      end = h.find(')', colon);
+      if (end == std::string::npos) bad("unterminated shape");
+      return h.substr(colon, end - colon + 1);
+    }
+    if (colon < h.size() && h[colon] == '\'') {
+      end = h.find('\'', colon + 1);
+      if (end == std::string::npos) bad("unterminated string");
+      return h.substr(colon + 1, end - colon - 1);
+    }
+    while (end < h.size() && h[end] != ',' && h[end] != '}') ++end;
+    return h.substr(colon, end - colon);
+  };
+  NpyHeader out;
+  const std::string descr = value_of("descr");
+  if (descr.size() < 3) bad("unsupported dtype '" + descr + "'");
+  out.byte_order = descr[0];
+  out.kind = descr[1];
+  out.item = std::size_t(std::atoi(descr.c_str() + 2));
+  const bool ok = (out.byte_order == '<' || out.byte_order == '>' || out.byte_order == '|' ||
+                   out.byte_order == '=') &&
+                  ((out.kind == 'f' && (out.item == 4 || out.item == 8)) ||
+                   (out.kind == 'i' && (out.item == 4 || out.item == 8)));
+  if (!ok) bad("unsupported dtype '" + descr + "' (gea reads f4, f8, i4, i8)");
+  std::string fortran = value_of("fortran_order");
+  while (!fortran.empty() && std::isspace(static_cast<unsigned char>(fortran.back()))) fortran.pop_back();
+  if (fortran == "True") out.fortran = true;
+  else if (fortran != "False") bad("fortran_order is neither True nor False");
+  const std::string shape = value_of("shape");
+  std::size_t i = 1;
+  while (i < shape.size() && shape[i] != ')') {
+    while (i < shape.size() && (shape[i] == ' ' || shape[i] == ',')) ++i;
+    if (i >= shape.size() || shape[i] == ')') break;
+    if (!std::isdigit(static_cast<unsigned char>(shape[i]))) bad("shape is not a tuple of integers");
+    std::int64_t v = 0;
+    while (i < shape.size() && std::isdigit(static_cast<unsigned char>(shape[i]))) {
+      v = v * 10 + (shape[i] - '0');
+      if (v > (std::int64_t(1) << 40)) bad("shape is too large");
+      ++i;
+    }
+    out.shape.push_back(v);
+  }
+  return out;
+}
+
+}  // namespace detail
+
+/// Reads a 1-d (as N x 1) or 2-d .npy array into an N x d row-major matrix of S.
+template <class S = float>
+RowMatrix<S> load_npy(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) detail::fail<io_error>("gea::load_npy(): cannot open '", path, "'");
+  std::vector<unsigned char> bytes((std::istreambuf_iterator<char>(in)), {});
+  auto bad = [&](const std::string& what) { detail::fail<format_error>("gea::load_npy(): '", path, "': ", what); };
+  if (bytes.size() < 10 || std::memcmp(bytes.data(), "\x93NUMPY", 6) != 0) bad("not a .npy file (no magic)");
+  const int major = bytes[6];
+  std::size_t header_len = 0, start = 0;
+  if (major == 1) {
+    header_len = std::size_t(bytes[8]) | (std::size_t(bytes[9]) << 8);
+    start = 10;
+  } else if (major == 2 || major == 3) {
+    if (bytes.size() < 12) bad("truncated header");
+    header_len = std::size_t(bytes[8]) | (std::size_t(bytes[9]) << 8) | (std::size_t(bytes[10]) << 16) |
+                 (std::size_t(bytes[11]) << 24);
+    start = 12;
+  } else {
+    bad("unsupported format version " + std::to_string(major));
+  }
+  if (header_len > bytes.size() - start) bad("header runs past the end of the file");
+  const std::string header(reinterpret_cast<const char*>(bytes.data() + start), header_len);
+  const detail::NpyHeader h = detail::parse_npy_header(header, path);
+  if (h.shape.empty() || h.shape.size() > 2)
+    bad("array has rank " + std::to_string(h.shape.size()) + ", expected 1 or 2");
+  const Index rows = Index(h.shape[0]), cols = h.shape.size() == 2 ? Index(h.shape[1]) : 1;
+  const std::size_t data_at = start + header_len;
+  const std::size_t need = std::size_t(rows) * std::size_t(cols) * h.item;
+  if (bytes.size() - data_at != need)
+    bad("data has " + std::to_string(bytes.size() - data_at) + " bytes, shape needs " + std::to_string(need));
+  const std::uint16_t probe = 1;
+  unsigned char first = 0;
+  std::memcpy(&first, &probe, 1);
+  const bool host_little = first == 1;
+  const bool swap = (h.byte_order == '<' && !host_little) || (h.byte_order == '>' && host_little);
+  RowMatrix<S> out(rows, cols);
+  for (Index i = 0; i < rows * cols; ++i) {
+    unsigned char buf[8];
+    std::memcpy(buf, bytes.data() + data_at + std::size_t(i) * h.item, h.item);
+    if (swap)
+      for (std::size_t a = 0, b = h.item - 1; a < b; ++a, --b) std::swap(buf[a], buf[b]);
+    double v = 0;
+    if (h.kind == 'f' && h.item == 4) {
+      float f;
+      std::memcpy(&f, buf, 4);
+      v = f;
+    } else if (h.kind == 'f') {
+      std::memcpy(&v, buf, 8);
+    } else if (h.item == 4) {
+      std::int32_t x;
+      std::memcpy(&x, buf, 4);
+      v = double(x);
+    } else {
+      std::int64_t x;
+      std::memcpy(&x, buf, 8);
+      v = double(x);
+    }
+    // Fortran order stores column after column.
+    const Index r = h.fortran ? i % rows : i / cols;
+    const Index c = h.fortran ? i / rows : i % cols;
+    out(r, c) = S(v);
+  }
+  return out;
+}
+
+/// Writes an N x d matrix as a little-endian C-order .npy file (version 1.0) of f4 or f8.
+template <class Derived>
+void save_npy(const std::string& path, const Eigen::MatrixBase<Derived>& m) {
+  using S = typename Derived::Scalar;
+  static_assert(std::is_same_v<S, float> || std::is_same_v<S, double>, "gea::save_npy(): float or double only");
+  std::string header = std::string("{'descr': '<") + (sizeof(S) == 4 ? "f4" : "f8") +
+                       "', 'fortran_order': False, 'shape': (" + std::to_string(m.rows()) + ", " +
+                       std::to_string(m.cols()) + "), }";
+  const std::size_t total = 10 + header.size() + 1;
+  header.append((64 - total % 64) % 64, ' ');
+  header.push_back('\n');
+  std::ofstream out(path, std::ios::binary | std::ios::trunc);
+  if (!out) detail::fail<io_error>("gea::save_npy(): cannot open '", path, "'");
+  out.write("\x93NUMPY\x01\x00", 8);
+  const auto len = std::uint16_t(header.size());
+  const unsigned char le[2] = {static_cast<unsigned char>(len & 0xff), static_cast<unsigned char>(len >> 8)};
+  out.write(reinterpret_cast<const char*>(le), 2);
+  out.write(header.data(), std::streamsize(header.size()));
+  const RowMatrix<S> rm = m;
+  out.write(reinterpret_cast<const char*>(rm.data()), std::streamsize(sizeof(S) * std::size_t(rm.size())));
+  if (!out) detail::fail<io_error>("gea::save_npy(): cannot write '", path, "'");
+}
+
+}  // namespace gea
