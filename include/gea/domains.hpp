@@ -164,9 +164,9 @@ class DomainsReader {
         d.fields[it.key()] = string_member(fields, fpath, it.key().c_str());
     }
     try {
-      d.validate("domain");
+      d.validate(path);
     } catch (const value_error& e) {
-      fail(path, e.what());
+      detail::fail<format_error>(where_, ": ", source_, ": ", e.what());
     }
     return d;
   }
