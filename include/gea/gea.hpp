@@ -2,11 +2,13 @@
 // included here; include it yourself and link gea::vision.
 #pragma once
 
+#include "gea/action.hpp"
 #include "gea/builtin_domains.hpp"
 #include "gea/domains.hpp"
 #include "gea/error.hpp"
 #include "gea/matrix.hpp"
 #include "gea/mlp.hpp"
+#include "gea/npy.hpp"
 #include "gea/optim.hpp"
 #include "gea/prompt.hpp"
 #include "gea/random.hpp"
