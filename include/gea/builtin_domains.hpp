@@ -5,7 +5,6 @@
 #pragma once
 
 #include <cstdint>
-#include <map>
 #include <string>
 #include <utility>
 #include <vector>
@@ -19,7 +18,7 @@ inline Domain builtin_domain(const char* name, const char* agent, const char* ac
                              const char* simulator, const char* camera, ActionKind kind,
                              std::int32_t dim, const char* embodiment,
                              std::vector<std::string> words, ImageSize observation,
-                             std::map<std::string, std::string> fields) {
+                             PromptFields fields) {
   Domain d;
   d.name = name;
   d.agent = agent;

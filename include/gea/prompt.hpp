@@ -58,6 +58,9 @@ struct ImageSize {
   bool operator!=(const ImageSize& o) const { return !(*this == o); }
 };
 
+/// Field values of a prompt, by placeholder name.
+using PromptFields = std::map<std::string, std::string, std::less<>>;
+
 /// One GEA domain: the strings of its prompt and what its actions look like.
 struct Domain {
   std::string name;       ///< "meta_world", "openx/fractal", ...
@@ -73,7 +76,7 @@ struct Domain {
   std::vector<std::string> action_words;
   ImageSize observation;  ///< nominal image size, 0 x 0 if not stated
   /// Values of user fields a custom template may use ({robot_id}, ...).
-  std::map<std::string, std::string> fields;
+  PromptFields fields;
 
   /// Throws value_error unless the domain is usable: a name, a positive dim and
   /// an embodiment for continuous actions, distinct non-empty words otherwise
@@ -165,9 +168,6 @@ class DomainTable {
  private:
   std::map<std::string, Domain, std::less<>> domains_;
 };
-
-/// Field values of a prompt, by placeholder name.
-using PromptFields = std::map<std::string, std::string, std::less<>>;
 
 /// A prompt body with named placeholders `{name}`. The standard fields are
 /// agent, actions, simulator, camera and instruction; any other name must be

@@ -1,5 +1,6 @@
 #include <catch2/catch.hpp>
 
+#include <gea/action.hpp>
 #include <gea/builtin_domains.hpp>
 #include <gea/prompt.hpp>
 #include <string>
@@ -365,7 +366,7 @@ TEST_CASE("The domain table holds GEA's domains with their action spaces", "[pro
   CHECK((t.at("android_control").observation == gea::ImageSize{1080, 1920}));
   for (const std::string& name : t.names()) {
     const gea::Domain& d = t.at(name);
-    CHECK(d.action_dim <= 21);  // everything pads to 21 dims
+    CHECK(d.action_dim <= gea::kGeaPaddedDim);
   }
 }
 

@@ -1,0 +1,52 @@
+// What a training example costs to assemble: the sequence builder on GEA's
+// layout (196 tokens per image) and the mixture sampler on GEA's weights. The
+// tokenizer is a stand-in that returns precomputed ids, so the figures are the
+// builder's own cost, not a tokenizer's.
+#include <benchmark/benchmark.h>
+
+#include <gea/builtin_domains.hpp>
+#include <gea/sampling.hpp>
+#include <gea/sequence.hpp>
+
+#include <string>
+#include <vector>
+
+namespace {
+
+// Steps of context; GEA's SFT uses 3, its LangR RL 16.
+void BM_SequenceBuild(benchmark::State& state) {
+  const auto context = std::size_t(state.range(0));
+  const gea::Domain& calvin = gea::builtin_domains().at("calvin");
+  const std::string prompt = gea::PromptFormatter().render(calvin, "open the drawer");
+  const std::vector<std::int32_t> prompt_ids(60, 7);  // about the length of a GEA prompt
+  const gea::SequenceBuilder builder(
+      calvin, [&](const std::string&) { return prompt_ids; }, gea::SequenceOptions{});
+  std::vector<gea::Step> steps;
+  for (std::size_t i = 0; i < context; ++i) steps.push_back(gea::Step::tokens({30000 + std::int32_t(i), 30100}));
+  std::size_t tokens = 0;
+  for (auto _ : state) {
+    gea::TrainingExample ex = builder.build(prompt, steps);
+    tokens = ex.input_ids.size();
+    benchmark::DoNotOptimize(ex.labels.data());
+  }
+  state.SetItemsProcessed(std::int64_t(state.iterations()));
+  state.counters["tokens"] = double(tokens);
+  state.counters["tokens/s"] =
+      benchmark::Counter(double(tokens) * double(state.iterations()), benchmark::Counter::kIsRate);
+}
+BENCHMARK(BM_SequenceBuild)->Arg(3)->Arg(16);
+
+void BM_MixtureSample(benchmark::State& state) {
+  std::vector<gea::MixtureDataset> datasets;
+  for (const char* name : {"meta_world", "calvin", "maniskill", "habitat_pick", "habitat_place",
+                           "habitat_nav", "babyai", "langr", "procgen", "atari",
+                           "android_control", "openx", "vqa"})
+    datasets.push_back({name, gea::gea_mixture_weight(name), std::vector<std::size_t>(100000, 50)});
+  const gea::MixtureSampler sampler(std::move(datasets), 3);
+  gea::Rng rng(1);
+  for (auto _ : state) benchmark::DoNotOptimize(sampler.sample(rng));
+  state.SetItemsProcessed(std::int64_t(state.iterations()));
+}
+BENCHMARK(BM_MixtureSample);
+
+}  // namespace
