@@ -2,10 +2,17 @@
 // included here; include it yourself and link gea::vision.
 #pragma once
 
+#include "gea/action.hpp"
+#include "gea/builtin_domains.hpp"
+#include "gea/domains.hpp"
 #include "gea/error.hpp"
 #include "gea/matrix.hpp"
 #include "gea/mlp.hpp"
+#include "gea/npy.hpp"
 #include "gea/optim.hpp"
+#include "gea/prompt.hpp"
 #include "gea/random.hpp"
 #include "gea/safetensors.hpp"
+#include "gea/sampling.hpp"
+#include "gea/sequence.hpp"
 #include "gea/tokens.hpp"
