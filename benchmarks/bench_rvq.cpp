@@ -7,6 +7,8 @@
 
 #include <gea/rvq.hpp>
 
+#include "bench_support.hpp"
+
 #ifdef GEA_BENCH_HAVE_FAISS
 #include <faiss/IndexFlat.h>
 #include <faiss/impl/ResidualQuantizer.h>
@@ -28,16 +30,15 @@ struct Fixture {
   Matrix pool;
 
   Fixture() : rvq(options(), 0) {
-    gea::Rng rng(1);
-    const Matrix a = normal(256, 1.0, rng), b = normal(256, 0.3, rng);
-    auto sample = [&](Index n) {
-      Matrix z(n, kDim);
-      for (Index i = 0; i < n; ++i)
-        z.row(i) = a.row(Index(rng.below(256))) + b.row(Index(rng.below(256))) + normal(1, 0.1, rng);
+    const Matrix a = gea_bench::normal(256, kDim, 1), b = 0.3f * gea_bench::normal(256, kDim, 2);
+    gea::Rng rng(3);
+    auto sample = [&](Index n, std::uint64_t seed) {
+      Matrix z = 0.1f * gea_bench::normal(n, kDim, seed);
+      for (Index i = 0; i < n; ++i) z.row(i) += a.row(Index(rng.below(256))) + b.row(Index(rng.below(256)));
       return z;
     };
-    rvq.init_kmeans(sample(2048), 2);
-    pool = sample(kPool);
+    rvq.init_kmeans(sample(2048, 4), 5);
+    pool = sample(kPool, 6);
   }
 
   static gea::RvqOptions options() {
@@ -45,49 +46,34 @@ struct Fixture {
     o.kmeans_iters = 4;
     return o;
   }
-  static Matrix normal(Index rows, double scale, gea::Rng& rng) {
-    Matrix m(rows, kDim);
-    for (Index i = 0; i < m.size(); ++i) m.data()[i] = float(scale * rng.normal());
-    return m;
-  }
   static const Fixture& get() {
     static const Fixture f;
     return f;
   }
 };
 
-void set_counters(benchmark::State& state, Index n) {
-  state.SetItemsProcessed(state.iterations() * n);
-  // One N x K x D product per level: 2 N K D flops each.
-  state.counters["GFLOPS"] = benchmark::Counter(double(2 * n * kLevels * kCodes * kDim) * 1e-9,
-                                                benchmark::Counter::kIsIterationInvariantRate);
-}
+// One N x K x D product per level: 2 K D flops per sample and level.
+constexpr double kEncodeFlops = 2.0 * kLevels * kCodes * kDim;
 
-void BM_rvq_encode_gea(benchmark::State& state) {
+// Greedy (beam 1, with the GFLOPS of its one GEMM per level) or beam search.
+void gea_encode(benchmark::State& state, Index beam) {
   const Fixture& f = Fixture::get();
   const Index n = state.range(0);
   gea::ResidualVQ rvq = f.rvq;
   gea::IndexMatrix codes(n, kLevels);
   for (auto _ : state) {
-    rvq.encode_into(f.pool.topRows(n), codes);
+    rvq.encode_into(f.pool.topRows(n), codes, beam);
     benchmark::DoNotOptimize(codes.data());
     benchmark::ClobberMemory();
   }
-  set_counters(state, n);
+  if (beam == 1)
+    gea_bench::set_counters(state, n, kEncodeFlops);
+  else
+    state.SetItemsProcessed(state.iterations() * n);
 }
 
-void BM_rvq_encode_beam4_gea(benchmark::State& state) {
-  const Fixture& f = Fixture::get();
-  const Index n = state.range(0);
-  gea::ResidualVQ rvq = f.rvq;
-  gea::IndexMatrix codes(n, kLevels);
-  for (auto _ : state) {
-    rvq.encode_into(f.pool.topRows(n), codes, 4);
-    benchmark::DoNotOptimize(codes.data());
-    benchmark::ClobberMemory();
-  }
-  state.SetItemsProcessed(state.iterations() * n);
-}
+void BM_rvq_encode_gea(benchmark::State& state) { gea_encode(state, 1); }
+void BM_rvq_encode_beam4_gea(benchmark::State& state) { gea_encode(state, 4); }
 
 void BM_rvq_decode_gea(benchmark::State& state) {
   const Fixture& f = Fixture::get();
@@ -179,7 +165,7 @@ void faiss_rq_encode(benchmark::State& state, int use_lut) {
     benchmark::DoNotOptimize(bytes.data());
     benchmark::ClobberMemory();
   }
-  set_counters(state, n);
+  gea_bench::set_counters(state, n, kEncodeFlops);
   gea::ResidualVQ rvq = f.rvq;
   state.counters["mismatch"] = mismatch(rvq.encode(f.pool.topRows(n)), unpack(rq, bytes, n));
 }
@@ -214,7 +200,7 @@ void BM_rvq_encode_faiss_flat(benchmark::State& state) {
     benchmark::DoNotOptimize(codes.data());
     benchmark::ClobberMemory();
   }
-  set_counters(state, n);
+  gea_bench::set_counters(state, n, kEncodeFlops);
   gea::ResidualVQ rvq = f.rvq;
   state.counters["mismatch"] = mismatch(rvq.encode(f.pool.topRows(n)), codes);
 }

@@ -12,6 +12,7 @@
 #include "gea/optim.hpp"
 #include "gea/prompt.hpp"
 #include "gea/random.hpp"
+#include "gea/rvq.hpp"
 #include "gea/safetensors.hpp"
 #include "gea/sampling.hpp"
 #include "gea/sequence.hpp"

@@ -259,6 +259,7 @@ class ResidualVQT {
       else
         init_random(seed_);
     }
+    has_forward_ = update_pending_ = false;  // until this forward completes
     const Index N = z.rows();
     residuals_.resize((Q() + 1) * N, D());
     residuals_.topRows(N) = z;
@@ -271,13 +272,15 @@ class ResidualVQT {
       const Eigen::Map<const Matrix> c = book(q);
       const Eigen::Map<const Matrix> in(r, N, D());
       Eigen::Map<Matrix> out(residuals_.data() + (q + 1) * N * D(), N, D());
+      double sq = 0.0;
       for (Index n = 0; n < N; ++n) {
         const Index k = codes_(n, q);
         ++batch_counts_(q * K() + k);
         out.row(n) = in.row(n) - c.row(k);
         quantized_.row(n) += c.row(k);
+        sq += double(out.row(n).squaredNorm());
       }
-      level_sq_[std::size_t(q)] = double(out.squaredNorm());
+      level_sq_[std::size_t(q)] = sq;
     }
     quantized_ = z + (quantized_ - z);
     has_forward_ = update_pending_ = true;

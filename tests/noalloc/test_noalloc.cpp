@@ -1,33 +1,13 @@
 // Proves the "no allocation after the first call at a batch size" promise:
 // this executable is built with Eigen's runtime malloc check, and any heap
 // allocation by Eigen while it is disallowed throws.
-#include <stdexcept>
-#define EIGEN_RUNTIME_NO_MALLOC
-#define eigen_assert(x)                                                        \
-  do {                                                                         \
-    if (!(x)) throw std::runtime_error("Eigen assertion failed: " #x);         \
-  } while (0)
+#include "noalloc.hpp"
 
 #include <catch2/catch.hpp>
 
 #include <gea/mlp.hpp>
 
-namespace {
-
-// Runs f with Eigen's heap allocation forbidden.
-template <class F>
-void without_malloc(F&& f) {
-  Eigen::internal::set_is_malloc_allowed(false);
-  try {
-    f();
-  } catch (...) {
-    Eigen::internal::set_is_malloc_allowed(true);
-    throw;
-  }
-  Eigen::internal::set_is_malloc_allowed(true);
-}
-
-}  // namespace
+using gea_test::without_malloc;
 
 TEST_CASE("the malloc check is live in this executable", "[noalloc]") {
   REQUIRE_THROWS(without_malloc([] { Eigen::MatrixXf m(64, 64); (void)m; }));

@@ -1,13 +1,5 @@
-// Shared by every file of tests/rvq, and included first by each, so that the
-// whole test_rvq executable sees one Eigen configuration: with
-// EIGEN_RUNTIME_NO_MALLOC a test can forbid heap allocation, and eigen_assert
-// throws (in Release too), so an allocation inside a NoMalloc scope fails the
-// test instead of passing unseen.
+// Helpers shared by the tests of tests/rvq.
 #pragma once
-
-#define EIGEN_RUNTIME_NO_MALLOC
-#include <stdexcept>
-#define eigen_assert(x) ((x) ? (void)0 : throw std::logic_error("Eigen assertion failed: " #x))
 
 #include <catch2/catch.hpp>
 
@@ -20,14 +12,6 @@ namespace rvq_test {
 
 template <class S>
 using Mat = gea::RowMatrix<S>;
-
-/// Forbids Eigen heap allocation while it lives.
-struct NoMalloc {
-  NoMalloc() { Eigen::internal::set_is_malloc_allowed(false); }
-  ~NoMalloc() { Eigen::internal::set_is_malloc_allowed(true); }
-  NoMalloc(const NoMalloc&) = delete;
-  NoMalloc& operator=(const NoMalloc&) = delete;
-};
 
 template <class S>
 Mat<S> normal(gea::Index rows, gea::Index cols, gea::Rng& rng, double scale = 1.0) {

@@ -182,30 +182,6 @@ TEST_CASE("encode then decode leaves exactly the quantisation error", "[rvq][dec
   REQUIRE((z - rvq.decode(codes)).squaredNorm() < (z - rvq.decode(codes, 1)).squaredNorm());
 }
 
-TEST_CASE("encode_into and decode_into allocate nothing after the first call", "[rvq][alloc]") {
-  {  // The guard itself works: an allocation inside it throws.
-    rvq_test::NoMalloc guard;
-    REQUIRE_THROWS_AS(Mat<float>(64, 64), std::logic_error);
-  }
-  auto rvq = rvq_test::random_rvq<float>(rvq_test::options(2, 32, 16), 9);
-  gea::Rng rng(10);
-  for (Index n : {3, 40}) {
-    for (Index beam : {1, 4}) {
-      INFO("batch " << n << ", beam " << beam);
-      const Mat<float> z = rvq_test::normal<float>(n, 16, rng);
-      IndexMatrix codes(n, 2), again(n, 2);
-      Mat<float> out(n, 16);
-      rvq.encode_into(z, codes, beam);
-      {
-        rvq_test::NoMalloc guard;
-        REQUIRE_NOTHROW(rvq.encode_into(z, again, beam));
-        REQUIRE_NOTHROW(rvq.decode_into(again, out));
-      }
-      REQUIRE(again == codes);
-    }
-  }
-}
-
 TEST_CASE("options and names are validated", "[rvq][errors]") {
   REQUIRE(gea::codebook_update_from_string("ema") == gea::CodebookUpdate::ema);
   REQUIRE(gea::codebook_update_from_string(gea::to_string(gea::CodebookUpdate::gradient)) ==

@@ -384,28 +384,6 @@ TEST_CASE("random init and forward_train's automatic init", "[rvq][init]") {
   REQUIRE(later.codebooks().isOnes(0));
 }
 
-TEST_CASE("training calls allocate nothing after the first batch", "[rvq][alloc]") {
-  for (auto update : {gea::CodebookUpdate::ema, gea::CodebookUpdate::gradient}) {
-    for (Index n : {4, 40}) {
-      INFO(gea::to_string(update) << ", batch " << n);
-      gea::RvqOptions o = rvq_test::options(2, 16, 8);
-      o.update = update;
-      o.dead_code_threshold = 0.5;
-      gea::ResidualVQ rvq(o, 3);
-      gea::Rng rng(4);
-      const Mat<float> z = rvq_test::normal<float>(n, 8, rng), dq = rvq_test::normal<float>(n, 8, rng);
-      rvq.forward_train(z);
-      rvq.backward(dq);
-      rvq.update_codebooks(1);
-      rvq_test::NoMalloc guard;
-      REQUIRE_NOTHROW(rvq.forward_train(z));
-      REQUIRE_NOTHROW(rvq.backward(dq));
-      REQUIRE_NOTHROW(rvq.update_codebooks(2));
-      REQUIRE_NOTHROW(rvq.zero_grad());
-    }
-  }
-}
-
 TEST_CASE("training calls reject bad input and misuse", "[rvq][errors]") {
   auto rvq = rvq_test::random_rvq<float>(rvq_test::options(2, 8, 4), 1);
   GEA_REQUIRE_THROWS(rvq.backward(Mat<float>::Zero(2, 4)), gea::logic_error,
