@@ -3,9 +3,12 @@
 #pragma once
 
 #include "gea/error.hpp"
+#include "gea/gui.hpp"
+#include "gea/gui_json.hpp"
 #include "gea/matrix.hpp"
 #include "gea/mlp.hpp"
 #include "gea/optim.hpp"
 #include "gea/random.hpp"
 #include "gea/safetensors.hpp"
 #include "gea/tokens.hpp"
+#include "gea/visual_tokens.hpp"

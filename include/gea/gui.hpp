@@ -1,0 +1,579 @@
+// gea/gui.hpp: phone-UI actions as GEA speaks them (Android Control).
+//
+// GEA discretises a tap into a 50 x 50 grid of patches over the screen (a
+// 50-column, 50-row grid: gea_facts.md, "Android Control"); a tap argument is
+// two integers, column then row. The screen size is an input, since Android
+// Control records it per screenshot. An action is one of click (tap), long
+// press, scroll, open app, input text, navigate home, navigate back and wait;
+// the model emits it as one line of text in the grammar below, and a step is
+// scored correct under the dataset's rules (a tap within 5 patches both ways,
+// text when either string contains the other).
+//
+// Text grammar (format_ui_action writes it, parse_ui_action reads it back):
+//   tap C R | long press C R | scroll up|down|left|right |
+//   open app "NAME" | input text "TEXT" | navigate home | navigate back | wait
+// C and R are patch indices in [0, cols) and [0, rows); inside quotes, \" and
+// \\ stand for " and \, and \n, \r, \t for a newline, carriage return and tab.
+//
+// JSON (Android Control's raw actions) lives in <gea/gui_json.hpp>, so this
+// header costs no nlohmann/json.
+#pragma once
+
+#include <array>
+#include <cmath>
+#include <cstdint>
+#include <string>
+#include <string_view>
+
+#include <utility>
+
+#include "gea/error.hpp"
+
+namespace gea {
+
+/// A patch of a TapGrid: column (from the left) and row (from the top).
+struct Patch {
+  std::int32_t col = 0;
+  std::int32_t row = 0;
+
+  friend bool operator==(Patch a, Patch b) { return a.col == b.col && a.row == b.row; }
+  friend bool operator!=(Patch a, Patch b) { return !(a == b); }
+};
+
+/// A position on the screen in pixels (x from the left, y from the top).
+struct Pixel {
+  double x = 0;
+  double y = 0;
+};
+
+/// What TapGrid::patch() does with a pixel off the screen.
+enum class OutOfScreen { error, clamp };
+
+/// Patch distance: the larger of the column and the row differences (a tap is
+/// within t patches "horizontally and vertically" when this is <= t).
+inline std::int64_t patch_distance(Patch a, Patch b) {
+  const std::int64_t dc = std::int64_t(a.col) - b.col, dr = std::int64_t(a.row) - b.row;
+  const std::int64_t adc = dc < 0 ? -dc : dc, adr = dr < 0 ? -dr : dr;
+  return adc > adr ? adc : adr;
+}
+
+/// The screen (width x height pixels) cut into cols x rows patches.
+struct TapGrid {
+  std::int32_t cols = 50;
+  std::int32_t rows = 50;
+  std::int32_t width = 0;   ///< screen width in pixels (no default: it is per screenshot)
+  std::int32_t height = 0;  ///< screen height in pixels
+
+  /// GEA's 50 x 50 grid over a width x height screen.
+  static TapGrid screen(std::int32_t width, std::int32_t height) {
+    TapGrid g;
+    g.width = width;
+    g.height = height;
+    g.validate("gea::TapGrid::screen()");
+    return g;
+  }
+
+  /// Throws value_error unless the grid and the screen have positive sizes.
+  void validate(const char* where = "gea::TapGrid") const {
+    if (cols <= 0 || rows <= 0)
+      detail::fail<value_error>(where, ": the grid must have positive cols and rows, got ", cols,
+                                " x ", rows);
+    if (width <= 0 || height <= 0)
+      detail::fail<value_error>(where, ": the screen must have a positive width and height, got ",
+                                width, " x ", height);
+  }
+
+  bool contains(Patch p) const { return p.col >= 0 && p.col < cols && p.row >= 0 && p.row < rows; }
+
+  /// The patch holding pixel (x, y). The screen spans [0, width] x [0, height]:
+  /// a pixel on the right or bottom edge belongs to the last patch. A pixel off
+  /// the screen is a value_error, or is moved to the nearest edge with
+  /// OutOfScreen::clamp; a non-finite coordinate is always a value_error.
+  Patch patch(double x, double y, OutOfScreen off_screen = OutOfScreen::error) const {
+    static constexpr const char* where = "gea::TapGrid::patch()";
+    validate(where);
+    return {axis_patch(x, width, cols, off_screen, where, "x"),
+            axis_patch(y, height, rows, off_screen, where, "y")};
+  }
+  Patch patch(Pixel p, OutOfScreen off_screen = OutOfScreen::error) const {
+    return patch(p.x, p.y, off_screen);
+  }
+
+  /// The centre of patch p in pixels; patch(centre(p)) == p.
+  Pixel centre(Patch p) const {
+    static constexpr const char* where = "gea::TapGrid::centre()";
+    validate(where);
+    if (!contains(p))
+      detail::fail<value_error>(where, ": patch (", p.col, ", ", p.row, ") is outside the ", cols,
+                                " x ", rows, " grid");
+    return {(p.col + 0.5) * width / cols, (p.row + 0.5) * height / rows};
+  }
+
+ private:
+  static std::int32_t axis_patch(double v, std::int32_t extent, std::int32_t count,
+                                 OutOfScreen off_screen, const char* where, const char* name) {
+    if (!std::isfinite(v)) detail::fail<value_error>(where, ": ", name, " = ", v, " is not finite");
+    if (v < 0 || v > extent) {
+      if (off_screen == OutOfScreen::error)
+        detail::fail<value_error>(where, ": ", name, " = ", v, " is outside the screen [0, ",
+                                  extent, "]");
+      v = v < 0 ? 0.0 : double(extent);
+    }
+    // For integer pixels the quotient is exact enough that floor never lands on
+    // the wrong side of a patch border.
+    const auto k = static_cast<std::int32_t>(std::floor(v * count / extent));
+    return k < count ? k : count - 1;
+  }
+};
+
+/// Android Control's action types, with the dataset's names.
+enum class ActionType { click, long_press, scroll, open_app, input_text, navigate_home, navigate_back, wait };
+inline constexpr std::array<ActionType, 8> action_types = {
+    ActionType::click,      ActionType::long_press,    ActionType::scroll,
+    ActionType::open_app,   ActionType::input_text,    ActionType::navigate_home,
+    ActionType::navigate_back, ActionType::wait};
+
+inline const char* to_string(ActionType t) {
+  switch (t) {
+    case ActionType::click: return "click";
+    case ActionType::long_press: return "long_press";
+    case ActionType::scroll: return "scroll";
+    case ActionType::open_app: return "open_app";
+    case ActionType::input_text: return "input_text";
+    case ActionType::navigate_home: return "navigate_home";
+    case ActionType::navigate_back: return "navigate_back";
+    case ActionType::wait: return "wait";
+  }
+  return "?";
+}
+
+/// The type named `name` (Android Control's action_type); value_error otherwise.
+inline ActionType action_type_from_string(std::string_view name) {
+  for (ActionType t : action_types)
+    if (name == to_string(t)) return t;
+  detail::fail<value_error>("gea::action_type_from_string(): unknown action type '", name,
+                            "' (expected click, long_press, scroll, open_app, input_text, "
+                            "navigate_home, navigate_back or wait)");
+}
+
+enum class ScrollDirection { up, down, left, right };
+
+inline const char* to_string(ScrollDirection d) {
+  switch (d) {
+    case ScrollDirection::up: return "up";
+    case ScrollDirection::down: return "down";
+    case ScrollDirection::left: return "left";
+    case ScrollDirection::right: return "right";
+  }
+  return "?";
+}
+
+/// The direction named `name` (up, down, left or right); value_error otherwise.
+inline ScrollDirection scroll_direction_from_string(std::string_view name) {
+  for (ScrollDirection d : {ScrollDirection::up, ScrollDirection::down, ScrollDirection::left,
+                            ScrollDirection::right})
+    if (name == to_string(d)) return d;
+  detail::fail<value_error>("gea::scroll_direction_from_string(): unknown direction '", name,
+                            "' (expected up, down, left or right)");
+}
+
+/// One UI action. Only the fields of its type mean anything (and only they
+/// take part in ==): `patch` for click and long_press, `direction` for scroll,
+/// `text` for open_app (the app's name) and input_text (the typed text).
+struct UiAction {
+  ActionType type = ActionType::wait;
+  Patch patch;
+  ScrollDirection direction = ScrollDirection::down;
+  std::string text;
+
+  static UiAction click(Patch p) { return with_patch(ActionType::click, p); }
+  static UiAction long_press(Patch p) { return with_patch(ActionType::long_press, p); }
+  static UiAction scroll(ScrollDirection d) {
+    UiAction a;
+    a.type = ActionType::scroll;
+    a.direction = d;
+    return a;
+  }
+  static UiAction open_app(std::string name) { return with_text(ActionType::open_app, std::move(name)); }
+  static UiAction input_text(std::string text) { return with_text(ActionType::input_text, std::move(text)); }
+  static UiAction navigate_home() { return of_type(ActionType::navigate_home); }
+  static UiAction navigate_back() { return of_type(ActionType::navigate_back); }
+  static UiAction wait() { return of_type(ActionType::wait); }
+
+  bool has_patch() const { return type == ActionType::click || type == ActionType::long_press; }
+  bool has_text() const { return type == ActionType::open_app || type == ActionType::input_text; }
+
+  friend bool operator==(const UiAction& a, const UiAction& b) {
+    if (a.type != b.type) return false;
+    if (a.has_patch()) return a.patch == b.patch;
+    if (a.type == ActionType::scroll) return a.direction == b.direction;
+    if (a.has_text()) return a.text == b.text;
+    return true;
+  }
+  friend bool operator!=(const UiAction& a, const UiAction& b) { return !(a == b); }
+
+ private:
+  static UiAction of_type(ActionType t) {
+    UiAction a;
+    a.type = t;
+    return a;
+  }
+  static UiAction with_patch(ActionType t, Patch p) {
+    UiAction a = of_type(t);
+    a.patch = p;
+    return a;
+  }
+  static UiAction with_text(ActionType t, std::string s) {
+    UiAction a = of_type(t);
+    a.text = std::move(s);
+    return a;
+  }
+};
+
+namespace detail {
+namespace ui {
+
+/// `text` in double quotes for an error message, cut at 120 characters, with
+/// line breaks shown as \n.
+inline std::string quote_for_message(std::string_view text) {
+  constexpr std::size_t limit = 120;
+  std::string out = "\"";
+  for (std::size_t i = 0; i < text.size() && i < limit; ++i) {
+    if (text[i] == '\n') out += "\\n";
+    else if (text[i] == '\r') out += "\\r";
+    else out += text[i];
+  }
+  if (text.size() > limit) out += "...";
+  return out + "\"";
+}
+
+inline char ascii_lower(char c) { return c >= 'A' && c <= 'Z' ? char(c - 'A' + 'a') : c; }
+
+inline bool is_word_char(char c) {
+  return (c >= 'a' && c <= 'z') || (c >= 'A' && c <= 'Z') || (c >= '0' && c <= '9') || c == '_';
+}
+
+inline bool equal_ignoring_case(std::string_view a, std::string_view b) {
+  if (a.size() != b.size()) return false;
+  for (std::size_t i = 0; i < a.size(); ++i)
+    if (ascii_lower(a[i]) != ascii_lower(b[i])) return false;
+  return true;
+}
+
+inline std::string lowered(std::string_view s) {
+  std::string out(s);
+  for (char& c : out) c = ascii_lower(c);
+  return out;
+}
+
+/// Reads one action in the text grammar; every failure names the whole text.
+class UiActionScanner {
+ public:
+  UiActionScanner(std::string_view text, std::int32_t cols, std::int32_t rows)
+      : text_(text), cols_(cols), rows_(rows) {}
+
+  UiAction action() {
+    while (pos_ < text_.size() && is_space(text_[pos_])) ++pos_;
+    if (pos_ == text_.size()) fail("no action");
+    const std::string verb = word();
+    if (verb == "tap") return UiAction::click(patch());
+    if (verb == "long") {
+      expect_word("press", "long");
+      return UiAction::long_press(patch());
+    }
+    if (verb == "scroll") {
+      const std::string dir = word();
+      if (dir.empty()) fail("missing scroll direction");
+      for (ScrollDirection d : {ScrollDirection::up, ScrollDirection::down, ScrollDirection::left,
+                                ScrollDirection::right})
+        if (dir == to_string(d)) return UiAction::scroll(d);
+      fail("unknown scroll direction '" + dir + "' (expected up, down, left or right)");
+    }
+    if (verb == "open") {
+      expect_word("app", "open");
+      std::string name = argument("app name");
+      if (name.empty()) fail("empty app name");
+      return UiAction::open_app(std::move(name));
+    }
+    if (verb == "input") {
+      expect_word("text", "input");
+      return UiAction::input_text(argument("text"));
+    }
+    if (verb == "navigate") {
+      const std::string where = word();
+      if (where == "home") return UiAction::navigate_home();
+      if (where == "back") return UiAction::navigate_back();
+      fail(where.empty() ? std::string("navigate needs home or back")
+                         : "unknown navigation '" + where + "' (expected home or back)");
+    }
+    if (verb == "wait") return UiAction::wait();
+    fail((verb.empty() ? std::string("no verb") : "unknown verb '" + verb + "'") +
+         " (expected tap, long press, scroll, open app, input text, navigate home, navigate back "
+         "or wait)");
+  }
+
+ private:
+  static bool is_space(char c) { return c == ' ' || c == '\t' || c == '\n' || c == '\r'; }
+  static bool is_blank(char c) { return c == ' ' || c == '\t'; }
+
+  [[noreturn]] void fail(const std::string& what) const {
+    detail::fail<value_error>("gea::parse_ui_action(): ", what, " in ", quote_for_message(text_));
+  }
+
+  void skip_blanks() {
+    while (pos_ < text_.size() && is_blank(text_[pos_])) ++pos_;
+  }
+
+  // The next run of word characters, lowered; empty when none follows.
+  std::string word() {
+    skip_blanks();
+    const std::size_t begin = pos_;
+    while (pos_ < text_.size() && is_word_char(text_[pos_])) ++pos_;
+    return lowered(text_.substr(begin, pos_ - begin));
+  }
+
+  void expect_word(const char* expected, const char* after) {
+    const std::string w = word();
+    if (w != expected)
+      fail("unknown verb '" + std::string(after) + (w.empty() ? "" : " " + w) +
+           "' (expected tap, long press, scroll, open app, input text, navigate home, navigate "
+           "back or wait)");
+  }
+
+  static bool is_digit(char c) { return c >= '0' && c <= '9'; }
+
+  // An integer, signed or not, that ends at a word boundary (so 31x and 1.5
+  // are not read as 31 and 1).
+  std::int32_t index(const char* name, std::int32_t count) {
+    skip_blanks();
+    const std::size_t begin = pos_;
+    bool negative = false;
+    if (pos_ < text_.size() && (text_[pos_] == '-' || text_[pos_] == '+'))
+      negative = text_[pos_++] == '-';
+    std::int64_t value = 0;
+    std::size_t digits = 0;
+    for (; pos_ < text_.size() && is_digit(text_[pos_]); ++pos_, ++digits)
+      if (value <= count) value = value * 10 + (text_[pos_] - '0');  // past count it is out anyway
+    const bool ends = pos_ == text_.size() ||
+                      !(is_word_char(text_[pos_]) ||
+                        (text_[pos_] == '.' && pos_ + 1 < text_.size() && is_digit(text_[pos_ + 1])));
+    if (digits == 0 || !ends) {
+      std::size_t end = begin;
+      while (end < text_.size() && !is_space(text_[end])) ++end;
+      if (end == begin) fail(std::string("missing ") + name + " (expected an integer)");
+      fail(std::string("bad ") + name + " '" + std::string(text_.substr(begin, end - begin)) +
+           "' (expected an integer)");
+    }
+    if (negative) value = -value;
+    if (value < 0 || value >= count)
+      fail(std::string(name) + " " + std::string(text_.substr(begin, pos_ - begin)) +
+           " is outside [0, " + std::to_string(count) + ")");
+    return std::int32_t(value);
+  }
+
+  Patch patch() {
+    const std::int32_t col = index("column", cols_);
+    const std::int32_t row = index("row", rows_);
+    return {col, row};
+  }
+
+  // A quoted string with escapes, or (tolerated) the rest of the line unquoted.
+  std::string argument(const char* name) {
+    skip_blanks();
+    if (pos_ == text_.size() || text_[pos_] == '\n' || text_[pos_] == '\r')
+      fail(std::string("missing ") + name);
+    std::string out;
+    if (text_[pos_] != '"') {
+      std::size_t end = pos_;
+      while (end < text_.size() && text_[end] != '\n' && text_[end] != '\r') ++end;
+      out = std::string(text_.substr(pos_, end - pos_));
+      while (!out.empty() && is_blank(out.back())) out.pop_back();
+      pos_ = end;
+      return out;
+    }
+    for (++pos_; pos_ < text_.size(); ++pos_) {
+      const char c = text_[pos_];
+      if (c == '"') {
+        ++pos_;
+        return out;
+      }
+      if (c == '\\' && pos_ + 1 < text_.size()) {
+        const char e = text_[++pos_];
+        switch (e) {
+          case '"': out += '"'; break;
+          case '\\': out += '\\'; break;
+          case 'n': out += '\n'; break;
+          case 'r': out += '\r'; break;
+          case 't': out += '\t'; break;
+          default: out += '\\'; out += e;  // not an escape: kept as written
+        }
+        continue;
+      }
+      out += c;
+    }
+    fail(std::string("unterminated quoted ") + name);
+  }
+
+  std::string_view text_;
+  std::int32_t cols_, rows_;
+  std::size_t pos_ = 0;
+};
+
+inline void require_grid_size(std::int32_t cols, std::int32_t rows, const char* where) {
+  if (cols <= 0 || rows <= 0)
+    fail<value_error>(where, ": the grid must have positive cols and rows, got ", cols, " x ", rows);
+}
+
+inline bool contains(std::string_view hay, std::string_view needle, bool ignore_case) {
+  if (!ignore_case) return hay.find(needle) != std::string_view::npos;
+  return lowered(hay).find(lowered(needle)) != std::string::npos;
+}
+
+}  // namespace ui
+}  // namespace detail
+
+/// The text the model emits for `action`, e.g. `tap 12 31` or
+/// `input text "hello world"`. A patch outside the cols x rows grid or an open
+/// app without a name is a value_error.
+inline std::string format_ui_action(const UiAction& action, std::int32_t cols = 50,
+                                    std::int32_t rows = 50) {
+  static constexpr const char* where = "gea::format_ui_action()";
+  detail::ui::require_grid_size(cols, rows, where);
+  const auto quoted = [](const std::string& s) {
+    std::string out = "\"";
+    for (char c : s) {
+      switch (c) {
+        case '"': out += "\\\""; break;
+        case '\\': out += "\\\\"; break;
+        case '\n': out += "\\n"; break;
+        case '\r': out += "\\r"; break;
+        case '\t': out += "\\t"; break;
+        default: out += c;
+      }
+    }
+    return out + "\"";
+  };
+  if (action.has_patch()) {
+    const Patch p = action.patch;
+    if (p.col < 0 || p.col >= cols || p.row < 0 || p.row >= rows)
+      detail::fail<value_error>(where, ": patch (", p.col, ", ", p.row, ") is outside the ", cols,
+                                " x ", rows, " grid");
+    return std::string(action.type == ActionType::click ? "tap " : "long press ") +
+           std::to_string(p.col) + " " + std::to_string(p.row);
+  }
+  switch (action.type) {
+    case ActionType::scroll: return std::string("scroll ") + to_string(action.direction);
+    case ActionType::open_app:
+      if (action.text.empty()) detail::fail<value_error>(where, ": open_app has an empty app name");
+      return "open app " + quoted(action.text);
+    case ActionType::input_text: return "input text " + quoted(action.text);
+    case ActionType::navigate_home: return "navigate home";
+    case ActionType::navigate_back: return "navigate back";
+    case ActionType::wait: return "wait";
+    default: break;
+  }
+  detail::fail<logic_error>(where, ": unhandled action type ", int(action.type));
+}
+
+/// Reads the model's text back into an action. Tolerant in form: any case,
+/// any run of spaces or tabs between words, leading white space, and anything
+/// after a complete action (an end-of-turn token, a second line) is ignored;
+/// an open app name or input text may also be given unquoted, running to the
+/// end of the line. Strict in meaning: an unknown verb, a missing argument, a
+/// patch index outside the cols x rows grid, an unknown scroll direction or an
+/// unterminated quote is a value_error quoting the text.
+inline UiAction parse_ui_action(std::string_view text, std::int32_t cols = 50,
+                                std::int32_t rows = 50) {
+  detail::ui::require_grid_size(cols, rows, "gea::parse_ui_action()");
+  return detail::ui::UiActionScanner(text, cols, rows).action();
+}
+
+/// When a predicted action counts as correct (Android Control's step metric).
+struct StepMatch {
+  /// A tap or long press is correct when both patch coordinates are within
+  /// this many patches of the truth (GEA: 5).
+  std::int32_t tap_tolerance = 5;
+  /// Whether input text is compared ignoring ASCII case. The rule ("either
+  /// string contains the other") does not say; false reads it literally.
+  bool text_ignore_case = false;
+};
+
+/// Whether `predicted` is a correct step for `truth`: the types match and,
+/// for taps and long presses, both coordinates are within the tolerance; for
+/// input text, either string contains the other (so an empty string matches
+/// any, as the rule reads); for scroll, the direction matches; for open app,
+/// the names match ignoring ASCII case.
+inline bool step_correct(const UiAction& predicted, const UiAction& truth, const StepMatch& match = {}) {
+  if (match.tap_tolerance < 0)
+    detail::fail<value_error>("gea::step_correct(): tap_tolerance must be >= 0, got ",
+                              match.tap_tolerance);
+  if (predicted.type != truth.type) return false;
+  switch (truth.type) {
+    case ActionType::click:
+    case ActionType::long_press:
+      return patch_distance(predicted.patch, truth.patch) <= match.tap_tolerance;
+    case ActionType::scroll: return predicted.direction == truth.direction;
+    case ActionType::open_app: return detail::ui::equal_ignoring_case(predicted.text, truth.text);
+    case ActionType::input_text:
+      return detail::ui::contains(predicted.text, truth.text, match.text_ignore_case) ||
+             detail::ui::contains(truth.text, predicted.text, match.text_ignore_case);
+    default: return true;
+  }
+}
+
+/// Per-step accuracy, overall and per action type of the truth.
+class StepAccuracy {
+ public:
+  struct Count {
+    std::int64_t correct = 0;
+    std::int64_t total = 0;
+    /// correct / total; NaN when no step was counted.
+    double rate() const { return total == 0 ? std::nan("") : double(correct) / double(total); }
+  };
+
+  explicit StepAccuracy(StepMatch match = {}) : match_(match) {
+    if (match.tap_tolerance < 0)
+      detail::fail<value_error>("gea::StepAccuracy: tap_tolerance must be >= 0, got ",
+                                match.tap_tolerance);
+  }
+
+  /// Scores one step and returns whether it was correct.
+  bool add(const UiAction& predicted, const UiAction& truth) {
+    const bool ok = step_correct(predicted, truth, match_);
+    count(truth.type, ok);
+    return ok;
+  }
+  /// Counts a step whose prediction could not be read as an action: wrong.
+  void add_unparsed(const UiAction& truth) { count(truth.type, false); }
+
+  /// Adds another accumulator's counts (e.g. one per worker).
+  void merge(const StepAccuracy& other) {
+    for (std::size_t i = 0; i < by_type_.size(); ++i) {
+      by_type_[i].correct += other.by_type_[i].correct;
+      by_type_[i].total += other.by_type_[i].total;
+    }
+  }
+
+  Count overall() const {
+    Count c;
+    for (const Count& t : by_type_) {
+      c.correct += t.correct;
+      c.total += t.total;
+    }
+    return c;
+  }
+  Count of(ActionType t) const { return by_type_[std::size_t(t)]; }
+  const StepMatch& match() const { return match_; }
+
+ private:
+  void count(ActionType t, bool ok) {
+    Count& c = by_type_[std::size_t(t)];
+    c.correct += ok ? 1 : 0;
+    ++c.total;
+  }
+
+  StepMatch match_;
+  std::array<Count, action_types.size()> by_type_{};
+};
+
+}  // namespace gea

@@ -1,0 +1,199 @@
+#include <catch2/catch.hpp>
+
+#include <gea/gui.hpp>
+#include <gea/random.hpp>
+#include <gea_test.hpp>
+#include <string>
+#include <vector>
+
+using gea::ActionType;
+using gea::ScrollDirection;
+using gea::UiAction;
+using Catch::Contains;
+
+namespace {
+
+struct Case {
+  UiAction action;
+  const char* text;
+};
+
+std::vector<Case> every_type() {
+  return {{UiAction::click({12, 31}), "tap 12 31"},
+          {UiAction::long_press({0, 49}), "long press 0 49"},
+          {UiAction::scroll(ScrollDirection::up), "scroll up"},
+          {UiAction::scroll(ScrollDirection::down), "scroll down"},
+          {UiAction::scroll(ScrollDirection::left), "scroll left"},
+          {UiAction::scroll(ScrollDirection::right), "scroll right"},
+          {UiAction::open_app("Gmail"), "open app \"Gmail\""},
+          {UiAction::input_text("hello world"), "input text \"hello world\""},
+          {UiAction::navigate_home(), "navigate home"},
+          {UiAction::navigate_back(), "navigate back"},
+          {UiAction::wait(), "wait"}};
+}
+
+// The parse error for `text`, which must be a gea::value_error quoting it.
+std::string parse_error(const std::string& text) {
+  try {
+    gea::parse_ui_action(text);
+  } catch (const gea::value_error& e) {
+    const std::string msg = e.what();
+    REQUIRE_THAT(msg, Contains("gea::parse_ui_action(): "));
+    REQUIRE_THAT(msg, Contains("in " + gea::detail::ui::quote_for_message(text)));
+    return msg;
+  }
+  FAIL("no error for \"" << text << "\"");
+  return "";
+}
+
+}  // namespace
+
+TEST_CASE("format_ui_action writes the grammar, parse_ui_action reads it back", "[gui]") {
+  for (const Case& c : every_type()) {
+    INFO(c.text);
+    REQUIRE(gea::format_ui_action(c.action) == c.text);
+    const UiAction back = gea::parse_ui_action(c.text);
+    REQUIRE(back == c.action);
+    REQUIRE(back.type == c.action.type);
+  }
+}
+
+TEST_CASE("parse_ui_action is tolerant of case, spacing and trailing text", "[gui]") {
+  using gea::parse_ui_action;
+  REQUIRE(parse_ui_action("TAP 12 31") == UiAction::click({12, 31}));
+  REQUIRE(parse_ui_action("  \n tap   12 \t 31   ") == UiAction::click({12, 31}));
+  REQUIRE(parse_ui_action("Long  Press 3 4") == UiAction::long_press({3, 4}));
+  REQUIRE(parse_ui_action("tap 12 31<|im_end|>") == UiAction::click({12, 31}));
+  REQUIRE(parse_ui_action("tap 12 31. Then wait.") == UiAction::click({12, 31}));
+  REQUIRE(parse_ui_action("tap +7 008") == UiAction::click({7, 8}));
+  REQUIRE(parse_ui_action("wait\ntap 1 2") == UiAction::wait());
+  REQUIRE(parse_ui_action("Scroll DOWN.") == UiAction::scroll(ScrollDirection::down));
+  REQUIRE(parse_ui_action("navigate   Back") == UiAction::navigate_back());
+  REQUIRE(parse_ui_action("NAVIGATE HOME</s>") == UiAction::navigate_home());
+  REQUIRE(parse_ui_action("open app \"Google Maps\" and then") == UiAction::open_app("Google Maps"));
+  // Unquoted, the argument runs to the end of the line.
+  REQUIRE(parse_ui_action("open app Google Maps  \nnext") == UiAction::open_app("Google Maps"));
+  REQUIRE(parse_ui_action("input text hello there\r\n") == UiAction::input_text("hello there"));
+  // Escaped quotes and backslashes inside the text; the case of the text is kept.
+  REQUIRE(parse_ui_action(R"(input text "say \"Hi\" \\ bye" trailing)") ==
+          UiAction::input_text(R"(say "Hi" \ bye)"));
+  REQUIRE(parse_ui_action(R"(input text "a\nb\tc\rd")") == UiAction::input_text("a\nb\tc\rd"));
+  // A backslash before another character is kept as written.
+  REQUIRE(parse_ui_action(R"(input text "C:\path")") == UiAction::input_text(R"(C:\path)"));
+  REQUIRE(parse_ui_action(R"(input text "")") == UiAction::input_text(""));
+}
+
+TEST_CASE("text actions round-trip any text, escapes included", "[gui]") {
+  gea::Rng rng(5);
+  const std::string alphabet = "ab Z9\"\\\n\t\r'{}<>|";
+  for (int trial = 0; trial < 300; ++trial) {
+    std::string s;
+    const auto n = rng.below(12);
+    for (std::uint64_t i = 0; i < n; ++i) s += alphabet[rng.below(alphabet.size())];
+    const UiAction a = UiAction::input_text(s);
+    const std::string text = gea::format_ui_action(a);
+    INFO(text);
+    REQUIRE(text.find('\n') == std::string::npos);  // one line, always
+    REQUIRE(gea::parse_ui_action(text) == a);
+    if (!s.empty()) REQUIRE(gea::parse_ui_action(gea::format_ui_action(UiAction::open_app(s))) == UiAction::open_app(s));
+  }
+}
+
+TEST_CASE("parse_ui_action reads patch indices against the grid size", "[gui]") {
+  REQUIRE(gea::parse_ui_action("tap 9 3", 10, 4) == UiAction::click({9, 3}));
+  REQUIRE_THAT(
+      [] {
+        try {
+          gea::parse_ui_action("tap 10 3", 10, 4);
+        } catch (const gea::value_error& e) {
+          return std::string(e.what());
+        }
+        return std::string();
+      }(),
+      Contains("column 10 is outside [0, 10)"));
+  REQUIRE(gea::format_ui_action(UiAction::click({9, 3}), 10, 4) == "tap 9 3");
+  GEA_REQUIRE_THROWS(gea::format_ui_action(UiAction::click({9, 4}), 10, 4), gea::value_error,
+                     Contains("gea::format_ui_action(): patch (9, 4) is outside the 10 x 4 grid"));
+  GEA_REQUIRE_THROWS(gea::parse_ui_action("wait", 0, 4), gea::value_error,
+                     Contains("gea::parse_ui_action(): the grid must have positive cols and rows, got 0 x 4"));
+  GEA_REQUIRE_THROWS(gea::format_ui_action(UiAction::wait(), 5, -1), gea::value_error,
+                     Contains("gea::format_ui_action(): the grid must have positive"));
+}
+
+TEST_CASE("parse_ui_action is strict about meaning", "[gui]") {
+  const std::string verbs = "(expected tap, long press, scroll, open app, input text, navigate home, navigate back or wait)";
+  // Unknown verbs.
+  REQUIRE_THAT(parse_error("click 3 4"), Contains("unknown verb 'click' " + verbs));
+  REQUIRE_THAT(parse_error("waiting"), Contains("unknown verb 'waiting'"));
+  REQUIRE_THAT(parse_error("tap12 31"), Contains("unknown verb 'tap12'"));
+  REQUIRE_THAT(parse_error("long 3 4"), Contains("unknown verb 'long 3'"));
+  REQUIRE_THAT(parse_error("long tap 3 4"), Contains("unknown verb 'long tap'"));
+  REQUIRE_THAT(parse_error("open Gmail"), Contains("unknown verb 'open gmail'"));
+  REQUIRE_THAT(parse_error("input \"x\""), Contains("unknown verb 'input'"));
+  REQUIRE_THAT(parse_error("*tap 3 4"), Contains("no verb"));
+  REQUIRE_THAT(parse_error(""), Contains("no action in \"\""));
+  REQUIRE_THAT(parse_error(" \n\t "), Contains("no action"));
+  // Patch indices outside the grid.
+  REQUIRE_THAT(parse_error("tap 50 3"), Contains("column 50 is outside [0, 50)"));
+  REQUIRE_THAT(parse_error("tap 3 50"), Contains("row 50 is outside [0, 50)"));
+  REQUIRE_THAT(parse_error("long press -1 2"), Contains("column -1 is outside [0, 50)"));
+  REQUIRE_THAT(parse_error("tap 99999999999999999999999 3"), Contains("column 99999999999999999999999 is outside [0, 50)"));
+  // Missing or malformed arguments.
+  REQUIRE_THAT(parse_error("tap"), Contains("missing column (expected an integer)"));
+  REQUIRE_THAT(parse_error("tap 12"), Contains("missing row"));
+  REQUIRE_THAT(parse_error("tap 12, 31"), Contains("bad row ','"));
+  REQUIRE_THAT(parse_error("tap x 3"), Contains("bad column 'x'"));
+  REQUIRE_THAT(parse_error("tap 12 31x"), Contains("bad row '31x'"));
+  REQUIRE_THAT(parse_error("tap 1.5 3"), Contains("bad column '1.5'"));
+  REQUIRE_THAT(parse_error("tap 12 31.5"), Contains("bad row '31.5'"));
+  REQUIRE_THAT(parse_error("tap - 3"), Contains("bad column '-'"));
+  REQUIRE_THAT(parse_error("scroll"), Contains("missing scroll direction"));
+  REQUIRE_THAT(parse_error("scroll sideways"), Contains("unknown scroll direction 'sideways' (expected up, down, left or right)"));
+  REQUIRE_THAT(parse_error("scroll downward"), Contains("unknown scroll direction 'downward'"));
+  REQUIRE_THAT(parse_error("open app"), Contains("missing app name"));
+  REQUIRE_THAT(parse_error("open app   \nGmail"), Contains("missing app name"));
+  REQUIRE_THAT(parse_error("open app \"\""), Contains("empty app name"));
+  REQUIRE_THAT(parse_error("input text"), Contains("missing text"));
+  REQUIRE_THAT(parse_error("input text \"abc"), Contains("unterminated quoted text"));
+  REQUIRE_THAT(parse_error(R"(input text "abc\")"), Contains("unterminated quoted text"));
+  REQUIRE_THAT(parse_error("open app \"Gmail"), Contains("unterminated quoted app name"));
+  REQUIRE_THAT(parse_error("navigate"), Contains("navigate needs home or back"));
+  REQUIRE_THAT(parse_error("navigate up"), Contains("unknown navigation 'up' (expected home or back)"));
+}
+
+TEST_CASE("parse errors quote long or multi-line text briefly", "[gui]") {
+  const std::string msg = parse_error("jump\n" + std::string(500, 'x'));
+  REQUIRE_THAT(msg, Contains("in \"jump\\nxxx"));
+  REQUIRE_THAT(msg, Contains("xxx...\""));
+  REQUIRE(msg.size() < 300);
+}
+
+TEST_CASE("format_ui_action refuses actions that would not parse back", "[gui]") {
+  GEA_REQUIRE_THROWS(gea::format_ui_action(UiAction::click({50, 0})), gea::value_error,
+                     Contains("patch (50, 0) is outside the 50 x 50 grid"));
+  GEA_REQUIRE_THROWS(gea::format_ui_action(UiAction::long_press({0, -2})), gea::value_error,
+                     Contains("patch (0, -2)"));
+  GEA_REQUIRE_THROWS(gea::format_ui_action(UiAction::open_app("")), gea::value_error,
+                     Contains("gea::format_ui_action(): open_app has an empty app name"));
+}
+
+TEST_CASE("UiAction equality looks only at the fields of its type", "[gui]") {
+  UiAction a = UiAction::wait(), b = UiAction::wait();
+  b.patch = {3, 3};
+  b.text = "ignored";
+  REQUIRE(a == b);
+  REQUIRE(UiAction::click({1, 2}) != UiAction::long_press({1, 2}));
+  REQUIRE(UiAction::click({1, 2}) != UiAction::click({2, 1}));
+  REQUIRE(UiAction::open_app("A") != UiAction::input_text("A"));
+  REQUIRE(UiAction::scroll(ScrollDirection::up) != UiAction::scroll(ScrollDirection::down));
+}
+
+TEST_CASE("action type and direction names follow Android Control", "[gui]") {
+  for (ActionType t : gea::action_types) REQUIRE(gea::action_type_from_string(gea::to_string(t)) == t);
+  REQUIRE(std::string(gea::to_string(ActionType::long_press)) == "long_press");
+  GEA_REQUIRE_THROWS(gea::action_type_from_string("swipe"), gea::value_error,
+                     Contains("gea::action_type_from_string(): unknown action type 'swipe'"));
+  REQUIRE(gea::scroll_direction_from_string("left") == ScrollDirection::left);
+  GEA_REQUIRE_THROWS(gea::scroll_direction_from_string("Up"), gea::value_error,
+                     Contains("unknown direction 'Up' (expected up, down, left or right)"));
+}
