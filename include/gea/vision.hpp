@@ -13,6 +13,7 @@
 #include <algorithm>
 #include <array>
 #include <cmath>
+#include <fstream>
 #include <opencv2/core.hpp>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
@@ -182,6 +183,8 @@ inline RowMatrix<float> preprocess_image(const cv::Mat& image, const PreprocessO
 /// Reads an image file as 8-bit BGR (cv::IMREAD_COLOR); io_error if it cannot.
 inline cv::Mat load_image(const std::string& path) {
   const std::string where = "gea::load_image('" + path + "')";
+  if (!std::ifstream(path, std::ios::binary))  // before OpenCV, which would log a warning
+    detail::fail<io_error>(where, ": cannot open the file");
   cv::Mat m = detail::with_opencv<io_error>(where, [&] { return cv::imread(path, cv::IMREAD_COLOR); });
   if (m.empty()) detail::fail<io_error>(where, ": cannot read an image from the file");
   return m;
