@@ -26,7 +26,8 @@ namespace gea {
 /// torch.nn.functional.interpolate(x, size=(h, w), mode='bilinear',
 /// align_corners=False) on the (F, C, H, W) view of the tokens. The map is
 /// fixed by the four sizes, so its taps are computed once here; each output
-/// token is then four weighted rows of C contiguous values.
+/// token is then four weighted rows of C contiguous values. Applying it does
+/// not change the pool, so one pool can serve several threads.
 template <class Scalar>
 class BilinearTokenPoolT {
  public:
@@ -139,8 +140,7 @@ RowMatrix<typename Derived::Scalar> resize_token_grid(const Eigen::MatrixBase<De
                                                       Index in_rows, Index in_cols,
                                                       Index out_rows, Index out_cols) {
   using S = typename Derived::Scalar;
-  const RowMatrix<S> dense = tokens;
-  return BilinearTokenPoolT<S>(in_rows, in_cols, out_rows, out_cols)(dense);
+  return BilinearTokenPoolT<S>(in_rows, in_cols, out_rows, out_cols)(tokens.derived());
 }
 
 namespace detail {
