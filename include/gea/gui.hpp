@@ -3,17 +3,20 @@
 // GEA discretises a tap into a 50 x 50 grid of patches over the screen (a
 // 50-column, 50-row grid: gea_facts.md, "Android Control"); a tap argument is
 // two integers, column then row. The screen size is an input, since Android
-// Control records it per screenshot. An action is one of click (tap), long
-// press, scroll, open app, input text, navigate home, navigate back and wait;
-// the model emits it as one line of text in the grammar below, and a step is
-// scored correct under the dataset's rules (a tap within 5 patches both ways,
-// text when either string contains the other).
+// Control records it per screenshot. An action is one of Android Control's
+// click, long_press, scroll, open_app, input_text, navigate_home,
+// navigate_back and wait; the model emits it as one line of text in the
+// grammar below, and a step is scored correct under the dataset's rules (a tap
+// within 5 patches both ways, text when either string contains the other).
 //
 // Text grammar (format_ui_action writes it, parse_ui_action reads it back):
-//   tap C R | long press C R | scroll up|down|left|right |
-//   open app "NAME" | input text "TEXT" | navigate home | navigate back | wait
-// C and R are patch indices in [0, cols) and [0, rows); inside quotes, \" and
-// \\ stand for " and \, and \n, \r, \t for a newline, carriage return and tab.
+//   click C R | long_press C R | scroll up|down|left|right |
+//   open_app "NAME" | input_text "TEXT" | navigate_home | navigate_back | wait
+// The verbs are the dataset's action types: the words of the android_control
+// domain's "Actions:" line and of its constrained decoding (<gea/prompt.hpp>,
+// <gea/sequence.hpp>). C and R are patch indices in [0, cols) and [0, rows).
+// Inside quotes \" stands for ", \\ for \, and \n, \r, \t for a newline,
+// carriage return and tab.
 //
 // JSON (Android Control's raw actions) lives in <gea/gui_json.hpp>, so this
 // header costs no nlohmann/json.
@@ -276,11 +279,8 @@ class UiActionScanner {
     while (pos_ < text_.size() && is_space(text_[pos_])) ++pos_;
     if (pos_ == text_.size()) fail("no action");
     const std::string verb = word();
-    if (verb == "tap") return UiAction::click(patch());
-    if (verb == "long") {
-      expect_word("press", "long");
-      return UiAction::long_press(patch());
-    }
+    if (verb == "click") return UiAction::click(patch());
+    if (compound(verb, "long", "press")) return UiAction::long_press(patch());
     if (verb == "scroll") {
       const std::string dir = word();
       if (dir.empty()) fail("missing scroll direction");
@@ -289,16 +289,14 @@ class UiActionScanner {
         if (dir == to_string(d)) return UiAction::scroll(d);
       fail("unknown scroll direction '" + dir + "' (expected up, down, left or right)");
     }
-    if (verb == "open") {
-      expect_word("app", "open");
+    if (compound(verb, "open", "app")) {
       std::string name = argument("app name");
       if (name.empty()) fail("empty app name");
       return UiAction::open_app(std::move(name));
     }
-    if (verb == "input") {
-      expect_word("text", "input");
-      return UiAction::input_text(argument("text"));
-    }
+    if (compound(verb, "input", "text")) return UiAction::input_text(argument("text"));
+    if (verb == "navigate_home") return UiAction::navigate_home();
+    if (verb == "navigate_back") return UiAction::navigate_back();
     if (verb == "navigate") {
       const std::string where = word();
       if (where == "home") return UiAction::navigate_home();
@@ -307,9 +305,7 @@ class UiActionScanner {
                          : "unknown navigation '" + where + "' (expected home or back)");
     }
     if (verb == "wait") return UiAction::wait();
-    fail((verb.empty() ? std::string("no verb") : "unknown verb '" + verb + "'") +
-         " (expected tap, long press, scroll, open app, input text, navigate home, navigate back "
-         "or wait)");
+    unknown_verb(verb);
   }
 
  private:
@@ -318,6 +314,12 @@ class UiActionScanner {
 
   [[noreturn]] void fail(const std::string& what) const {
     detail::fail<value_error>("gea::parse_ui_action(): ", what, " in ", quote_for_message(text_));
+  }
+
+  [[noreturn]] void unknown_verb(const std::string& verb) const {
+    fail((verb.empty() ? std::string("no verb") : "unknown verb '" + verb + "'") +
+         " (expected click, long_press, scroll, open_app, input_text, navigate_home, "
+         "navigate_back or wait)");
   }
 
   void skip_blanks() {
@@ -332,12 +334,15 @@ class UiActionScanner {
     return lowered(text_.substr(begin, pos_ - begin));
   }
 
-  void expect_word(const char* expected, const char* after) {
+  // Whether the verb is first_second, written with an underscore or as two
+  // words (then the second is read here); `first` and anything else after it
+  // is an unknown verb.
+  bool compound(const std::string& verb, const char* first, const char* second) {
+    if (verb == std::string(first) + "_" + second) return true;
+    if (verb != first) return false;
     const std::string w = word();
-    if (w != expected)
-      fail("unknown verb '" + std::string(after) + (w.empty() ? "" : " " + w) +
-           "' (expected tap, long press, scroll, open app, input text, navigate home, navigate "
-           "back or wait)");
+    if (w != second) unknown_verb(verb + (w.empty() ? "" : " " + w));
+    return true;
   }
 
   static bool is_digit(char c) { return c >= '0' && c <= '9'; }
@@ -432,8 +437,8 @@ inline bool contains(std::string_view hay, std::string_view needle, bool ignore_
 }  // namespace ui
 }  // namespace detail
 
-/// The text the model emits for `action`, e.g. `tap 12 31` or
-/// `input text "hello world"`. A patch outside the cols x rows grid or an open
+/// The text the model emits for `action`, e.g. `click 12 31` or
+/// `input_text "hello world"`. A patch outside the cols x rows grid or an open
 /// app without a name is a value_error.
 inline std::string format_ui_action(const UiAction& action, std::int32_t cols = 50,
                                     std::int32_t rows = 50) {
@@ -453,34 +458,35 @@ inline std::string format_ui_action(const UiAction& action, std::int32_t cols = 
     }
     return out + "\"";
   };
+  const std::string verb = to_string(action.type);
   if (action.has_patch()) {
     const Patch p = action.patch;
     if (p.col < 0 || p.col >= cols || p.row < 0 || p.row >= rows)
       detail::fail<value_error>(where, ": patch (", p.col, ", ", p.row, ") is outside the ", cols,
                                 " x ", rows, " grid");
-    return std::string(action.type == ActionType::click ? "tap " : "long press ") +
-           std::to_string(p.col) + " " + std::to_string(p.row);
+    return verb + " " + std::to_string(p.col) + " " + std::to_string(p.row);
   }
   switch (action.type) {
-    case ActionType::scroll: return std::string("scroll ") + to_string(action.direction);
+    case ActionType::scroll: return verb + " " + to_string(action.direction);
     case ActionType::open_app:
       if (action.text.empty()) detail::fail<value_error>(where, ": open_app has an empty app name");
-      return "open app " + quoted(action.text);
-    case ActionType::input_text: return "input text " + quoted(action.text);
-    case ActionType::navigate_home: return "navigate home";
-    case ActionType::navigate_back: return "navigate back";
-    case ActionType::wait: return "wait";
+      return verb + " " + quoted(action.text);
+    case ActionType::input_text: return verb + " " + quoted(action.text);
+    case ActionType::navigate_home:
+    case ActionType::navigate_back:
+    case ActionType::wait: return verb;
     default: break;
   }
   detail::fail<logic_error>(where, ": unhandled action type ", int(action.type));
 }
 
 /// Reads the model's text back into an action. Tolerant in form: any case,
-/// any run of spaces or tabs between words, leading white space, and anything
+/// a space for the underscore of a verb (`long press`, `navigate home`), any
+/// run of spaces or tabs between words, leading white space, and anything
 /// after a complete action (an end-of-turn token, a second line) is ignored;
-/// an open app name or input text may also be given unquoted, running to the
-/// end of the line. Strict in meaning: an unknown verb, a missing argument, a
-/// patch index outside the cols x rows grid, an unknown scroll direction or an
+/// an app name or text may also be given unquoted, running to the end of the
+/// line. Strict in meaning: an unknown verb, a missing argument, a patch index
+/// outside the cols x rows grid, an unknown scroll direction or an
 /// unterminated quote is a value_error quoting the text.
 inline UiAction parse_ui_action(std::string_view text, std::int32_t cols = 50,
                                 std::int32_t rows = 50) {

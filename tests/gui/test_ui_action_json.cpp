@@ -22,18 +22,18 @@ struct Step {
 // One step of every type, on a 1080 x 2400 screen (patches 21.6 x 48 px).
 std::vector<Step> every_type() {
   return {
-      {R"({"action_type":"click","x":561,"y":535})", UiAction::click({25, 11}), "tap 25 11"},
-      {R"({"action_type":"long_press","x":10,"y":2399})", UiAction::long_press({0, 49}), "long press 0 49"},
+      {R"({"action_type":"click","x":561,"y":535})", UiAction::click({25, 11}), "click 25 11"},
+      {R"({"action_type":"long_press","x":10,"y":2399})", UiAction::long_press({0, 49}), "long_press 0 49"},
       {R"({"action_type":"scroll","direction":"up"})", UiAction::scroll(ScrollDirection::up), "scroll up"},
       {R"({"action_type":"scroll","direction":"down"})", UiAction::scroll(ScrollDirection::down), "scroll down"},
       {R"({"action_type":"scroll","direction":"left"})", UiAction::scroll(ScrollDirection::left), "scroll left"},
       {R"({"action_type":"scroll","direction":"right"})", UiAction::scroll(ScrollDirection::right), "scroll right"},
       {R"({"action_type":"open_app","app_name":"Zoho Meeting"})", UiAction::open_app("Zoho Meeting"),
-       R"(open app "Zoho Meeting")"},
+       R"(open_app "Zoho Meeting")"},
       {R"({"action_type":"input_text","text":"say \"hi\""})", UiAction::input_text("say \"hi\""),
-       R"(input text "say \"hi\"")"},
-      {R"({"action_type":"navigate_home"})", UiAction::navigate_home(), "navigate home"},
-      {R"({"action_type":"navigate_back"})", UiAction::navigate_back(), "navigate back"},
+       R"(input_text "say \"hi\"")"},
+      {R"({"action_type":"navigate_home"})", UiAction::navigate_home(), "navigate_home"},
+      {R"({"action_type":"navigate_back"})", UiAction::navigate_back(), "navigate_back"},
       {R"({"action_type":"wait"})", UiAction::wait(), "wait"},
   };
 }

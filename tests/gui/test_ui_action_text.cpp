@@ -1,5 +1,7 @@
 #include <catch2/catch.hpp>
 
+#include <algorithm>
+#include <gea/builtin_domains.hpp>
 #include <gea/gui.hpp>
 #include <gea/random.hpp>
 #include <gea_test.hpp>
@@ -19,16 +21,16 @@ struct Case {
 };
 
 std::vector<Case> every_type() {
-  return {{UiAction::click({12, 31}), "tap 12 31"},
-          {UiAction::long_press({0, 49}), "long press 0 49"},
+  return {{UiAction::click({12, 31}), "click 12 31"},
+          {UiAction::long_press({0, 49}), "long_press 0 49"},
           {UiAction::scroll(ScrollDirection::up), "scroll up"},
           {UiAction::scroll(ScrollDirection::down), "scroll down"},
           {UiAction::scroll(ScrollDirection::left), "scroll left"},
           {UiAction::scroll(ScrollDirection::right), "scroll right"},
-          {UiAction::open_app("Gmail"), "open app \"Gmail\""},
-          {UiAction::input_text("hello world"), "input text \"hello world\""},
-          {UiAction::navigate_home(), "navigate home"},
-          {UiAction::navigate_back(), "navigate back"},
+          {UiAction::open_app("Gmail"), "open_app \"Gmail\""},
+          {UiAction::input_text("hello world"), "input_text \"hello world\""},
+          {UiAction::navigate_home(), "navigate_home"},
+          {UiAction::navigate_back(), "navigate_back"},
           {UiAction::wait(), "wait"}};
 }
 
@@ -60,27 +62,29 @@ TEST_CASE("format_ui_action writes the grammar, parse_ui_action reads it back", 
 
 TEST_CASE("parse_ui_action is tolerant of case, spacing and trailing text", "[gui]") {
   using gea::parse_ui_action;
-  REQUIRE(parse_ui_action("TAP 12 31") == UiAction::click({12, 31}));
-  REQUIRE(parse_ui_action("  \n tap   12 \t 31   ") == UiAction::click({12, 31}));
-  REQUIRE(parse_ui_action("Long  Press 3 4") == UiAction::long_press({3, 4}));
-  REQUIRE(parse_ui_action("tap 12 31<|im_end|>") == UiAction::click({12, 31}));
-  REQUIRE(parse_ui_action("tap 12 31. Then wait.") == UiAction::click({12, 31}));
-  REQUIRE(parse_ui_action("tap +7 008") == UiAction::click({7, 8}));
-  REQUIRE(parse_ui_action("wait\ntap 1 2") == UiAction::wait());
+  REQUIRE(parse_ui_action("CLICK 12 31") == UiAction::click({12, 31}));
+  REQUIRE(parse_ui_action("  \n click   12 \t 31   ") == UiAction::click({12, 31}));
+  REQUIRE(parse_ui_action("Long_Press 3 4") == UiAction::long_press({3, 4}));
+  REQUIRE(parse_ui_action("long  press 3 4") == UiAction::long_press({3, 4}));  // a space for the underscore
+  REQUIRE(parse_ui_action("click 12 31<|im_end|>") == UiAction::click({12, 31}));
+  REQUIRE(parse_ui_action("click 12 31. Then wait.") == UiAction::click({12, 31}));
+  REQUIRE(parse_ui_action("click +7 008") == UiAction::click({7, 8}));
+  REQUIRE(parse_ui_action("wait\nclick 1 2") == UiAction::wait());
   REQUIRE(parse_ui_action("Scroll DOWN.") == UiAction::scroll(ScrollDirection::down));
   REQUIRE(parse_ui_action("navigate   Back") == UiAction::navigate_back());
-  REQUIRE(parse_ui_action("NAVIGATE HOME</s>") == UiAction::navigate_home());
-  REQUIRE(parse_ui_action("open app \"Google Maps\" and then") == UiAction::open_app("Google Maps"));
+  REQUIRE(parse_ui_action("NAVIGATE_HOME</s>") == UiAction::navigate_home());
+  REQUIRE(parse_ui_action("open_app \"Google Maps\" and then") == UiAction::open_app("Google Maps"));
+  REQUIRE(parse_ui_action("Open App \"Google Maps\"") == UiAction::open_app("Google Maps"));
   // Unquoted, the argument runs to the end of the line.
-  REQUIRE(parse_ui_action("open app Google Maps  \nnext") == UiAction::open_app("Google Maps"));
+  REQUIRE(parse_ui_action("open_app Google Maps  \nnext") == UiAction::open_app("Google Maps"));
   REQUIRE(parse_ui_action("input text hello there\r\n") == UiAction::input_text("hello there"));
   // Escaped quotes and backslashes inside the text; the case of the text is kept.
-  REQUIRE(parse_ui_action(R"(input text "say \"Hi\" \\ bye" trailing)") ==
+  REQUIRE(parse_ui_action(R"(input_text "say \"Hi\" \\ bye" trailing)") ==
           UiAction::input_text(R"(say "Hi" \ bye)"));
-  REQUIRE(parse_ui_action(R"(input text "a\nb\tc\rd")") == UiAction::input_text("a\nb\tc\rd"));
+  REQUIRE(parse_ui_action(R"(input_text "a\nb\tc\rd")") == UiAction::input_text("a\nb\tc\rd"));
   // A backslash before another character is kept as written.
-  REQUIRE(parse_ui_action(R"(input text "C:\path")") == UiAction::input_text(R"(C:\path)"));
-  REQUIRE(parse_ui_action(R"(input text "")") == UiAction::input_text(""));
+  REQUIRE(parse_ui_action(R"(input_text "C:\path")") == UiAction::input_text(R"(C:\path)"));
+  REQUIRE(parse_ui_action(R"(input_text "")") == UiAction::input_text(""));
 }
 
 TEST_CASE("text actions round-trip any text, escapes included", "[gui]") {
@@ -100,18 +104,18 @@ TEST_CASE("text actions round-trip any text, escapes included", "[gui]") {
 }
 
 TEST_CASE("parse_ui_action reads patch indices against the grid size", "[gui]") {
-  REQUIRE(gea::parse_ui_action("tap 9 3", 10, 4) == UiAction::click({9, 3}));
+  REQUIRE(gea::parse_ui_action("click 9 3", 10, 4) == UiAction::click({9, 3}));
   REQUIRE_THAT(
       [] {
         try {
-          gea::parse_ui_action("tap 10 3", 10, 4);
+          gea::parse_ui_action("click 10 3", 10, 4);
         } catch (const gea::value_error& e) {
           return std::string(e.what());
         }
         return std::string();
       }(),
       Contains("column 10 is outside [0, 10)"));
-  REQUIRE(gea::format_ui_action(UiAction::click({9, 3}), 10, 4) == "tap 9 3");
+  REQUIRE(gea::format_ui_action(UiAction::click({9, 3}), 10, 4) == "click 9 3");
   GEA_REQUIRE_THROWS(gea::format_ui_action(UiAction::click({9, 4}), 10, 4), gea::value_error,
                      Contains("gea::format_ui_action(): patch (9, 4) is outside the 10 x 4 grid"));
   GEA_REQUIRE_THROWS(gea::parse_ui_action("wait", 0, 4), gea::value_error,
@@ -121,42 +125,45 @@ TEST_CASE("parse_ui_action reads patch indices against the grid size", "[gui]") 
 }
 
 TEST_CASE("parse_ui_action is strict about meaning", "[gui]") {
-  const std::string verbs = "(expected tap, long press, scroll, open app, input text, navigate home, navigate back or wait)";
+  const std::string verbs =
+      "(expected click, long_press, scroll, open_app, input_text, navigate_home, navigate_back or wait)";
   // Unknown verbs.
-  REQUIRE_THAT(parse_error("click 3 4"), Contains("unknown verb 'click' " + verbs));
+  REQUIRE_THAT(parse_error("tap 3 4"), Contains("unknown verb 'tap' " + verbs));
   REQUIRE_THAT(parse_error("waiting"), Contains("unknown verb 'waiting'"));
-  REQUIRE_THAT(parse_error("tap12 31"), Contains("unknown verb 'tap12'"));
+  REQUIRE_THAT(parse_error("click12 31"), Contains("unknown verb 'click12'"));
   REQUIRE_THAT(parse_error("long 3 4"), Contains("unknown verb 'long 3'"));
   REQUIRE_THAT(parse_error("long tap 3 4"), Contains("unknown verb 'long tap'"));
+  REQUIRE_THAT(parse_error("long_tap 3 4"), Contains("unknown verb 'long_tap'"));
   REQUIRE_THAT(parse_error("open Gmail"), Contains("unknown verb 'open gmail'"));
   REQUIRE_THAT(parse_error("input \"x\""), Contains("unknown verb 'input'"));
-  REQUIRE_THAT(parse_error("*tap 3 4"), Contains("no verb"));
+  REQUIRE_THAT(parse_error("navigate_up"), Contains("unknown verb 'navigate_up'"));
+  REQUIRE_THAT(parse_error("*click 3 4"), Contains("no verb"));
   REQUIRE_THAT(parse_error(""), Contains("no action in \"\""));
   REQUIRE_THAT(parse_error(" \n\t "), Contains("no action"));
   // Patch indices outside the grid.
-  REQUIRE_THAT(parse_error("tap 50 3"), Contains("column 50 is outside [0, 50)"));
-  REQUIRE_THAT(parse_error("tap 3 50"), Contains("row 50 is outside [0, 50)"));
-  REQUIRE_THAT(parse_error("long press -1 2"), Contains("column -1 is outside [0, 50)"));
-  REQUIRE_THAT(parse_error("tap 99999999999999999999999 3"), Contains("column 99999999999999999999999 is outside [0, 50)"));
+  REQUIRE_THAT(parse_error("click 50 3"), Contains("column 50 is outside [0, 50)"));
+  REQUIRE_THAT(parse_error("click 3 50"), Contains("row 50 is outside [0, 50)"));
+  REQUIRE_THAT(parse_error("long_press -1 2"), Contains("column -1 is outside [0, 50)"));
+  REQUIRE_THAT(parse_error("click 99999999999999999999999 3"), Contains("column 99999999999999999999999 is outside [0, 50)"));
   // Missing or malformed arguments.
-  REQUIRE_THAT(parse_error("tap"), Contains("missing column (expected an integer)"));
-  REQUIRE_THAT(parse_error("tap 12"), Contains("missing row"));
-  REQUIRE_THAT(parse_error("tap 12, 31"), Contains("bad row ','"));
-  REQUIRE_THAT(parse_error("tap x 3"), Contains("bad column 'x'"));
-  REQUIRE_THAT(parse_error("tap 12 31x"), Contains("bad row '31x'"));
-  REQUIRE_THAT(parse_error("tap 1.5 3"), Contains("bad column '1.5'"));
-  REQUIRE_THAT(parse_error("tap 12 31.5"), Contains("bad row '31.5'"));
-  REQUIRE_THAT(parse_error("tap - 3"), Contains("bad column '-'"));
+  REQUIRE_THAT(parse_error("click"), Contains("missing column (expected an integer)"));
+  REQUIRE_THAT(parse_error("click 12"), Contains("missing row"));
+  REQUIRE_THAT(parse_error("click 12, 31"), Contains("bad row ','"));
+  REQUIRE_THAT(parse_error("click x 3"), Contains("bad column 'x'"));
+  REQUIRE_THAT(parse_error("click 12 31x"), Contains("bad row '31x'"));
+  REQUIRE_THAT(parse_error("click 1.5 3"), Contains("bad column '1.5'"));
+  REQUIRE_THAT(parse_error("click 12 31.5"), Contains("bad row '31.5'"));
+  REQUIRE_THAT(parse_error("click - 3"), Contains("bad column '-'"));
   REQUIRE_THAT(parse_error("scroll"), Contains("missing scroll direction"));
   REQUIRE_THAT(parse_error("scroll sideways"), Contains("unknown scroll direction 'sideways' (expected up, down, left or right)"));
   REQUIRE_THAT(parse_error("scroll downward"), Contains("unknown scroll direction 'downward'"));
-  REQUIRE_THAT(parse_error("open app"), Contains("missing app name"));
-  REQUIRE_THAT(parse_error("open app   \nGmail"), Contains("missing app name"));
-  REQUIRE_THAT(parse_error("open app \"\""), Contains("empty app name"));
-  REQUIRE_THAT(parse_error("input text"), Contains("missing text"));
-  REQUIRE_THAT(parse_error("input text \"abc"), Contains("unterminated quoted text"));
-  REQUIRE_THAT(parse_error(R"(input text "abc\")"), Contains("unterminated quoted text"));
-  REQUIRE_THAT(parse_error("open app \"Gmail"), Contains("unterminated quoted app name"));
+  REQUIRE_THAT(parse_error("open_app"), Contains("missing app name"));
+  REQUIRE_THAT(parse_error("open_app   \nGmail"), Contains("missing app name"));
+  REQUIRE_THAT(parse_error("open_app \"\""), Contains("empty app name"));
+  REQUIRE_THAT(parse_error("input_text"), Contains("missing text"));
+  REQUIRE_THAT(parse_error("input_text \"abc"), Contains("unterminated quoted text"));
+  REQUIRE_THAT(parse_error(R"(input_text "abc\")"), Contains("unterminated quoted text"));
+  REQUIRE_THAT(parse_error("open_app \"Gmail"), Contains("unterminated quoted app name"));
   REQUIRE_THAT(parse_error("navigate"), Contains("navigate needs home or back"));
   REQUIRE_THAT(parse_error("navigate up"), Contains("unknown navigation 'up' (expected home or back)"));
 }
@@ -196,4 +203,19 @@ TEST_CASE("action type and direction names follow Android Control", "[gui]") {
   REQUIRE(gea::scroll_direction_from_string("left") == ScrollDirection::left);
   GEA_REQUIRE_THROWS(gea::scroll_direction_from_string("Up"), gea::value_error,
                      Contains("unknown direction 'Up' (expected up, down, left or right)"));
+}
+
+TEST_CASE("the text actions start with the android_control domain's action words", "[gui]") {
+  // The constrained decoder lets a mixed action start only with one of these
+  // words, so every formatted action must, with the word of its own type.
+  const gea::Domain& d = gea::builtin_domains().at("android_control");
+  REQUIRE(d.action_words.size() == gea::action_types.size());
+  for (const Case& c : every_type()) {
+    const std::string text = gea::format_ui_action(c.action);
+    const std::string word = gea::to_string(c.action.type);
+    INFO(text);
+    REQUIRE(std::find(d.action_words.begin(), d.action_words.end(), word) != d.action_words.end());
+    REQUIRE(text.compare(0, word.size(), word) == 0);
+    REQUIRE((text.size() == word.size() || text[word.size()] == ' '));
+  }
 }
