@@ -6,6 +6,8 @@
 #include "gea/builtin_domains.hpp"
 #include "gea/domains.hpp"
 #include "gea/error.hpp"
+#include "gea/gui.hpp"
+#include "gea/gui_json.hpp"
 #include "gea/matrix.hpp"
 #include "gea/mlp.hpp"
 #include "gea/npy.hpp"
@@ -17,3 +19,4 @@
 #include "gea/sampling.hpp"
 #include "gea/sequence.hpp"
 #include "gea/tokens.hpp"
+#include "gea/visual_tokens.hpp"
