@@ -1,0 +1,254 @@
+// Train GEA's continuous action tokenizer on actions of several embodiments,
+// then report per-embodiment validation MSE, code usage and a token round trip,
+// and write the checkpoint.
+//
+//   train_tokenizer                         built-in trajectories, small model (< 1 min on 2 cores)
+//   train_tokenizer --full                  GEA's sizes: 4096 hidden, 1024 latent, 2 x 512 codes
+//   train_tokenizer --npy calvin=a.npy ...  real actions, one [N, d] float32/float64 file per embodiment
+//   options: --steps N  --batch B  --lr X  --seed S  --out PATH  --hidden H  --latent D  --codes K
+#include <gea/npy.hpp>
+#include <gea/tokenizer.hpp>
+
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <cstdlib>
+#include <cstring>
+#include <map>
+#include <set>
+#include <string>
+#include <unistd.h>
+#include <vector>
+
+namespace {
+
+struct Source {
+  std::string name;
+  gea::RowMatrix<float> train, val;
+};
+
+// Smooth, correlated trajectories: each dim a mix of a few slow sinusoids
+// shared across dims through a random mixing matrix, with a binary gripper.
+gea::RowMatrix<float> synthetic(gea::Index dim, bool gripper, gea::Index steps, gea::Rng& rng) {
+  const gea::Index n_waves = 3;
+  gea::RowMatrix<float> out(steps, dim);
+  const gea::Index arm = gripper ? dim - 1 : dim;
+  gea::Index t = 0;
+  while (t < steps) {
+    const gea::Index len = std::min<gea::Index>(steps - t, 50 + gea::Index(rng.below(100)));  // one episode
+    std::vector<double> freq(n_waves), phase(n_waves);
+    for (gea::Index w = 0; w < n_waves; ++w) {
+      freq[w] = rng.uniform(0.02, 0.15);
+      phase[w] = rng.uniform(0, 6.283185307179586);
+    }
+    gea::RowMatrix<double> mix(arm, n_waves);
+    for (gea::Index i = 0; i < mix.size(); ++i) mix.data()[i] = rng.normal(0, 0.45);
+    double grip = rng.uniform01() < 0.5 ? 1.0 : -1.0;
+    for (gea::Index s = 0; s < len; ++s, ++t) {
+      for (gea::Index j = 0; j < arm; ++j) {
+        double v = 0;
+        for (gea::Index w = 0; w < n_waves; ++w) v += mix(j, w) * std::sin(freq[w] * double(s) + phase[w]);
+        out(t, j) = float(std::tanh(v + rng.normal(0, 0.02)));
+      }
+      if (gripper) {
+        if (rng.uniform01() < 0.03) grip = -grip;
+        out(t, dim - 1) = float(grip);
+      }
+    }
+  }
+  return out;
+}
+
+void split(Source& s, const gea::RowMatrix<float>& all) {
+  const gea::Index n_val = std::max<gea::Index>(1, all.rows() / 10);
+  s.train = all.topRows(all.rows() - n_val);
+  s.val = all.bottomRows(n_val);
+}
+
+void usage(const char* argv0) {
+  std::fprintf(stderr,
+               "usage: %s [--full] [--npy NAME=PATH ...] [--steps N] [--batch B] [--lr X] [--seed S]\n"
+               "          [--hidden H] [--latent D] [--codes K] [--out PATH]\n",
+               argv0);
+}
+
+}  // namespace
+
+int main(int argc, char** argv) try {
+  bool full = false;
+  long steps = 1500, batch = 256;
+  double lr = 2e-3;
+  unsigned long seed = 0;
+  long hidden = 256, latent = 64, codes = 256;
+  std::string out = "tokenizer.safetensors";
+  std::vector<std::pair<std::string, std::string>> npy;
+  for (int i = 1; i < argc; ++i) {
+    const std::string a = argv[i];
+    auto next = [&]() -> const char* {
+      if (i + 1 >= argc) {
+        usage(argv[0]);
+        std::exit(2);
+      }
+      return argv[++i];
+    };
+    if (a == "--full") full = true;
+    else if (a == "--steps") steps = std::atol(next());
+    else if (a == "--batch") batch = std::atol(next());
+    else if (a == "--lr") lr = std::atof(next());
+    else if (a == "--seed") seed = std::strtoul(next(), nullptr, 10);
+    else if (a == "--hidden") hidden = std::atol(next());
+    else if (a == "--latent") latent = std::atol(next());
+    else if (a == "--codes") codes = std::atol(next());
+    else if (a == "--out") out = next();
+    else if (a == "--npy") {
+      const std::string spec = next();
+      const auto eq = spec.find('=');
+      if (eq == std::string::npos || eq == 0) {
+        std::fprintf(stderr, "--npy takes NAME=PATH, got '%s'\n", spec.c_str());
+        return 2;
+      }
+      npy.emplace_back(spec.substr(0, eq), spec.substr(eq + 1));
+    } else {
+      usage(argv[0]);
+      return 2;
+    }
+  }
+  if (steps < 1 || batch < 1) {
+    std::fprintf(stderr, "--steps and --batch must be positive\n");
+    return 2;
+  }
+
+  gea::TokenizerConfig config;  // GEA's sizes
+  if (!full) {
+    config.hidden = hidden;
+    config.latent = latent;
+    config.rvq.codebook_size = codes;
+  }
+  config.rvq.dead_code_threshold = 1e-3;  // restart codes the EMA has abandoned
+
+  // Data: one source per embodiment.
+  std::vector<Source> sources;
+  gea::Rng rng(seed + 17);
+  if (npy.empty()) {
+    const struct { const char* name; gea::Index dim; bool gripper; } kinds[] = {
+        {"meta_world", 4, true}, {"calvin", 7, true}, {"maniskill", 8, true}, {"habitat_pick", 10, false}};
+    for (const auto& k : kinds) {
+      Source s{k.name, {}, {}};
+      split(s, synthetic(k.dim, k.gripper, 20000, rng));
+      sources.push_back(std::move(s));
+    }
+  } else {
+    for (const auto& [name, path] : npy) {
+      Source s{name, {}, {}};
+      const auto all = gea::load_npy<float>(path);
+      if (all.rows() < 10) {
+        std::fprintf(stderr, "%s: need at least 10 actions, got %ld\n", path.c_str(), long(all.rows()));
+        return 2;
+      }
+      split(s, all);
+      sources.push_back(std::move(s));
+    }
+  }
+  for (const auto& s : sources) {
+    // Percentile bounds fitted on the training split (OpenVLA's 1st/99th);
+    // a dim that only takes +-1 (a gripper) is left as it is.
+    gea::Normalizer norm = gea::Normalizer::fit_min_max(s.train, 1.0, 99.0);
+    for (gea::Index j = 0; j < s.train.cols(); ++j)
+      if ((s.train.col(j).array().abs() == 1.0f).all()) norm.set_passthrough(j);
+    config.embodiments.add({s.name, s.train.cols(), norm});
+  }
+
+  gea::ActionTokenizer tok(config, seed);
+  gea::TrainOptions opt;
+  opt.peak_lr = lr;
+  opt.total_steps = steps;
+  tok.set_train_options(opt);
+  std::printf("tokenizer: %ld -> %ld x%ld -> %ld, %ld levels x %ld codes, token ids from %d\n",
+              long(config.padded_dim), long(config.hidden), long(config.layers - 1), long(config.latent),
+              long(config.rvq.levels), long(config.rvq.codebook_size), config.token_offset);
+  for (const auto& s : sources)
+    std::printf("  %-14s %2ld-d  %6ld train / %5ld validation actions\n", s.name.c_str(), long(s.train.cols()),
+                long(s.train.rows()), long(s.val.rows()));
+
+  // Each batch: an equal share of every embodiment, rows drawn at random.
+  auto sample = [&](gea::Index n) {
+    gea::ActionBatch b;
+    const auto share = std::max<gea::Index>(1, n / gea::Index(sources.size()));
+    for (const auto& s : sources) {
+      gea::RowMatrix<float> rows(share, s.train.cols());
+      for (gea::Index i = 0; i < share; ++i) rows.row(i) = s.train.row(gea::Index(rng.below(std::uint64_t(s.train.rows()))));
+      b.add(s.name, rows);
+    }
+    return b;
+  };
+  tok.init_codebooks(sample(std::max<gea::Index>(4 * config.rvq.codebook_size, batch)));
+
+  const bool tty = isatty(fileno(stderr));
+  const auto t0 = std::chrono::steady_clock::now();
+  gea::TrainStats st;
+  double first_mse = 0;
+  for (long s = 0; s < steps; ++s) {
+    st = tok.train_step(sample(batch));
+    if (s == 0) first_mse = st.reconstruction_mse;
+    const bool report = s + 1 == steps || (s + 1) % std::max(1L, steps / 10) == 0;
+    if (tty || report) {
+      const int width = 30, done = int(double(s + 1) / double(steps) * width);
+      std::fprintf(stderr, "%s[%.*s%*s] %5ld/%ld  loss %.5f  mse %.5f  commit %.5f  ppl", tty ? "\r" : "", done,
+                   "##############################", width - done, "", s + 1, steps, st.loss,
+                   st.reconstruction_mse, st.commitment_loss);
+      for (const auto& l : st.levels) std::fprintf(stderr, " %.1f", l.perplexity);
+      std::fprintf(stderr, tty && !report ? "" : "\n");
+    }
+  }
+  const double secs = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  std::printf("trained %ld steps of %ld actions in %.1f s; reconstruction MSE %.5f -> %.5f\n", steps, batch, secs,
+              first_mse, st.reconstruction_mse);
+
+  // Validation: MSE per embodiment (normalised units) and code usage.
+  gea::ActionBatch val;
+  for (const auto& s : sources) val.add(s.name, s.val);
+  const auto mse = tok.validation_mse(val);
+  std::printf("\nvalidation MSE (normalised units, each action over its own dims)\n");
+  double mean = 0;
+  for (const auto& [name, m] : mse) {
+    std::printf("  %-14s %.5f\n", name.c_str(), m);
+    mean += m / double(mse.size());
+  }
+  std::printf("  %-14s %.5f\n", "mean", mean);
+  std::vector<std::set<int>> used(std::size_t(config.rvq.levels));
+  std::set<std::pair<int, int>> tuples;
+  for (const auto& s : sources) {
+    const gea::IndexMatrix c = tok.encode_codes(s.val, s.name);
+    for (gea::Index i = 0; i < c.rows(); ++i) {
+      for (gea::Index q = 0; q < c.cols(); ++q) used[std::size_t(q)].insert(c(i, q));
+      tuples.insert({c(i, 0), c.cols() > 1 ? c(i, 1) : 0});
+    }
+  }
+  std::printf("code usage on validation:");
+  for (std::size_t q = 0; q < used.size(); ++q)
+    std::printf(" level %zu %zu/%ld (%.0f%%)", q, used[q].size(), long(config.rvq.codebook_size),
+                100.0 * double(used[q].size()) / double(config.rvq.codebook_size));
+  std::printf(", %zu distinct tuples\n", tuples.size());
+
+  // A token round trip for the first validation action of each embodiment.
+  std::printf("\nround trip (action -> LLM token ids -> action)\n");
+  for (const auto& s : sources) {
+    const gea::RowMatrix<float> a = s.val.topRows(1);
+    const gea::IndexMatrix ids = tok.encode(a, s.name);
+    const gea::RowMatrix<float> back = tok.decode(ids, s.name);
+    std::printf("  %-14s ids", s.name.c_str());
+    for (gea::Index q = 0; q < ids.cols(); ++q) std::printf(" %d", ids(0, q));
+    std::printf("\n    action  ");
+    for (gea::Index j = 0; j < a.cols(); ++j) std::printf(" %+.3f", a(0, j));
+    std::printf("\n    decoded ");
+    for (gea::Index j = 0; j < back.cols(); ++j) std::printf(" %+.3f", back(0, j));
+    std::printf("\n");
+  }
+
+  tok.save(out);
+  std::printf("\ncheckpoint written to %s\n", out.c_str());
+  return st.reconstruction_mse < first_mse ? 0 : 1;
+} catch (const gea::error& e) {
+  std::fprintf(stderr, "error: %s\n", e.what());
+  return 1;
+}
