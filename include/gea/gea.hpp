@@ -18,5 +18,6 @@
 #include "gea/safetensors.hpp"
 #include "gea/sampling.hpp"
 #include "gea/sequence.hpp"
+#include "gea/tokenizer.hpp"
 #include "gea/tokens.hpp"
 #include "gea/visual_tokens.hpp"
