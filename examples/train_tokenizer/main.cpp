@@ -6,6 +6,7 @@
 //   train_tokenizer --full                  GEA's sizes: 4096 hidden, 1024 latent, 2 x 512 codes
 //   train_tokenizer --npy calvin=a.npy ...  real actions, one [N, d] float32/float64 file per embodiment
 //   options: --steps N  --batch B  --lr X  --seed S  --out PATH  --hidden H  --latent D  --codes K
+//            --require-usage F   exit 1 unless every level uses at least this fraction of its codes
 #include <gea/npy.hpp>
 #include <gea/tokenizer.hpp>
 
@@ -68,7 +69,7 @@ void split(Source& s, const gea::RowMatrix<float>& all) {
 void usage(const char* argv0) {
   std::fprintf(stderr,
                "usage: %s [--full] [--npy NAME=PATH ...] [--steps N] [--batch B] [--lr X] [--seed S]\n"
-               "          [--hidden H] [--latent D] [--codes K] [--out PATH]\n",
+               "          [--hidden H] [--latent D] [--codes K] [--out PATH] [--require-usage F]\n",
                argv0);
 }
 
@@ -77,7 +78,7 @@ void usage(const char* argv0) {
 int main(int argc, char** argv) try {
   bool full = false;
   long steps = 1500, batch = 256;
-  double lr = 2e-3;
+  double lr = 2e-3, require_usage = 0.0;
   unsigned long seed = 0;
   long hidden = 256, latent = 64, codes = 256;
   std::string out = "tokenizer.safetensors";
@@ -100,6 +101,7 @@ int main(int argc, char** argv) try {
     else if (a == "--latent") latent = std::atol(next());
     else if (a == "--codes") codes = std::atol(next());
     else if (a == "--out") out = next();
+    else if (a == "--require-usage") require_usage = std::atof(next());
     else if (a == "--npy") {
       const std::string spec = next();
       const auto eq = spec.find('=');
@@ -124,7 +126,7 @@ int main(int argc, char** argv) try {
     config.latent = latent;
     config.rvq.codebook_size = codes;
   }
-  config.rvq.dead_code_threshold = 1e-3;  // restart codes the EMA has abandoned
+  config.rvq.dead_code_threshold = 0.05;  // restart codes used less than once in ~20 batches
 
   // Data: one source per embodiment.
   std::vector<Source> sources;
@@ -229,6 +231,8 @@ int main(int argc, char** argv) try {
     std::printf(" level %zu %zu/%ld (%.0f%%)", q, used[q].size(), long(config.rvq.codebook_size),
                 100.0 * double(used[q].size()) / double(config.rvq.codebook_size));
   std::printf(", %zu distinct tuples\n", tuples.size());
+  bool usage_ok = true;
+  for (const auto& u : used) usage_ok = usage_ok && double(u.size()) >= require_usage * double(config.rvq.codebook_size);
 
   // A token round trip for the first validation action of each embodiment.
   std::printf("\nround trip (action -> LLM token ids -> action)\n");
@@ -247,6 +251,10 @@ int main(int argc, char** argv) try {
 
   tok.save(out);
   std::printf("\ncheckpoint written to %s\n", out.c_str());
+  if (!usage_ok) {
+    std::fprintf(stderr, "code usage is below the required %.0f%% at some level\n", 100 * require_usage);
+    return 1;
+  }
   return st.reconstruction_mse < first_mse ? 0 : 1;
 } catch (const gea::error& e) {
   std::fprintf(stderr, "error: %s\n", e.what());
