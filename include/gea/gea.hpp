@@ -3,9 +3,12 @@
 #pragma once
 
 #include "gea/error.hpp"
+#include "gea/lora.hpp"
 #include "gea/matrix.hpp"
 #include "gea/mlp.hpp"
 #include "gea/optim.hpp"
+#include "gea/ppo.hpp"
 #include "gea/random.hpp"
 #include "gea/safetensors.hpp"
+#include "gea/scores.hpp"
 #include "gea/tokens.hpp"
