@@ -1,0 +1,307 @@
+// PPO on CartPole with gea: a categorical MLP policy read through the token
+// policy head (the two actions are the allowed ids {0, 1}), an MLP value
+// function, GAE, the clipped PPO loss, AdamW, and several environments in
+// parallel. For each seed it trains until the mean return of the last 20
+// episodes reaches 475 (of 500) or the step budget runs out, prints the
+// learning curve and writes it as CSV.
+//
+//   ppo_cartpole [--seeds 0,1,2] [--max-steps 500000] [--stop-at-bar] [--csv curve.csv]
+//
+// Exit status 0 when every seed reached the bar.
+#include <gea/gea.hpp>
+
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <cstdlib>
+#include <deque>
+#include <fstream>
+#include <numeric>
+#include <string>
+#include <vector>
+
+namespace {
+
+using Matrix = gea::RowMatrix<float>;
+
+// CartPole-v1 as Gym defines it: Euler steps of 0.02 s, +1 reward per step
+// (the last one included), terminated when |angle| > 12 degrees or |x| > 2.4,
+// truncated at 500 steps; the state starts uniform in +-0.05.
+class CartPole {
+ public:
+  static constexpr int kMaxSteps = 500;
+
+  explicit CartPole(std::uint64_t seed) : rng_(seed) { reset(); }
+
+  const float* state() const { return s_; }
+
+  void reset() {
+    for (float& v : s_) v = float(rng_.uniform(-0.05, 0.05));
+    steps_ = 0;
+  }
+
+  struct Outcome {
+    float reward;
+    bool terminated, truncated;
+  };
+
+  Outcome step(int action) {
+    constexpr double gravity = 9.8, mass_cart = 1.0, mass_pole = 0.1, total = mass_cart + mass_pole;
+    constexpr double half_length = 0.5, pole_moment = mass_pole * half_length, force_mag = 10.0, tau = 0.02;
+    constexpr double angle_limit = 12.0 * 2.0 * 3.14159265358979323846 / 360.0, x_limit = 2.4;
+    double x = s_[0], x_dot = s_[1], theta = s_[2], theta_dot = s_[3];
+    const double force = action == 1 ? force_mag : -force_mag;
+    const double c = std::cos(theta), s = std::sin(theta);
+    const double temp = (force + pole_moment * theta_dot * theta_dot * s) / total;
+    const double theta_acc = (gravity * s - c * temp) / (half_length * (4.0 / 3.0 - mass_pole * c * c / total));
+    const double x_acc = temp - pole_moment * theta_acc * c / total;
+    x += tau * x_dot;
+    x_dot += tau * x_acc;
+    theta += tau * theta_dot;
+    theta_dot += tau * theta_acc;
+    s_[0] = float(x), s_[1] = float(x_dot), s_[2] = float(theta), s_[3] = float(theta_dot);
+    ++steps_;
+    const bool terminated = x < -x_limit || x > x_limit || theta < -angle_limit || theta > angle_limit;
+    return {1.0f, terminated, !terminated && steps_ >= kMaxSteps};
+  }
+
+ private:
+  gea::Rng rng_;
+  float s_[4]{};
+  int steps_ = 0;
+};
+
+struct Config {
+  std::vector<std::uint64_t> seeds = {0, 1, 2};
+  long max_steps = 500000;
+  bool stop_at_bar = false;
+  std::string csv = "ppo_cartpole_curve.csv";
+};
+
+// CleanRL's CartPole settings (rollouts of 128 steps, 4 epochs x 4 minibatches,
+// clip 0.2, CleanRL's clipped value loss, entropy 0.01, gradient norm 0.5, Adam
+// eps 1e-5, the learning rate annealed linearly to 0, gamma 0.99 rather than
+// GEA's 0.999 for this short task), with 8 environments and a learning rate
+// of 2.5e-3 instead of 2.5e-4.
+constexpr int kEnvs = 8, kSteps = 128, kEpochs = 4, kMinibatches = 4, kHidden = 64;
+constexpr double kLr = 2.5e-3, kMaxGradNorm = 0.5, kBar = 475.0;
+constexpr int kWindow = 20;
+
+struct CurvePoint {
+  long steps;
+  double mean_return, approx_kl, clip_fraction, explained_variance, seconds;
+  long episodes;
+};
+
+struct RunResult {
+  bool reached = false;
+  long steps_to_bar = -1;
+  double best_mean = 0.0, seconds = 0.0;
+  long steps = 0;
+  std::vector<CurvePoint> curve;
+};
+
+// The two networks' gradients clipped by their joint norm, as torch's
+// clip_grad_norm_ over all of an agent's parameters.
+void clip_joint(gea::Vector<float>& a, gea::Vector<float>& b, double max_norm) {
+  const double norm = std::sqrt(double(a.squaredNorm()) + double(b.squaredNorm()));
+  const double coef = max_norm / (norm + 1e-6);
+  if (coef < 1.0) {
+    a *= float(coef);
+    b *= float(coef);
+  }
+}
+
+RunResult train(std::uint64_t seed, const Config& cfg) {
+  const auto start = std::chrono::steady_clock::now();
+  auto seconds = [&] { return std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count(); };
+
+  gea::Mlp policy({4, kHidden, kHidden, 2}, gea::Activation::tanh, seed * 3 + 1);
+  gea::Mlp value({4, kHidden, kHidden, 1}, gea::Activation::tanh, seed * 3 + 2);
+  policy.weight(2) *= 0.01f;  // start near the uniform policy
+  policy.bias(2).setZero();
+  gea::AdamWOptions adam;
+  adam.eps = 1e-5;
+  adam.weight_decay = 0.0;
+  gea::AdamW policy_opt(policy.num_parameters(), adam), value_opt(value.num_parameters(), adam);
+
+  gea::AllowedTokens allowed;
+  allowed.add_range(0, 2);  // action ids: 0 push left, 1 push right
+  gea::TokenPolicyHead head;
+  gea::Rng rng(seed * 3 + 3);
+
+  std::vector<CartPole> envs;
+  for (int e = 0; e < kEnvs; ++e) envs.emplace_back(seed * 1000 + std::uint64_t(e));
+  std::vector<float> episode_return(kEnvs, 0.0f);
+  std::deque<double> recent;
+  long episodes = 0;
+
+  const long updates = cfg.max_steps / (kEnvs * kSteps);
+  const gea::LinearSchedule schedule{kLr, 0, updates};
+  const gea::Index n = kSteps * kEnvs;
+  Matrix obs(n, 4), rewards(kSteps, kEnvs), values(kSteps, kEnvs), next_values(kSteps, kEnvs);
+  Matrix logp_old(kSteps, kEnvs);
+  gea::FlagMatrix terminated(kSteps, kEnvs), truncated(kSteps, kEnvs);
+  gea::IdVector actions(n);
+  Matrix current(kEnvs, 4), true_next(kEnvs, 4);
+
+  gea::PpoOptions ppo;
+  ppo.value_loss = gea::ValueLoss::clipped_max;
+  ppo.entropy_coef = 0.01;
+  gea::MinibatchSampler sampler(kSteps, kEnvs, {kEpochs, kMinibatches, gea::MinibatchOver::samples, seed});
+
+  RunResult result;
+  for (long update = 0; update < updates; ++update) {
+    // Rollout.
+    for (int t = 0; t < kSteps; ++t) {
+      for (int e = 0; e < kEnvs; ++e)
+        for (int k = 0; k < 4; ++k) current(e, k) = envs[std::size_t(e)].state()[k];
+      obs.middleRows(t * kEnvs, kEnvs) = current;
+      const gea::IdVector& a = head.sample(policy.forward(current), allowed, 0, rng);
+      actions.segment(t * kEnvs, kEnvs) = a;
+      logp_old.row(t) = head.log_probs().transpose();
+      values.row(t) = value.forward(current).col(0).transpose();
+      for (int e = 0; e < kEnvs; ++e) {
+        CartPole& env = envs[std::size_t(e)];
+        const auto out = env.step(a(e));
+        rewards(t, e) = out.reward;
+        terminated(t, e) = out.terminated;
+        truncated(t, e) = out.truncated;
+        for (int k = 0; k < 4; ++k) true_next(e, k) = env.state()[k];  // the final observation if done
+        episode_return[std::size_t(e)] += out.reward;
+        if (out.terminated || out.truncated) {
+          recent.push_back(episode_return[std::size_t(e)]);
+          if (int(recent.size()) > kWindow) recent.pop_front();
+          episode_return[std::size_t(e)] = 0.0f;
+          ++episodes;
+          env.reset();
+        }
+      }
+      next_values.row(t) = value.forward(true_next).col(0).transpose();
+    }
+    result.steps = (update + 1) * n;
+    const auto adv = gea::gae(rewards, values, next_values, terminated, truncated, {0.99, 0.95});
+
+    // Update: flat index t * E + e matches obs rows and actions.
+    const Eigen::Map<const gea::Vector<float>> flat_adv(adv.advantages.data(), n), flat_ret(adv.returns.data(), n);
+    const Eigen::Map<const gea::Vector<float>> flat_val(values.data(), n), flat_logp(logp_old.data(), n);
+    const double lr = schedule.lr(update);
+    gea::PpoResult last;
+    double kl = 0, clipfrac = 0;
+    int minibatches = 0;
+    for (int epoch = 0; epoch < kEpochs; ++epoch)
+      for (const auto& idx : sampler.next_epoch()) {
+        const gea::Index b = gea::Index(idx.size());
+        const Matrix x = obs(idx, Eigen::all);
+        head.evaluate(policy.forward(x), allowed, 0, actions(idx));
+        gea::PpoBatch batch;
+        batch.log_probs = head.log_probs();
+        batch.entropies = head.entropies();
+        batch.old_log_probs = flat_logp(idx);
+        batch.advantages = flat_adv(idx);
+        batch.returns = flat_ret(idx);
+        batch.old_values = flat_val(idx);
+        batch.values = value.forward(x).col(0);
+        last = gea::ppo_loss(batch, ppo);
+        kl += last.approx_kl_k3;
+        clipfrac += last.clip_fraction;
+        ++minibatches;
+        Matrix d_logits = Matrix::Zero(b, 2);
+        head.add_gradient(last.d_log_probs, last.d_entropies, d_logits);
+        policy.zero_grad();
+        policy.backward(d_logits);
+        value.zero_grad();
+        value.backward(last.d_values);
+        clip_joint(policy.gradients(), value.gradients(), kMaxGradNorm);
+        policy_opt.step(policy.parameters(), policy.gradients(), lr);
+        value_opt.step(value.parameters(), value.gradients(), lr);
+      }
+
+    const double mean = recent.empty() ? 0.0 : std::accumulate(recent.begin(), recent.end(), 0.0) / double(recent.size());
+    result.best_mean = std::max(result.best_mean, mean);
+    const bool full_window = int(recent.size()) == kWindow;
+    result.curve.push_back({result.steps, mean, kl / minibatches, clipfrac / minibatches,
+                            gea::explained_variance(flat_val, flat_ret), seconds(), episodes});
+    if (full_window && mean >= kBar && !result.reached) {
+      result.reached = true;
+      result.steps_to_bar = result.steps;
+    }
+    if (update % 10 == 0 || (result.reached && cfg.stop_at_bar))
+      std::printf("seed %llu  steps %7ld  episodes %5ld  mean return (last %d) %6.1f  kl %.4f  clip %.3f  ev %5.2f  %5.1f s\n",
+                  static_cast<unsigned long long>(seed), result.steps, episodes, kWindow, mean,
+                  result.curve.back().approx_kl, result.curve.back().clip_fraction,
+                  result.curve.back().explained_variance, seconds());
+    if (result.reached && cfg.stop_at_bar) break;
+  }
+  result.seconds = seconds();
+  return result;
+}
+
+Config parse(int argc, char** argv) {
+  Config cfg;
+  for (int i = 1; i < argc; ++i) {
+    const std::string arg = argv[i];
+    auto value = [&]() -> std::string {
+      if (i + 1 >= argc) {
+        std::fprintf(stderr, "ppo_cartpole: %s needs a value\n", arg.c_str());
+        std::exit(2);
+      }
+      return argv[++i];
+    };
+    if (arg == "--seeds") {
+      cfg.seeds.clear();
+      const std::string list = value();
+      std::size_t at = 0;
+      while (at <= list.size()) {
+        const std::size_t comma = std::min(list.find(',', at), list.size());
+        cfg.seeds.push_back(std::stoull(list.substr(at, comma - at)));
+        at = comma + 1;
+      }
+    } else if (arg == "--max-steps") {
+      cfg.max_steps = std::stol(value());
+    } else if (arg == "--stop-at-bar") {
+      cfg.stop_at_bar = true;
+    } else if (arg == "--csv") {
+      cfg.csv = value();
+    } else {
+      std::fprintf(stderr, "usage: ppo_cartpole [--seeds 0,1,2] [--max-steps N] [--stop-at-bar] [--csv path]\n");
+      std::exit(2);
+    }
+  }
+  if (cfg.max_steps < kEnvs * kSteps) {
+    std::fprintf(stderr, "ppo_cartpole: --max-steps must be at least %d\n", kEnvs * kSteps);
+    std::exit(2);
+  }
+  return cfg;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  const Config cfg = parse(argc, argv);
+  std::ofstream csv(cfg.csv);
+  if (!csv) {
+    std::fprintf(stderr, "ppo_cartpole: cannot write %s\n", cfg.csv.c_str());
+    return 2;
+  }
+  csv << "seed,steps,episodes,mean_return_last20,approx_kl_k3,clip_fraction,explained_variance,seconds\n";
+  bool all = true;
+  std::vector<RunResult> results;
+  for (const auto seed : cfg.seeds) {
+    results.push_back(train(seed, cfg));
+    for (const auto& p : results.back().curve)
+      csv << seed << ',' << p.steps << ',' << p.episodes << ',' << p.mean_return << ',' << p.approx_kl << ','
+          << p.clip_fraction << ',' << p.explained_variance << ',' << p.seconds << '\n';
+    all = all && results.back().reached;
+  }
+  std::printf("\n| seed | reached %.0f | env steps to the bar | best mean (last %d) | steps run | wall time (s) |\n",
+              kBar, kWindow);
+  std::printf("|---:|:---:|---:|---:|---:|---:|\n");
+  for (std::size_t i = 0; i < results.size(); ++i) {
+    const auto& r = results[i];
+    std::printf("| %llu | %s | %ld | %.1f | %ld | %.1f |\n", static_cast<unsigned long long>(cfg.seeds[i]),
+                r.reached ? "yes" : "no", r.steps_to_bar, r.best_mean, r.steps, r.seconds);
+  }
+  std::printf("learning curve written to %s\n", cfg.csv.c_str());
+  return all ? 0 : 1;
+}
