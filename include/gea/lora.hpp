@@ -67,6 +67,7 @@ class LoraLinearT {
     if (in <= 0 || out <= 0)
       detail::fail<shape_error>(where, ": in and out must be positive, got ", in, " and ", out);
     weight_ = Matrix::Zero(out, in);
+    no_input_gradient_.resize(0, in);
     bias_ = VectorType::Zero(out);
     params_ = VectorType::Zero(rank() * in + out * rank());
     grads_ = VectorType::Zero(params_.size());
@@ -132,8 +133,9 @@ class LoraLinearT {
   }
 
   /// Given dL/dY for the last training-mode forward(), accumulates dL/dA and
-  /// dL/dB into gradients() and returns dL/dX (skipped, and an empty matrix
+  /// dL/dB into gradients() and returns dL/dX (skipped, and a 0 x in matrix
   /// returned, when input_gradient is false: the first layer needs none).
+  /// After the first call at a batch size, forward() and backward() allocate nothing.
   const Matrix& backward(const Eigen::Ref<const Matrix>& dy, bool input_gradient = true) {
     static constexpr const char* where = "gea::LoraLinear::backward()";
     if (merged_) detail::fail<logic_error>(where, ": the adapter is merged; unmerge() before training");
@@ -149,15 +151,12 @@ class LoraLinearT {
     plans_[4].run(false, false, n, r, out_, s, dy.data(), dy.outerStride(), b, r, Scalar(0), d_hidden_.data(), r);
     plans_[5].run(true, false, r, in_, n, Scalar(1), d_hidden_.data(), r, dropped_.data(), in_, Scalar(1),
                   grads_.data(), in_);
-    if (!input_gradient) {
-      grad_input_.resize(0, in_);
-      return grad_input_;
-    }
+    if (!input_gradient) return no_input_gradient_;
     // dX = dY W + mask .* (dH A)
     grad_input_.resize(n, in_);
     plans_[6].run(false, false, n, in_, out_, Scalar(1), dy.data(), dy.outerStride(), weight_.data(), in_,
                   Scalar(0), grad_input_.data(), in_);
-    if (mask_.size() == 0) {
+    if (!masked_) {
       plans_[7].run(false, false, n, in_, r, Scalar(1), d_hidden_.data(), r, params_.data(), in_, Scalar(1),
                     grad_input_.data(), in_);
     } else {
@@ -226,6 +225,7 @@ class LoraLinearT {
     const bool drop = training_ && options_.dropout > 0.0;
     const Scalar* adapter_in = x.data();
     Index adapter_ld = x.outerStride();
+    masked_ = drop;
     if (drop) {
       draw_masks(n, keys);
       dropped_.resize(n, in_);
@@ -233,7 +233,6 @@ class LoraLinearT {
       adapter_in = dropped_.data();
       adapter_ld = in_;
     } else {
-      mask_.resize(0, 0);
       if (training_) {
         dropped_.resize(n, in_);
         dropped_ = x;  // backward needs the adapter's input
@@ -289,7 +288,7 @@ class LoraLinearT {
   Matrix weight_;
   VectorType bias_;
   VectorType params_, grads_, merged_params_;
-  Matrix output_, dropped_, mask_, hidden_, d_hidden_, grad_input_, scratch_;
+  Matrix output_, dropped_, mask_, hidden_, d_hidden_, grad_input_, scratch_, no_input_gradient_;
   detail::GemmPlan<Scalar> plans_[8];
   Rng dropout_rng_;
   std::uint64_t seed_ = 0;
@@ -297,6 +296,7 @@ class LoraLinearT {
   std::vector<Scalar> restore_value_;
   bool training_ = true;
   bool has_cache_ = false;
+  bool masked_ = false;  // the last forward drew dropout masks
   bool merged_ = false;
 };
 

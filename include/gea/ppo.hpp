@@ -301,12 +301,14 @@ class StepTokens {
 /// column c is the logit of id first_id + c (e.g. first_id = 30000 for GEA's
 /// action tokens). Buffers are kept, so repeated calls at one size allocate
 /// nothing. An allowed logit may be -inf (probability 0); NaN or +inf is a
-/// value_error.
+/// value_error. The head refers to the AllowedTokens of the last call until
+/// the next one: keep it alive while taking gradients.
 template <class Scalar>
 class TokenPolicyHeadT {
  public:
   using Matrix = RowMatrix<Scalar>;
   using VectorType = Vector<Scalar>;
+  using Array = Eigen::Array<Scalar, Eigen::Dynamic, 1>;
 
   explicit TokenPolicyHeadT(std::int32_t first_id = 0) : first_id_(first_id) {
     if (first_id < 0)
@@ -396,9 +398,11 @@ class TokenPolicyHeadT {
         const Index c0 = allowed_->first(set) - first_id_;
         const Index len = allowed_->end(set) - allowed_->first(set);
         Eigen::Map<const Eigen::Array<Scalar, 1, Eigen::Dynamic>> lp(logp_.row(i).data() + c0, len);
-        // Eigen's vectorised exp(-inf) is a tiny positive number, not 0: select instead.
-        d_logits.row(i).segment(c0, len).array() -=
-            (lp > neg_inf).select(lp.exp() * (g_lp + g_h * (lp + h)), Scalar(0));
+        if (!has_neg_inf_[std::size_t(i)])
+          d_logits.row(i).segment(c0, len).array() -= lp.exp() * (g_lp + g_h * (lp + h));
+        else  // Eigen's vectorised exp(-inf) is tiny, not 0, and select() is scalar: only here
+          d_logits.row(i).segment(c0, len).array() -=
+              (lp > neg_inf).select(lp.exp() * (g_lp + g_h * (lp + h)), Scalar(0));
       } else {
         for (std::int32_t id : allowed_->list(set)) {
           const Index c = id - first_id_;
@@ -479,49 +483,54 @@ class TokenPolicyHeadT {
       row_set_(i) = s;
     }
     logp_.resize(n, v);
+    has_neg_inf_.resize(std::size_t(n));
     entropy_.resize(n);
     logp_taken_.resize(n);
     taken_.resize(n);
+    Index widest = 0;  // scratch sized once for the largest set, so rows of other sizes reuse it
+    for (Index i = 0; i < n; ++i) widest = std::max(widest, allowed.size(row_set_(i)));
+    if (scratch_.rows() < widest) scratch_.resize(widest, 3);
     const Scalar neg_inf = -std::numeric_limits<Scalar>::infinity();
     for (Index i = 0; i < n; ++i) {
-      const Index set = row_set_(i);
+      const Index set = row_set_(i), len = allowed.size(set);
+      Eigen::Map<Array> in(scratch_.col(0).data(), len), out(scratch_.col(1).data(), len);
       if (allowed.is_range(set)) {
-        const Index c0 = allowed.first(set) - first_id_, len = allowed.end(set) - allowed.first(set);
+        const Index c0 = allowed.first(set) - first_id_;
         logp_.row(i).head(c0).setConstant(neg_inf);
         logp_.row(i).tail(v - c0 - len).setConstant(neg_inf);
-        scratch_in_.resize(len);
-        scratch_in_ = logits.row(i).segment(c0, len).transpose().array();
-        entropy_(i) = row_log_softmax(where, i);
-        logp_.row(i).segment(c0, len) = scratch_out_.transpose().matrix();
+        in = logits.row(i).segment(c0, len).transpose().array();
+        entropy_(i) = row_log_softmax(where, i, len);
+        logp_.row(i).segment(c0, len) = out.transpose().matrix();
       } else {
         const auto& ids = allowed.list(set);
-        const Index len = Index(ids.size());
         logp_.row(i).setConstant(neg_inf);
-        scratch_in_.resize(len);
-        for (Index k = 0; k < len; ++k) scratch_in_(k) = logits(i, ids[std::size_t(k)] - first_id_);
-        entropy_(i) = row_log_softmax(where, i);
-        for (Index k = 0; k < len; ++k) logp_(i, ids[std::size_t(k)] - first_id_) = scratch_out_(k);
+        for (Index k = 0; k < len; ++k) in(k) = logits(i, ids[std::size_t(k)] - first_id_);
+        entropy_(i) = row_log_softmax(where, i, len);
+        for (Index k = 0; k < len; ++k) logp_(i, ids[std::size_t(k)] - first_id_) = out(k);
       }
     }
     allowed_ = &allowed;
   }
 
-  // scratch_in_ (one row's allowed logits) -> scratch_out_ (their log-softmax); returns the entropy.
-  Scalar row_log_softmax(const char* where, Index row) {
-    const Scalar m = scratch_in_.maxCoeff();
-    scratch_out_.resize(scratch_in_.size());
-    scratch_out_ = scratch_in_ - m;
-    scratch_exp_.resize(scratch_in_.size());
-    scratch_exp_ = scratch_out_.exp();
-    const Scalar sum = scratch_exp_.sum();
+  // Column 0 of scratch_ (one row's allowed logits) -> column 1 (their
+  // log-softmax), column 2 holding the exponentials; returns the entropy.
+  Scalar row_log_softmax(const char* where, Index row, Index len) {
+    Eigen::Map<Array> in(scratch_.col(0).data(), len), out(scratch_.col(1).data(), len),
+        e(scratch_.col(2).data(), len);
+    const Scalar m = in.maxCoeff();
+    out = in - m;
+    e = out.exp();
+    const Scalar sum = e.sum();
     const Scalar lse = std::log(sum);
     if (!std::isfinite(m) || !std::isfinite(lse))
       detail::fail<value_error>(where, ": logits row ", row,
                                 " has NaN or +inf among its allowed ids, or all of them are -inf");
-    scratch_out_ -= lse;
-    // p log p at a -inf logit counts 0 (Eigen's vectorised exp(-inf) is tiny, not 0).
+    out -= lse;
     const Scalar neg_inf = -std::numeric_limits<Scalar>::infinity();
-    return -(scratch_out_ > neg_inf).select(scratch_exp_ * scratch_out_, Scalar(0)).sum() / sum;
+    has_neg_inf_[std::size_t(row)] = in.minCoeff() == neg_inf;
+    if (!has_neg_inf_[std::size_t(row)]) return -(e * out).sum() / sum;
+    // p log p at a -inf logit counts 0 (Eigen's vectorised exp(-inf) is tiny, not 0).
+    return -(out > neg_inf).select(e * out, Scalar(0)).sum() / sum;
   }
 
   void take(const char* where, Index i, std::int32_t id) {
@@ -545,7 +554,8 @@ class TokenPolicyHeadT {
   IdVector row_set_, taken_;
   Matrix logp_;
   VectorType entropy_, logp_taken_;
-  Eigen::Array<Scalar, Eigen::Dynamic, 1> scratch_in_, scratch_out_, scratch_exp_;
+  Eigen::Array<Scalar, Eigen::Dynamic, 3> scratch_;  // column-major: each column one contiguous buffer
+  std::vector<char> has_neg_inf_;  // a row with a -inf logit among its allowed ids
 };
 
 using TokenPolicyHead = TokenPolicyHeadT<float>;

@@ -10,7 +10,9 @@
 
 #include <catch2/catch.hpp>
 
+#include <gea/lora.hpp>
 #include <gea/mlp.hpp>
+#include <gea/ppo.hpp>
 
 namespace {
 
@@ -49,4 +51,41 @@ TEST_CASE("Mlp forward and backward allocate nothing after the first call", "[no
       }
     }));
   }
+}
+
+TEST_CASE("LoraLinear forward and backward allocate nothing after the first call", "[noalloc][lora]") {
+  for (double dropout : {0.0, 0.2}) {
+    INFO("dropout " << dropout);
+    gea::LoraLinear layer(48, 40, {8, 16.0, dropout}, 1);
+    const gea::RowMatrix<float> x = gea::RowMatrix<float>::Random(9, 48);
+    const gea::RowMatrix<float> dy = gea::RowMatrix<float>::Random(9, 40);
+    layer.forward(x);
+    layer.backward(dy);
+    REQUIRE_NOTHROW(without_malloc([&] {
+      for (int i = 0; i < 3; ++i) {
+        layer.zero_grad();
+        layer.forward(x);
+        layer.backward(dy, i != 1);
+      }
+    }));
+  }
+}
+
+TEST_CASE("TokenPolicyHead evaluate and gradient allocate nothing after the first call", "[noalloc][ppo]") {
+  gea::AllowedTokens allowed;
+  allowed.add_range(100, 116);
+  allowed.add({101, 103, 110});
+  const gea::RowSets rows(gea::IdVector((gea::IdVector(4) << 0, 1, 0, 1).finished()));
+  const gea::IdVector taken = (gea::IdVector(4) << 105, 110, 100, 101).finished();
+  const gea::RowMatrix<float> logits = gea::RowMatrix<float>::Random(4, 16);
+  const gea::Vector<float> d_lp = gea::Vector<float>::Ones(4), d_h = gea::Vector<float>::Constant(4, 0.1f);
+  gea::RowMatrix<float> d_logits = gea::RowMatrix<float>::Zero(4, 16);
+  gea::TokenPolicyHead head(100);
+  head.evaluate(logits, allowed, rows, taken);
+  REQUIRE_NOTHROW(without_malloc([&] {
+    for (int i = 0; i < 3; ++i) {
+      head.evaluate(logits, allowed, rows, taken);
+      head.add_gradient(d_lp, d_h, d_logits);
+    }
+  }));
 }
