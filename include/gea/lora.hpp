@@ -269,10 +269,9 @@ class LoraLinearT {
     RowMatrix<double> b = Eigen::Map<const Matrix>(merged_params_.data() + r * in_, out_, r).template cast<double>();
     b *= double(sign) * scaling();
     RowMatrix<double> delta(block, in_);
-    detail::GemmPlan<double> plan;
     for (Index r0 = 0; r0 < out_; r0 += block) {
       const Index rows = std::min(block, out_ - r0);
-      plan.run(false, false, rows, in_, r, 1.0, b.data() + r0 * r, r, a.data(), in_, 0.0, delta.data(), in_);
+      merge_plan_.run(false, false, rows, in_, r, 1.0, b.data() + r0 * r, r, a.data(), in_, 0.0, delta.data(), in_);
       for (Index i = 0; i < rows; ++i)
         for (Index j = 0; j < in_; ++j) {
           Scalar& w = weight_(r0 + i, j);
@@ -290,6 +289,7 @@ class LoraLinearT {
   VectorType params_, grads_, merged_params_;
   Matrix output_, dropped_, mask_, hidden_, d_hidden_, grad_input_, scratch_, no_input_gradient_;
   detail::GemmPlan<Scalar> plans_[8];
+  detail::GemmPlan<double> merge_plan_;
   Rng dropout_rng_;
   std::uint64_t seed_ = 0;
   std::vector<Index> restore_at_;  // weights whose merge lost bits, and their values before
