@@ -17,6 +17,7 @@
 #include <string_view>
 #include <vector>
 
+#include "gea/detail/enum_names.hpp"
 #include "gea/error.hpp"
 #include "gea/matrix.hpp"
 
@@ -47,20 +48,16 @@ RowMatrix<typename Derived::Scalar> truncate_actions(const Eigen::MatrixBase<Der
 
 enum class NormKind { none, min_max, mean_std };
 
-inline const char* to_string(NormKind k) {
-  switch (k) {
-    case NormKind::none: return "none";
-    case NormKind::min_max: return "min_max";
-    case NormKind::mean_std: return "mean_std";
-  }
-  return "?";
-}
+namespace detail {
+inline constexpr EnumName<NormKind> norm_kind_names[] = {
+    {NormKind::none, "none"}, {NormKind::min_max, "min_max"}, {NormKind::mean_std, "mean_std"}
+};
+}  // namespace detail
+
+inline const char* to_string(NormKind v) { return detail::enum_to_string(v, detail::norm_kind_names); }
 
 inline NormKind norm_kind_from_string(std::string_view s) {
-  for (auto k : {NormKind::none, NormKind::min_max, NormKind::mean_std})
-    if (s == to_string(k)) return k;
-  detail::fail<value_error>("gea::norm_kind_from_string(): unknown normaliser '", s,
-                            "' (expected none, min_max or mean_std)");
+  return detail::enum_from_string(s, detail::norm_kind_names, "gea::norm_kind_from_string()", "normaliser");
 }
 
 /// What min_max normalisation does with values outside [low, high].
@@ -69,12 +66,16 @@ enum class OutOfRange {
   extrapolate  ///< keep the linear map beyond [-1, 1]
 };
 
-inline const char* to_string(OutOfRange o) { return o == OutOfRange::clip ? "clip" : "extrapolate"; }
+namespace detail {
+inline constexpr EnumName<OutOfRange> out_of_range_names[] = {
+    {OutOfRange::clip, "clip"}, {OutOfRange::extrapolate, "extrapolate"}
+};
+}  // namespace detail
+
+inline const char* to_string(OutOfRange v) { return detail::enum_to_string(v, detail::out_of_range_names); }
+
 inline OutOfRange out_of_range_from_string(std::string_view s) {
-  if (s == "clip") return OutOfRange::clip;
-  if (s == "extrapolate") return OutOfRange::extrapolate;
-  detail::fail<value_error>("gea::out_of_range_from_string(): unknown policy '", s,
-                            "' (expected clip or extrapolate)");
+  return detail::enum_from_string(s, detail::out_of_range_names, "gea::out_of_range_from_string()", "policy");
 }
 
 /// Per-dimension affine normalisation of one embodiment's actions.

@@ -30,6 +30,7 @@
 
 #include <utility>
 
+#include "gea/detail/enum_names.hpp"
 #include "gea/error.hpp"
 
 namespace gea {
@@ -136,48 +137,36 @@ inline constexpr std::array<ActionType, 8> action_types = {
     ActionType::open_app,   ActionType::input_text,    ActionType::navigate_home,
     ActionType::navigate_back, ActionType::wait};
 
-inline const char* to_string(ActionType t) {
-  switch (t) {
-    case ActionType::click: return "click";
-    case ActionType::long_press: return "long_press";
-    case ActionType::scroll: return "scroll";
-    case ActionType::open_app: return "open_app";
-    case ActionType::input_text: return "input_text";
-    case ActionType::navigate_home: return "navigate_home";
-    case ActionType::navigate_back: return "navigate_back";
-    case ActionType::wait: return "wait";
-  }
-  return "?";
-}
+namespace detail {
+inline constexpr EnumName<ActionType> action_type_names[] = {
+    {ActionType::click, "click"}, {ActionType::long_press, "long_press"},
+    {ActionType::scroll, "scroll"}, {ActionType::open_app, "open_app"},
+    {ActionType::input_text, "input_text"}, {ActionType::navigate_home, "navigate_home"},
+    {ActionType::navigate_back, "navigate_back"}, {ActionType::wait, "wait"}
+};
+}  // namespace detail
+
+inline const char* to_string(ActionType v) { return detail::enum_to_string(v, detail::action_type_names); }
 
 /// The type named `name` (Android Control's action_type); value_error otherwise.
-inline ActionType action_type_from_string(std::string_view name) {
-  for (ActionType t : action_types)
-    if (name == to_string(t)) return t;
-  detail::fail<value_error>("gea::action_type_from_string(): unknown action type '", name,
-                            "' (expected click, long_press, scroll, open_app, input_text, "
-                            "navigate_home, navigate_back or wait)");
+inline ActionType action_type_from_string(std::string_view s) {
+  return detail::enum_from_string(s, detail::action_type_names, "gea::action_type_from_string()", "action type");
 }
 
 enum class ScrollDirection { up, down, left, right };
 
-inline const char* to_string(ScrollDirection d) {
-  switch (d) {
-    case ScrollDirection::up: return "up";
-    case ScrollDirection::down: return "down";
-    case ScrollDirection::left: return "left";
-    case ScrollDirection::right: return "right";
-  }
-  return "?";
-}
+namespace detail {
+inline constexpr EnumName<ScrollDirection> scroll_direction_names[] = {
+    {ScrollDirection::up, "up"}, {ScrollDirection::down, "down"}, {ScrollDirection::left, "left"},
+    {ScrollDirection::right, "right"}
+};
+}  // namespace detail
+
+inline const char* to_string(ScrollDirection v) { return detail::enum_to_string(v, detail::scroll_direction_names); }
 
 /// The direction named `name` (up, down, left or right); value_error otherwise.
-inline ScrollDirection scroll_direction_from_string(std::string_view name) {
-  for (ScrollDirection d : {ScrollDirection::up, ScrollDirection::down, ScrollDirection::left,
-                            ScrollDirection::right})
-    if (name == to_string(d)) return d;
-  detail::fail<value_error>("gea::scroll_direction_from_string(): unknown direction '", name,
-                            "' (expected up, down, left or right)");
+inline ScrollDirection scroll_direction_from_string(std::string_view s) {
+  return detail::enum_from_string(s, detail::scroll_direction_names, "gea::scroll_direction_from_string()", "direction");
 }
 
 /// One UI action. Only the fields of its type mean anything (and only they

@@ -20,6 +20,7 @@
 #include <vector>
 
 #include "gea/detail/gemm.hpp"
+#include "gea/detail/enum_names.hpp"
 #include "gea/error.hpp"
 #include "gea/matrix.hpp"
 #include "gea/random.hpp"
@@ -29,24 +30,17 @@ namespace gea {
 /// The activation between layers (none after the last).
 enum class Activation { identity, relu, gelu, gelu_tanh, silu, tanh };
 
-inline const char* to_string(Activation a) {
-  switch (a) {
-    case Activation::identity: return "identity";
-    case Activation::relu: return "relu";
-    case Activation::gelu: return "gelu";
-    case Activation::gelu_tanh: return "gelu_tanh";
-    case Activation::silu: return "silu";
-    case Activation::tanh: return "tanh";
-  }
-  return "?";
-}
+namespace detail {
+inline constexpr EnumName<Activation> activation_names[] = {
+    {Activation::identity, "identity"}, {Activation::relu, "relu"}, {Activation::gelu, "gelu"},
+    {Activation::gelu_tanh, "gelu_tanh"}, {Activation::silu, "silu"}, {Activation::tanh, "tanh"}
+};
+}  // namespace detail
 
-inline Activation activation_from_string(std::string_view name) {
-  for (auto a : {Activation::identity, Activation::relu, Activation::gelu, Activation::gelu_tanh,
-                 Activation::silu, Activation::tanh})
-    if (name == to_string(a)) return a;
-  detail::fail<value_error>("gea::activation_from_string(): unknown activation '", name,
-                            "' (expected identity, relu, gelu, gelu_tanh, silu or tanh)");
+inline const char* to_string(Activation v) { return detail::enum_to_string(v, detail::activation_names); }
+
+inline Activation activation_from_string(std::string_view s) {
+  return detail::enum_from_string(s, detail::activation_names, "gea::activation_from_string()", "activation");
 }
 
 namespace detail {

@@ -26,6 +26,7 @@
 #include <utility>
 #include <vector>
 
+#include "gea/detail/enum_names.hpp"
 #include "gea/error.hpp"
 #include "gea/matrix.hpp"
 #include "gea/mlp.hpp"
@@ -570,21 +571,17 @@ using TokenPolicyHead = TokenPolicyHeadT<float>;
 /// the 0.5: its vf_coef c is gea's value_coef 2c.
 enum class ValueLoss { none, mse, clipped_max, clipped_prediction };
 
-inline const char* to_string(ValueLoss v) {
-  switch (v) {
-    case ValueLoss::none: return "none";
-    case ValueLoss::mse: return "mse";
-    case ValueLoss::clipped_max: return "clipped_max";
-    case ValueLoss::clipped_prediction: return "clipped_prediction";
-  }
-  return "?";
-}
+namespace detail {
+inline constexpr EnumName<ValueLoss> value_loss_names[] = {
+    {ValueLoss::none, "none"}, {ValueLoss::mse, "mse"}, {ValueLoss::clipped_max, "clipped_max"},
+    {ValueLoss::clipped_prediction, "clipped_prediction"}
+};
+}  // namespace detail
 
-inline ValueLoss value_loss_from_string(std::string_view name) {
-  for (auto v : {ValueLoss::none, ValueLoss::mse, ValueLoss::clipped_max, ValueLoss::clipped_prediction})
-    if (name == to_string(v)) return v;
-  detail::fail<value_error>("gea::value_loss_from_string(): unknown value loss '", name,
-                            "' (expected none, mse, clipped_max or clipped_prediction)");
+inline const char* to_string(ValueLoss v) { return detail::enum_to_string(v, detail::value_loss_names); }
+
+inline ValueLoss value_loss_from_string(std::string_view s) {
+  return detail::enum_from_string(s, detail::value_loss_names, "gea::value_loss_from_string()", "value loss");
 }
 
 struct PpoOptions {

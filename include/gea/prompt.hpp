@@ -23,6 +23,7 @@
 #include <utility>
 #include <vector>
 
+#include "gea/detail/enum_names.hpp"
 #include "gea/error.hpp"
 
 namespace gea {
@@ -32,21 +33,17 @@ namespace gea {
 /// text arguments.
 enum class ActionKind { continuous, discrete, mixed };
 
-inline const char* to_string(ActionKind k) {
-  switch (k) {
-    case ActionKind::continuous: return "continuous";
-    case ActionKind::discrete: return "discrete";
-    case ActionKind::mixed: return "mixed";
-  }
-  return "?";
-}
+namespace detail {
+inline constexpr EnumName<ActionKind> action_kind_names[] = {
+    {ActionKind::continuous, "continuous"}, {ActionKind::discrete, "discrete"},
+    {ActionKind::mixed, "mixed"}
+};
+}  // namespace detail
+
+inline const char* to_string(ActionKind v) { return detail::enum_to_string(v, detail::action_kind_names); }
 
 inline ActionKind action_kind_from_string(std::string_view s) {
-  if (s == "continuous") return ActionKind::continuous;
-  if (s == "discrete") return ActionKind::discrete;
-  if (s == "mixed") return ActionKind::mixed;
-  detail::fail<value_error>("gea::action_kind_from_string(): unknown action kind '", s,
-                            "' (expected continuous, discrete or mixed)");
+  return detail::enum_from_string(s, detail::action_kind_names, "gea::action_kind_from_string()", "action kind");
 }
 
 /// Width x height of a domain's observation image; 0 x 0 when the paper does not
@@ -301,13 +298,16 @@ class PromptTemplate {
 /// "<|im_end|>\n<|im_start|>assistant\n", after an optional system turn.
 enum class ChatFormat { raw, chatml };
 
-inline const char* to_string(ChatFormat f) { return f == ChatFormat::raw ? "raw" : "chatml"; }
+namespace detail {
+inline constexpr EnumName<ChatFormat> chat_format_names[] = {
+    {ChatFormat::raw, "raw"}, {ChatFormat::chatml, "chatml"}
+};
+}  // namespace detail
+
+inline const char* to_string(ChatFormat v) { return detail::enum_to_string(v, detail::chat_format_names); }
 
 inline ChatFormat chat_format_from_string(std::string_view s) {
-  if (s == "raw") return ChatFormat::raw;
-  if (s == "chatml") return ChatFormat::chatml;
-  detail::fail<value_error>("gea::chat_format_from_string(): unknown chat format '", s,
-                            "' (expected raw or chatml)");
+  return detail::enum_from_string(s, detail::chat_format_names, "gea::chat_format_from_string()", "chat format");
 }
 
 /// Renders a domain's prompt: the template filled from the domain and the

@@ -23,6 +23,7 @@
 #include <vector>
 
 #include "gea/detail/gemm.hpp"
+#include "gea/detail/enum_names.hpp"
 #include "gea/error.hpp"
 #include "gea/matrix.hpp"
 #include "gea/random.hpp"
@@ -33,25 +34,31 @@ namespace gea {
 /// (VQ-VAE-2 style), or the VQ-VAE codebook loss through an optimiser.
 enum class CodebookUpdate { ema, gradient };
 
-inline const char* to_string(CodebookUpdate u) { return u == CodebookUpdate::ema ? "ema" : "gradient"; }
+namespace detail {
+inline constexpr EnumName<CodebookUpdate> codebook_update_names[] = {
+    {CodebookUpdate::ema, "ema"}, {CodebookUpdate::gradient, "gradient"}
+};
+}  // namespace detail
+
+inline const char* to_string(CodebookUpdate v) { return detail::enum_to_string(v, detail::codebook_update_names); }
 
 inline CodebookUpdate codebook_update_from_string(std::string_view s) {
-  if (s == "ema") return CodebookUpdate::ema;
-  if (s == "gradient") return CodebookUpdate::gradient;
-  detail::fail<value_error>("gea::codebook_update_from_string(): unknown update '", s,
-                            "' (expected ema or gradient)");
+  return detail::enum_from_string(s, detail::codebook_update_names, "gea::codebook_update_from_string()", "update");
 }
 
 /// How codebooks start: k-means on the first batch's residuals, or random.
 enum class CodebookInit { kmeans, random };
 
-inline const char* to_string(CodebookInit i) { return i == CodebookInit::kmeans ? "kmeans" : "random"; }
+namespace detail {
+inline constexpr EnumName<CodebookInit> codebook_init_names[] = {
+    {CodebookInit::kmeans, "kmeans"}, {CodebookInit::random, "random"}
+};
+}  // namespace detail
+
+inline const char* to_string(CodebookInit v) { return detail::enum_to_string(v, detail::codebook_init_names); }
 
 inline CodebookInit codebook_init_from_string(std::string_view s) {
-  if (s == "kmeans") return CodebookInit::kmeans;
-  if (s == "random") return CodebookInit::random;
-  detail::fail<value_error>("gea::codebook_init_from_string(): unknown init '", s,
-                            "' (expected kmeans or random)");
+  return detail::enum_from_string(s, detail::codebook_init_names, "gea::codebook_init_from_string()", "init");
 }
 
 struct RvqOptions {

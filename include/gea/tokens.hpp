@@ -12,6 +12,7 @@
 #include <string_view>
 #include <vector>
 
+#include "gea/detail/enum_names.hpp"
 #include "gea/error.hpp"
 #include "gea/matrix.hpp"
 
@@ -19,13 +20,16 @@ namespace gea {
 
 enum class TokenLayout { shared, per_level };
 
-inline const char* to_string(TokenLayout l) { return l == TokenLayout::shared ? "shared" : "per_level"; }
+namespace detail {
+inline constexpr EnumName<TokenLayout> token_layout_names[] = {
+    {TokenLayout::shared, "shared"}, {TokenLayout::per_level, "per_level"}
+};
+}  // namespace detail
+
+inline const char* to_string(TokenLayout v) { return detail::enum_to_string(v, detail::token_layout_names); }
 
 inline TokenLayout token_layout_from_string(std::string_view s) {
-  if (s == "shared") return TokenLayout::shared;
-  if (s == "per_level") return TokenLayout::per_level;
-  detail::fail<value_error>("gea::token_layout_from_string(): unknown layout '", s,
-                            "' (expected shared or per_level)");
+  return detail::enum_from_string(s, detail::token_layout_names, "gea::token_layout_from_string()", "layout");
 }
 
 /// Codes (N x Q, each in [0, K)) <-> LLM token ids (N x Q).
