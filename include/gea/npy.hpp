@@ -15,6 +15,7 @@
 #include <string>
 #include <vector>
 
+#include "gea/detail/bytes.hpp"
 #include "gea/error.hpp"
 #include "gea/matrix.hpp"
 
@@ -101,12 +102,11 @@ RowMatrix<S> load_npy(const std::string& path) {
   const int major = bytes[6];
   std::size_t header_len = 0, start = 0;
   if (major == 1) {
-    header_len = std::size_t(bytes[8]) | (std::size_t(bytes[9]) << 8);
+    header_len = std::size_t(detail::load_le(&bytes[8], 2));
     start = 10;
   } else if (major == 2 || major == 3) {
     if (bytes.size() < 12) bad("truncated header");
-    header_len = std::size_t(bytes[8]) | (std::size_t(bytes[9]) << 8) | (std::size_t(bytes[10]) << 16) |
-                 (std::size_t(bytes[11]) << 24);
+    header_len = std::size_t(detail::load_le(&bytes[8], 4));
     start = 12;
   } else {
     bad("unsupported format version " + std::to_string(major));
@@ -121,17 +121,13 @@ RowMatrix<S> load_npy(const std::string& path) {
   const std::size_t need = std::size_t(rows) * std::size_t(cols) * h.item;
   if (bytes.size() - data_at != need)
     bad("data has " + std::to_string(bytes.size() - data_at) + " bytes, shape needs " + std::to_string(need));
-  const std::uint16_t probe = 1;
-  unsigned char first = 0;
-  std::memcpy(&first, &probe, 1);
-  const bool host_little = first == 1;
+  const bool host_little = detail::host_is_little_endian();
   const bool swap = (h.byte_order == '<' && !host_little) || (h.byte_order == '>' && host_little);
   RowMatrix<S> out(rows, cols);
   for (Index i = 0; i < rows * cols; ++i) {
     unsigned char buf[8];
     std::memcpy(buf, bytes.data() + data_at + std::size_t(i) * h.item, h.item);
-    if (swap)
-      for (std::size_t a = 0, b = h.item - 1; a < b; ++a, --b) std::swap(buf[a], buf[b]);
+    if (swap) detail::reverse_bytes(buf, h.item);
     double v = 0;
     if (h.kind == 'f' && h.item == 4) {
       float f;

@@ -28,6 +28,7 @@
 #include <type_traits>
 #include <vector>
 
+#include "gea/detail/bytes.hpp"
 #include "gea/error.hpp"
 #include "gea/matrix.hpp"
 
@@ -53,13 +54,6 @@ inline const DtypeInfo* find_dtype(const std::string& name) {
   for (const auto& d : table)
     if (name == d.name) return &d;
   return nullptr;
-}
-
-inline bool host_is_little_endian() {
-  const std::uint16_t one = 1;
-  unsigned char first = 0;
-  std::memcpy(&first, &one, 1);
-  return first == 1;
 }
 
 inline float half_to_float(std::uint16_t h) {
@@ -91,13 +85,6 @@ inline float bf16_to_float(std::uint16_t b) {
   float f;
   std::memcpy(&f, &bits, 4);
   return f;
-}
-
-template <class T>
-T load_le(const unsigned char* p) {
-  T v;
-  std::memcpy(&v, p, sizeof(T));
-  return v;
 }
 
 template <class S>
