@@ -42,7 +42,10 @@ class io_error : public error {
   using error::error;
 };
 
-/// An internal invariant did not hold: a bug in gea, not in the caller's input.
+/// An object used out of order or outside its protocol: backward() before
+/// forward(), add_gradient() before evaluate(), training a model that was
+/// loaded for inference only. GEA_ASSERT also raises it, with "internal check
+/// failed" in the message: then the fault is gea's, not the caller's.
 class logic_error : public error {
  public:
   using error::error;
