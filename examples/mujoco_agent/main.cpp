@@ -36,8 +36,10 @@
 #include <nlohmann/json.hpp>
 #include <set>
 #include <string>
-#include <unistd.h>
 #include <vector>
+
+#include "args.hpp"
+#include "progress.hpp"
 
 
 namespace {
@@ -257,25 +259,7 @@ void quick_preset(Options& o) {
 }
 
 // ---------------------------------------------------------------------------
-// Progress, CSV, plots
-
-class Progress {
- public:
-  Progress(std::string label, long total) : label_(std::move(label)), total_(std::max(1L, total)), tty_(isatty(2)) {}
-  void update(long done, const std::string& info = "") {
-    const bool report = done == total_ || done % std::max(1L, total_ / 10) == 0;
-    if (!tty_ && !report) return;
-    const int width = 28, filled = int(double(done) / double(total_) * width);
-    std::fprintf(stderr, "%s%-10s [%s%s] %6ld/%ld %s", tty_ ? "\r" : "", label_.c_str(), std::string(std::size_t(filled), '#').c_str(),
-                 std::string(std::size_t(width - filled), ' ').c_str(), done, total_, info.c_str());
-    if (!tty_ || done == total_) std::fprintf(stderr, "\n");
-  }
-
- private:
-  std::string label_;
-  long total_;
-  bool tty_;
-};
+// Timing, CSV, plots
 
 double seconds_since(std::chrono::steady_clock::time_point t0) {
   return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
@@ -324,7 +308,7 @@ Demos collect_demos(const std::shared_ptr<const mjModel>& model, const Expert& e
   ReachEnv env(model);
   gea::Rng rng(seed * 7 + 5);
   float o[kObsDim], a[kActionDim];
-  Progress bar("demos", episodes);
+  gea_example::Progress bar("demos", episodes);
   for (long ep = 0; ep < episodes; ++ep) {
     env.reset(seed * 1000003 + std::uint64_t(ep));
     for (;;) {
@@ -476,7 +460,7 @@ void evaluate(const std::shared_ptr<const mjModel>& model, const std::string& na
   };
   for (long e = 0; e < p; ++e) start(e);
   Matrix obs(p, kObsDim), actions(p, kActionDim);
-  Progress bar(name.substr(0, 10), episodes);
+  gea_example::Progress bar(name.substr(0, 10), episodes);
   while (done < episodes) {
     for (long e = 0; e < p; ++e) envs[std::size_t(e)].observe(&obs(e, 0));
     actor(envs, obs, actions);
@@ -564,7 +548,7 @@ void train_sft(TokenPolicy& policy, const TokenData& data, const Options& o, con
   SftBatch batch;
   std::ofstream csv(out_dir / "sft_curve.csv");
   csv << "step,loss,token_accuracy,lr\n";
-  Progress bar("SFT", o.sft_steps);
+  gea_example::Progress bar("SFT", o.sft_steps);
   for (long s = 0; s < o.sft_steps; ++s) {
     draw_sft_batch(data, policy, o.sft_batch, rng, batch);
     policy.net().zero_grad();
@@ -620,7 +604,7 @@ void train_ppo(TokenPolicy& policy, gea::Mlp& value, gea::PopArt& popart, gea::A
   csv << "update,env_steps,episodes,success_rate,mean_return,policy_loss,value_loss,sft_loss,entropy,approx_kl,"
          "clip_fraction,explained_variance\n";
   long episodes = 0;
-  Progress bar("PPO", o.ppo_updates);
+  gea_example::Progress bar("PPO", o.ppo_updates);
   Matrix rows;
   std::vector<std::int32_t> sets;
   SftBatch demo;
@@ -745,7 +729,7 @@ TokenizerReport train_tokenizer(gea::ActionTokenizer& tok, const Matrix& train, 
   std::ofstream csv(out_dir / "tokenizer_curve.csv");
   csv << "step,loss,reconstruction_mse,commitment_loss,perplexity_0,perplexity_1,usage_0,usage_1,distinct_tuples,"
          "restarted_codes\n";
-  Progress bar("tokenizer", o.tok_steps);
+  gea_example::Progress bar("tokenizer", o.tok_steps);
   for (long s = 0; s < o.tok_steps; ++s) {
     const gea::TrainStats st = tok.train_step(sample(o.tok_batch));
     csv << s << ',' << st.loss << ',' << st.reconstruction_mse << ',' << st.commitment_loss;
@@ -782,114 +766,56 @@ double measure_latency_us(TokenPolicy& policy, gea::ActionTokenizer& tok, const 
 }
 
 // ---------------------------------------------------------------------------
-// Command line (gea's local parser until examples share one)
-
-[[noreturn]] void usage_error(const std::string& msg) {
-  std::fprintf(stderr, "mujoco_agent: %s (see --help)\n", msg.c_str());
-  std::exit(2);
-}
-
-void print_help(const Options& d) {
-  std::printf(
-      "usage: mujoco_agent [options]\n"
-      "  --out DIR               output directory: CSV, plots, checkpoints [%s]\n"
-      "  --eval CHECKPOINT       evaluate a saved policy (DIR/sft.safetensors or DIR/ppo.safetensors) and exit\n"
-      "  --quick                 the reduced configuration CI runs\n"
-      "  --seed N                [%llu]\n"
-      "  --demos N               expert episodes [%ld]\n"
-      "  --expert-noise X        std of the expert's joint-command noise [%g]\n"
-      "  --tokenizer-steps N     [%ld]   --tokenizer-batch N [%ld]   --tokenizer-lr X [%g]\n"
-      "  --tokenizer-hidden N    [%ld]   --tokenizer-latent N [%ld]  --codes K [%ld]\n"
-      "  --dead-code-threshold X EMA count below which a code restarts [%g]\n"
-      "  --policy-hidden N       [%ld]   --sft-steps N [%ld]   --sft-batch N [%ld]   --sft-lr X [%g]\n"
-      "  --ppo-updates N         [%ld]   --envs N [%ld]   --rollout T [%ld]   --value-warmup N [%ld]\n"
-      "  --ppo-lr X              [%g]   --value-lr X [%g]   --gamma X [%g]   --lambda X [%g]\n"
-      "  --sft-weight X          weight of the SFT term during PPO [%g]\n"
-      "  --eval-episodes N       held-out episodes per policy [%ld]\n"
-      "  --no-plots              skip the gnuplot PNGs\n"
-      "checks behind the exit status (1 when one fails):\n"
-      "  --max-val-mse X         tokenizer validation MSE, normalised units [%g]\n"
-      "  --max-tokenizer-drop X  expert success lost through the tokenizer, points [%g]\n"
-      "  --min-sft X             SFT success floor, %% [%g]\n"
-      "  PPO above SFT; in the full run (not --quick) by a margin outside both Wilson intervals\n",
-      d.out.c_str(), static_cast<unsigned long long>(d.seed), d.demos, d.expert_noise, d.tok_steps, d.tok_batch,
-      d.tok_lr, d.tok_hidden, d.tok_latent, d.tok_codes, d.dead_code_threshold, d.policy_hidden, d.sft_steps,
-      d.sft_batch, d.sft_lr, d.ppo_updates, d.envs, d.rollout, d.value_warmup, d.ppo_lr, d.value_lr, d.gamma,
-      d.lambda, d.sft_weight, d.eval_episodes, d.max_val_mse, d.max_tokenizer_drop, d.min_sft);
-}
+// Command line
 
 Options parse(int argc, char** argv, bool& quick) {
+  // --quick first, so that the other flags given with it override its preset.
   Options o;
   quick = false;
   for (int i = 1; i < argc; ++i)
     if (std::string(argv[i]) == "--quick") quick = true;
   if (quick) quick_preset(o);
-  for (int i = 1; i < argc; ++i) {
-    const std::string a = argv[i];
-    auto value = [&]() -> std::string {
-      if (i + 1 >= argc) usage_error(a + " needs a value");
-      return argv[++i];
-    };
-    auto integer = [&](long& out) {
-      const std::string v = value();
-      char* end = nullptr;
-      const long x = std::strtol(v.c_str(), &end, 10);
-      if (v.empty() || *end != '\0' || x < 0) usage_error(a + " takes a non-negative integer, got '" + v + "'");
-      out = x;
-    };
-    auto real = [&](double& out) {
-      const std::string v = value();
-      char* end = nullptr;
-      const double x = std::strtod(v.c_str(), &end);
-      if (v.empty() || *end != '\0' || !std::isfinite(x)) usage_error(a + " takes a number, got '" + v + "'");
-      out = x;
-    };
-    long seed = 0;
-    if (a == "--help" || a == "-h") {
-      print_help(o);
-      std::exit(0);
-    } else if (a == "--quick") {
-    } else if (a == "--out") o.out = value();
-    else if (a == "--eval") o.eval_checkpoint = value();
-    else if (a == "--seed") integer(seed), o.seed = std::uint64_t(seed);
-    else if (a == "--demos") integer(o.demos);
-    else if (a == "--expert-noise") real(o.expert_noise);
-    else if (a == "--tokenizer-steps") integer(o.tok_steps);
-    else if (a == "--tokenizer-batch") integer(o.tok_batch);
-    else if (a == "--tokenizer-lr") real(o.tok_lr);
-    else if (a == "--tokenizer-hidden") integer(o.tok_hidden);
-    else if (a == "--tokenizer-latent") integer(o.tok_latent);
-    else if (a == "--codes") integer(o.tok_codes);
-    else if (a == "--dead-code-threshold") real(o.dead_code_threshold);
-    else if (a == "--policy-hidden") integer(o.policy_hidden);
-    else if (a == "--sft-steps") integer(o.sft_steps);
-    else if (a == "--sft-batch") integer(o.sft_batch);
-    else if (a == "--sft-lr") real(o.sft_lr);
-    else if (a == "--ppo-updates") integer(o.ppo_updates);
-    else if (a == "--envs") integer(o.envs);
-    else if (a == "--rollout") integer(o.rollout);
-    else if (a == "--value-warmup") integer(o.value_warmup);
-    else if (a == "--ppo-lr") real(o.ppo_lr);
-    else if (a == "--value-lr") real(o.value_lr);
-    else if (a == "--gamma") real(o.gamma);
-    else if (a == "--lambda") real(o.lambda);
-    else if (a == "--sft-weight") real(o.sft_weight);
-    else if (a == "--eval-episodes") integer(o.eval_episodes);
-    else if (a == "--no-plots") o.plots = false;
-    else if (a == "--max-val-mse") real(o.max_val_mse);
-    else if (a == "--max-tokenizer-drop") real(o.max_tokenizer_drop);
-    else if (a == "--min-sft") real(o.min_sft);
-    else usage_error("unknown option " + a);
-  }
-  auto positive = [](long v, const char* name) {
-    if (v < 1) usage_error(std::string(name) + " must be at least 1");
-  };
-  positive(o.demos, "--demos"), positive(o.tok_steps, "--tokenizer-steps"), positive(o.tok_batch, "--tokenizer-batch");
-  positive(o.tok_hidden, "--tokenizer-hidden"), positive(o.tok_latent, "--tokenizer-latent");
-  positive(o.policy_hidden, "--policy-hidden"), positive(o.sft_steps, "--sft-steps"), positive(o.sft_batch, "--sft-batch");
-  positive(o.envs, "--envs"), positive(o.eval_episodes, "--eval-episodes");
-  if (o.tok_codes < 2) usage_error("--codes must be at least 2");
-  if (o.rollout * o.envs < 6) usage_error("--rollout x --envs must hold at least 6 steps (6 minibatches)");
+  std::uint64_t seed = o.seed;
+  bool no_plots = !o.plots, quick_flag = quick;
+  gea_example::Args args("mujoco_agent",
+                         "GEA's recipe on a MuJoCo arm: expert demos -> action tokenizer -> token-policy SFT -> PPO.\n"
+                         "Exit status 1 when a check fails: the tokenizer's validation MSE and its cost in expert\n"
+                         "success, the SFT floor, PPO above SFT (outside both Wilson intervals unless --quick).");
+  args.option("--out", o.out, "output directory: CSV, plots, checkpoints")
+      .option("--eval", o.eval_checkpoint, "evaluate a saved policy (DIR/sft.safetensors or DIR/ppo.safetensors) and exit")
+      .flag("--quick", quick_flag, "the reduced configuration CI runs (other flags still apply)")
+      .option("--seed", seed, "seed of every stage")
+      .option("--demos", o.demos, "expert episodes", 1L)
+      .option("--expert-noise", o.expert_noise, "std of the expert's joint-command noise", 0.0)
+      .option("--tokenizer-steps", o.tok_steps, "tokenizer updates", 1L)
+      .option("--tokenizer-batch", o.tok_batch, "actions per tokenizer update", 1L)
+      .option("--tokenizer-lr", o.tok_lr, "tokenizer peak learning rate", 0.0)
+      .option("--tokenizer-hidden", o.tok_hidden, "tokenizer MLP width", 1L)
+      .option("--tokenizer-latent", o.tok_latent, "tokenizer latent and code dim", 1L)
+      .option("--codes", o.tok_codes, "codes per codebook (2 codebooks)", 2L, 4096L)
+      .option("--dead-code-threshold", o.dead_code_threshold, "EMA count below which a code restarts (0: never)", 0.0)
+      .option("--policy-hidden", o.policy_hidden, "token policy MLP width", 1L)
+      .option("--sft-steps", o.sft_steps, "SFT updates", 1L)
+      .option("--sft-batch", o.sft_batch, "steps per SFT update", 1L)
+      .option("--sft-lr", o.sft_lr, "SFT peak learning rate", 0.0)
+      .option("--ppo-updates", o.ppo_updates, "PPO rollouts and updates", 0L)
+      .option("--envs", o.envs, "environments stepped in parallel", 1L)
+      .option("--rollout", o.rollout, "steps per environment per rollout", 1L)
+      .option("--value-warmup", o.value_warmup, "first updates that train the value head alone", 0L)
+      .option("--ppo-lr", o.ppo_lr, "policy learning rate in PPO", 0.0)
+      .option("--value-lr", o.value_lr, "value head learning rate", 0.0)
+      .option("--gamma", o.gamma, "discount", 0.0, 1.0)
+      .option("--lambda", o.lambda, "GAE lambda", 0.0, 1.0)
+      .option("--sft-weight", o.sft_weight, "weight of the SFT term during PPO", 0.0)
+      .option("--eval-episodes", o.eval_episodes, "held-out episodes per policy", 1L)
+      .flag("--no-plots", no_plots, "skip the gnuplot PNGs")
+      .option("--max-val-mse", o.max_val_mse, "check: tokenizer validation MSE at most this (normalised units)")
+      .option("--max-tokenizer-drop", o.max_tokenizer_drop, "check: expert success lost through the tokenizer, points")
+      .option("--min-sft", o.min_sft, "check: SFT success floor, %");
+  args.parse(argc, argv);
+  o.seed = seed;
+  o.plots = !no_plots;
+  if (o.rollout * o.envs < 6) args.bad("--rollout x --envs must hold at least 6 steps (6 minibatches)");
   return o;
 }
 
