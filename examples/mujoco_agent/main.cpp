@@ -198,13 +198,12 @@ class ReachEnv {
 
 // The scripted expert: damped least squares on the fingertip's Jacobian,
 // v = gain (goal - tip) capped at 0.4 m/s, a null-space pull of the elbow and
-// wrist towards straight, joint speeds scaled into range, Gaussian noise on
-// the joint commands; the gripper closes within 1.5 cm of the goal.
+// wrist towards straight, joint speeds scaled into range; the gripper closes
+// within 1.5 cm of the goal. Deterministic: the demonstrations add noise to
+// what is executed, not to what is recorded.
 class Expert {
  public:
-  explicit Expert(double noise) : noise_(noise) {}
-
-  void act(const ReachEnv& env, gea::Rng& rng, float* action) const {
+  void act(const ReachEnv& env, float* action) const {
     const mjModel* m = env.model();
     double jacp[3 * 4];
     mj_jacSite(m, env.data(), jacp, nullptr, mj_name2id(m, mjOBJ_SITE, "tip"));
@@ -223,12 +222,9 @@ class Expert {
     const double peak = dq.cwiseAbs().maxCoeff();
     if (peak > kMaxJointSpeed) dq *= kMaxJointSpeed / peak;
     for (int j = 0; j < 3; ++j)
-      action[j] = float(std::clamp(dq(j) / kMaxJointSpeed + rng.normal(0.0, noise_), -1.0, 1.0));
+      action[j] = float(std::clamp(dq(j) / kMaxJointSpeed, -1.0, 1.0));
     action[3] = env.distance() < 0.015 ? -1.0f : 1.0f;
   }
-
- private:
-  double noise_;
 };
 
 // ---------------------------------------------------------------------------
@@ -239,9 +235,10 @@ struct Options {
   std::string eval_checkpoint;
   std::uint64_t seed = 0;
   long demos = 300;            // expert episodes for the tokenizer and SFT
-  double expert_noise = 0.1;   // std of the expert's joint-command noise
+  double expert_noise = 0.3;   // std of the noise on the demos' executed joint commands
   long tok_steps = 3000, tok_batch = 256, tok_hidden = 128, tok_latent = 16, tok_codes = 64;
-  double tok_lr = 2e-3, dead_code_threshold = 0.05;
+  double tok_lr = 2e-3, dead_code_threshold = 0.05, ema_decay = 0.99;
+  long tok_reinit_at = 0;  // k-means re-initialisation of the codebooks after this many updates; 0 = never
   long policy_hidden = 256, sft_steps = 8000, sft_batch = 256;
   double sft_lr = 1e-3;
   long ppo_updates = 400, envs = 16, rollout = 64, value_warmup = 5;
@@ -301,22 +298,26 @@ struct Demos {
   long episodes = 0, successes = 0;
 };
 
-Demos collect_demos(const std::shared_ptr<const mjModel>& model, const Expert& expert, long episodes,
+// DART-style (Laskey et al. 2017, gea's choice): the executed joint commands
+// carry Gaussian noise of std `noise`, so that the demos visit the states a
+// learned policy drifts into; the recorded action is the expert's own.
+Demos collect_demos(const std::shared_ptr<const mjModel>& model, const Expert& expert, double noise, long episodes,
                     std::uint64_t seed) {
   Demos demos;
   std::vector<float> obs, act;
   ReachEnv env(model);
   gea::Rng rng(seed * 7 + 5);
-  float o[kObsDim], a[kActionDim];
+  float o[kObsDim], a[kActionDim], executed[kActionDim];
   gea_example::Progress bar("demos", episodes);
   for (long ep = 0; ep < episodes; ++ep) {
     env.reset(seed * 1000003 + std::uint64_t(ep));
     for (;;) {
       env.observe(o);
-      expert.act(env, rng, a);
+      expert.act(env, a);
       obs.insert(obs.end(), o, o + kObsDim);
       act.insert(act.end(), a, a + kActionDim);
-      const auto out = env.step(a);
+      for (int j = 0; j < kActionDim; ++j) executed[j] = j < 3 ? a[j] + float(rng.normal(0.0, noise)) : a[j];
+      const auto out = env.step(executed);
       if (out.success) ++demos.successes;
       if (out.success || out.truncated) break;
     }
@@ -707,6 +708,11 @@ struct TokenizerReport {
   double val_mse = 0, seconds = 0;
   std::vector<double> usage;  // fraction of each level's codes used on the validation actions
   Index tuples = 0;
+  // The early collapse of per-batch perplexity (level 0): its first value, its
+  // minimum over the first 200 updates and where, the first update after that
+  // minimum where it is back above K/4, and the total restarts.
+  double first_perplexity = 0, min_perplexity = 1e300;
+  long min_at = -1, recovered_at = -1, restarts = 0;
 };
 
 TokenizerReport train_tokenizer(gea::ActionTokenizer& tok, const Matrix& train, const Matrix& val, const Options& o,
@@ -731,7 +737,13 @@ TokenizerReport train_tokenizer(gea::ActionTokenizer& tok, const Matrix& train, 
          "restarted_codes\n";
   gea_example::Progress bar("tokenizer", o.tok_steps);
   for (long s = 0; s < o.tok_steps; ++s) {
+    if (o.tok_reinit_at > 0 && s == o.tok_reinit_at) tok.init_codebooks(sample(std::max<Index>(4 * o.tok_codes, o.tok_batch)));
     const gea::TrainStats st = tok.train_step(sample(o.tok_batch));
+    const double ppl = st.levels[0].perplexity;
+    if (s == 0) rep.first_perplexity = ppl;
+    if (s < 200 && ppl < rep.min_perplexity) rep.min_perplexity = ppl, rep.min_at = s, rep.recovered_at = -1;
+    if (rep.recovered_at < 0 && rep.min_at >= 0 && s > rep.min_at && ppl > double(o.tok_codes) / 4) rep.recovered_at = s;
+    rep.restarts += long(st.restarted_codes);
     csv << s << ',' << st.loss << ',' << st.reconstruction_mse << ',' << st.commitment_loss;
     for (const auto& l : st.levels) csv << ',' << l.perplexity;
     for (const auto& l : st.levels) csv << ',' << l.usage;
@@ -786,7 +798,7 @@ Options parse(int argc, char** argv, bool& quick) {
       .flag("--quick", quick_flag, "the reduced configuration CI runs (other flags still apply)")
       .option("--seed", seed, "seed of every stage")
       .option("--demos", o.demos, "expert episodes", 1L)
-      .option("--expert-noise", o.expert_noise, "std of the expert's joint-command noise", 0.0)
+      .option("--expert-noise", o.expert_noise, "std of the noise on the demos' executed joint commands", 0.0)
       .option("--tokenizer-steps", o.tok_steps, "tokenizer updates", 1L)
       .option("--tokenizer-batch", o.tok_batch, "actions per tokenizer update", 1L)
       .option("--tokenizer-lr", o.tok_lr, "tokenizer peak learning rate", 0.0)
@@ -794,6 +806,8 @@ Options parse(int argc, char** argv, bool& quick) {
       .option("--tokenizer-latent", o.tok_latent, "tokenizer latent and code dim", 1L)
       .option("--codes", o.tok_codes, "codes per codebook (2 codebooks)", 2L, 4096L)
       .option("--dead-code-threshold", o.dead_code_threshold, "EMA count below which a code restarts (0: never)", 0.0)
+      .option("--ema-decay", o.ema_decay, "codebook EMA decay", 0.0, 0.999999)
+      .option("--tokenizer-reinit-at", o.tok_reinit_at, "k-means re-initialisation of the codebooks at this update (0: never)", 0L)
       .option("--policy-hidden", o.policy_hidden, "token policy MLP width", 1L)
       .option("--sft-steps", o.sft_steps, "SFT updates", 1L)
       .option("--sft-batch", o.sft_batch, "steps per SFT update", 1L)
@@ -866,12 +880,12 @@ int main(int argc, char** argv) try {
 
   // Stage 0: demonstrations (the last tenth of the steps validates the tokenizer).
   auto t0 = std::chrono::steady_clock::now();
-  const Expert expert(o.expert_noise);
-  const Demos demos = collect_demos(model, expert, o.demos, o.seed);
+  const Expert expert;
+  const Demos demos = collect_demos(model, expert, o.expert_noise, o.demos, o.seed);
   const Index n_val = std::max<Index>(1, demos.actions.rows() / 10), n_train = demos.actions.rows() - n_val;
   const Matrix train_actions = demos.actions.topRows(n_train), val_actions = demos.actions.bottomRows(n_val);
   timings.push_back({"demonstrations", seconds_since(t0)});
-  std::printf("demonstrations: %ld episodes, %ld control steps, expert success %.1f%%\n", demos.episodes,
+  std::printf("demonstrations: %ld episodes, %ld control steps, success of the noisy execution %.1f%%\n", demos.episodes,
               long(demos.actions.rows()), 100.0 * double(demos.successes) / double(demos.episodes));
 
   // Stage 1: the tokenizer (GEA's shape: 4 Linear layers each side, 2 codebooks; smaller widths).
@@ -880,6 +894,7 @@ int main(int argc, char** argv) try {
   config.latent = o.tok_latent;
   config.rvq.codebook_size = o.tok_codes;
   config.rvq.dead_code_threshold = o.dead_code_threshold;
+  config.rvq.ema_decay = o.ema_decay;
   gea::Normalizer norm = gea::Normalizer::fit_min_max(train_actions, 1.0, 99.0);
   norm.set_passthrough(3);  // the gripper is already +-1
   config.embodiments.add({kEmbodiment, kActionDim, norm});
@@ -890,6 +905,10 @@ int main(int argc, char** argv) try {
   std::printf("tokenizer: validation MSE %.5f (normalised units), code usage", tok_rep.val_mse);
   for (std::size_t q = 0; q < tok_rep.usage.size(); ++q) std::printf(" level %zu %.0f%%", q, 100 * tok_rep.usage[q]);
   std::printf(", %ld distinct tuples on %ld validation actions\n", long(tok_rep.tuples), long(val_actions.rows()));
+  std::printf("tokenizer collapse: level-0 batch perplexity %.1f at update 0, min %.1f at update %ld, back above K/4 = %.0f at "
+              "update %ld; %ld codes restarted\n",
+              tok_rep.first_perplexity, tok_rep.min_perplexity, tok_rep.min_at, double(o.tok_codes) / 4,
+              tok_rep.recovered_at, tok_rep.restarts);
 
   // Stage 2: SFT on the demos' tokens.
   t0 = std::chrono::steady_clock::now();
@@ -904,11 +923,11 @@ int main(int argc, char** argv) try {
   gea::Evaluation eval("mujoco planar reach", gea::Metric::success_rate);
   gea::Rng eval_rng(o.seed * 31 + 7);
   evaluate(model, "expert", o.eval_episodes, o.eval_parallel, eval, [&](std::vector<ReachEnv>& envs, const Matrix&, Matrix& act) {
-    for (std::size_t e = 0; e < envs.size(); ++e) expert.act(envs[e], eval_rng, &act(Index(e), 0));
+    for (std::size_t e = 0; e < envs.size(); ++e) expert.act(envs[e], &act(Index(e), 0));
   });
   evaluate(model, "expert via tokenizer", o.eval_episodes, o.eval_parallel, eval,
            [&](std::vector<ReachEnv>& envs, const Matrix&, Matrix& act) {
-             for (std::size_t e = 0; e < envs.size(); ++e) expert.act(envs[e], eval_rng, &act(Index(e), 0));
+             for (std::size_t e = 0; e < envs.size(); ++e) expert.act(envs[e], &act(Index(e), 0));
              act = tok.decode(tok.encode(act, kEmbodiment), kEmbodiment);
            });
   auto greedy_policy = [&](std::vector<ReachEnv>&, const Matrix& obs, Matrix& act) {
