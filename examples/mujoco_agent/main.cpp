@@ -234,25 +234,26 @@ struct Options {
   std::string out = "mujoco_agent_out";
   std::string eval_checkpoint;
   std::uint64_t seed = 0;
-  long demos = 300;            // expert episodes for the tokenizer and SFT
-  double expert_noise = 0.3;   // std of the noise on the demos' executed joint commands
+  long demos = 150;            // expert episodes for the tokenizer and SFT
+  double expert_noise = 0.5;   // std of the noise on the demos' executed joint commands
   long tok_steps = 3000, tok_batch = 256, tok_hidden = 128, tok_latent = 16, tok_codes = 64;
   double tok_lr = 2e-3, dead_code_threshold = 0.05, ema_decay = 0.99;
   long tok_reinit_at = 0;  // k-means re-initialisation of the codebooks after this many updates; 0 = never
-  long policy_hidden = 256, sft_steps = 8000, sft_batch = 256;
-  double sft_lr = 1e-3;
-  long ppo_updates = 400, envs = 16, rollout = 64, value_warmup = 5;
+  long policy_hidden = 256, sft_steps = 4000, sft_batch = 256;
+  double sft_lr = 3e-3;
+  long ppo_updates = 300, envs = 16, rollout = 64, value_warmup = 5;
   double ppo_lr = 3e-4, value_lr = 1e-3, gamma = 0.99, lambda = 0.95, sft_weight = gea::SftLoss::gea_weight;
   long eval_episodes = 200, eval_parallel = 50;
   bool plots = true;
+  bool tokenizer_only = false;  // stop after stage 1 (the codebook-collapse study)
   // The checks behind the exit status.
   double max_val_mse = 0.01, max_tokenizer_drop = 5.0, min_sft = 40.0;
 };
 
 void quick_preset(Options& o) {
-  o.demos = 120, o.tok_steps = 600, o.tok_hidden = 64, o.tok_codes = 32;
-  o.policy_hidden = 128, o.sft_steps = 800, o.ppo_updates = 25, o.envs = 12;
-  o.eval_episodes = 200, o.plots = false, o.min_sft = 20.0;
+  o.demos = 120, o.tok_steps = 1000, o.tok_hidden = 64, o.tok_codes = 32;
+  o.policy_hidden = 128, o.sft_steps = 3000, o.sft_batch = 128, o.ppo_updates = 60, o.envs = 12;
+  o.eval_episodes = 200, o.plots = false, o.min_sft = 30.0;
 }
 
 // ---------------------------------------------------------------------------
@@ -823,6 +824,7 @@ Options parse(int argc, char** argv, bool& quick) {
       .option("--sft-weight", o.sft_weight, "weight of the SFT term during PPO", 0.0)
       .option("--eval-episodes", o.eval_episodes, "held-out episodes per policy", 1L)
       .flag("--no-plots", no_plots, "skip the gnuplot PNGs")
+      .flag("--tokenizer-only", o.tokenizer_only, "stop after training the tokenizer (for the codebook study)")
       .option("--max-val-mse", o.max_val_mse, "check: tokenizer validation MSE at most this (normalised units)")
       .option("--max-tokenizer-drop", o.max_tokenizer_drop, "check: expert success lost through the tokenizer, points")
       .option("--min-sft", o.min_sft, "check: SFT success floor, %");
@@ -909,6 +911,7 @@ int main(int argc, char** argv) try {
               "update %ld; %ld codes restarted\n",
               tok_rep.first_perplexity, tok_rep.min_perplexity, tok_rep.min_at, double(o.tok_codes) / 4,
               tok_rep.recovered_at, tok_rep.restarts);
+  if (o.tokenizer_only) return tok_rep.val_mse <= o.max_val_mse ? 0 : 1;
 
   // Stage 2: SFT on the demos' tokens.
   t0 = std::chrono::steady_clock::now();
