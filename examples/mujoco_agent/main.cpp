@@ -281,7 +281,7 @@ void plot(const fs::path& png, const fs::path& csv, const std::string& title,
   if (!gp) return;
   const int n = int(columns.size()), cols = n > 3 ? 3 : n, rows = (n + cols - 1) / cols;
   std::fprintf(gp, "set terminal pngcairo size %d,%d font ',9'\nset output '%s'\nset datafile separator ','\n",
-               380 * cols, 260 * rows + 30, png.string().c_str());
+               330 * cols, 220 * rows + 30, png.string().c_str());
   std::fprintf(gp, "set multiplot layout %d,%d title '%s'\nset key off\nset grid\nset xlabel '%s'\n", rows, cols,
                title.c_str(), xlabel.c_str());
   for (const auto& [col, name] : columns)
@@ -413,11 +413,11 @@ class TokenPolicy {
       const Matrix w = f.matrix<float>(prefix + ".layers." + std::to_string(l) + ".weight");
       if (l == 0) widths.push_back(w.cols());
       if (w.cols() != widths.back())
-        throw gea::format_error("mujoco_agent: " + prefix + " layer " + std::to_string(l) + " takes " +
+        throw gea::format_error("mujoco_agent --eval: " + prefix + " layer " + std::to_string(l) + " takes " +
                                 std::to_string(w.cols()) + " inputs, the layer before gives " + std::to_string(widths.back()));
       widths.push_back(w.rows());
     }
-    if (widths.size() < 2) throw gea::format_error("mujoco_agent: the checkpoint has no tensors '" + prefix + ".layers.*'");
+    if (widths.size() < 2) throw gea::format_error("mujoco_agent --eval: the checkpoint has no tensors '" + prefix + ".layers.*'");
     gea::Mlp mlp(widths, act, 0);
     for (Index l = 0; l < mlp.num_layers(); ++l) {
       mlp.weight(l) = f.matrix<float>(prefix + ".layers." + std::to_string(l) + ".weight");
@@ -427,8 +427,10 @@ class TokenPolicy {
   }
   void load(const gea::SafetensorsFile& f, const std::string& prefix) {
     gea::Mlp mlp = load_mlp(f, prefix, gea::Activation::relu);
-    if (mlp.widths() != net_.widths())
-      throw gea::shape_error("mujoco_agent: the policy in the checkpoint does not match the tokenizer's vocabulary");
+    if (mlp.widths().front() != input_dim() || mlp.widths().back() != vocab_)
+      throw gea::shape_error("mujoco_agent --eval: the policy maps " + std::to_string(mlp.widths().front()) + " inputs to " +
+                             std::to_string(mlp.widths().back()) + " logits; this tokenizer needs " +
+                             std::to_string(input_dim()) + " to " + std::to_string(vocab_));
     net_ = std::move(mlp);
   }
 
@@ -996,6 +998,6 @@ int main(int argc, char** argv) try {
           format("PPO's interval low %.1f%% above SFT's high %.1f%%", 100 * ppo_t.ci95.low, 100 * sft_t.ci95.high));
   return ok ? 0 : 1;
 } catch (const gea::error& e) {
-  std::fprintf(stderr, "mujoco_agent: %s\n", e.what());
+  std::fprintf(stderr, "error: %s\n", e.what());
   return 1;
 }
