@@ -269,7 +269,8 @@ std::string format(const char* fmt, double a, double b = 0, double c = 0, double
   return buf;
 }
 
-// gnuplot from Debian's gnuplot-nox, fed a script on its standard input;
+// gnuplot from Debian's gnuplot-nox (its libgd png terminal: small palette
+// PNGs), fed a script on its standard input;
 // skipped with a note when it is not installed.
 void plot(const fs::path& png, const fs::path& csv, const std::string& title,
           const std::vector<std::pair<int, std::string>>& columns, const std::string& xlabel) {
@@ -280,7 +281,7 @@ void plot(const fs::path& png, const fs::path& csv, const std::string& title,
   FILE* gp = popen("gnuplot", "w");
   if (!gp) return;
   const int n = int(columns.size()), cols = n > 3 ? 3 : n, rows = (n + cols - 1) / cols;
-  std::fprintf(gp, "set terminal pngcairo size %d,%d font ',9'\nset output '%s'\nset datafile separator ','\n",
+  std::fprintf(gp, "set terminal png size %d,%d font ',9'\nset output '%s'\nset datafile separator ','\n",
                330 * cols, 220 * rows + 30, png.string().c_str());
   std::fprintf(gp, "set multiplot layout %d,%d title '%s'\nset key off\nset grid\nset xlabel '%s'\n", rows, cols,
                title.c_str(), xlabel.c_str());
