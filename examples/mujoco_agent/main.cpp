@@ -95,6 +95,7 @@ constexpr const char* kArmXml = R"(<mujoco model="gea_planar_reach">
 
 constexpr int kActionDim = 4, kObsDim = 16, kMaxSteps = 80, kFrameSkip = 10;
 constexpr double kMaxJointSpeed = 2.0, kSuccessRadius = 0.02, kClosedBelow = 0.004, kGripOpen = 0.02;
+constexpr double kPi = 3.14159265358979323846;
 constexpr double kSuccessBonus = 5.0, kGoalMinRadius = 0.10, kGoalMaxRadius = 0.27;
 const char* const kEmbodiment = "planar_arm";
 
@@ -176,13 +177,13 @@ class ReachEnv {
   void reset_from(gea::Rng& rng) {
     mjData* d = data_.get();
     mj_resetData(model_.get(), d);
-    d->qpos[0] = rng.uniform(-M_PI, M_PI);
+    d->qpos[0] = rng.uniform(-kPi, kPi);
     d->qpos[1] = rng.uniform(-2.2, 2.2);
     d->qpos[2] = rng.uniform(-2.2, 2.2);
     d->qpos[3] = kGripOpen;
     d->ctrl[3] = kGripOpen;
     const double r = std::sqrt(rng.uniform(kGoalMinRadius * kGoalMinRadius, kGoalMaxRadius * kGoalMaxRadius));
-    const double a = rng.uniform(-M_PI, M_PI);
+    const double a = rng.uniform(-kPi, kPi);
     goal_[0] = r * std::cos(a), goal_[1] = r * std::sin(a), goal_[2] = 0.0;
     for (int k = 0; k < 3; ++k) d->mocap_pos[3 * mocap_ + k] = goal_[k];
     mj_forward(model_.get(), d);
@@ -490,9 +491,8 @@ std::string success_table(const gea::Evaluation& eval) {
   return s;
 }
 
-const gea::Evaluation::Task& task_of(const gea::Evaluation& eval, const std::string& name, std::vector<gea::Evaluation::Task>& keep) {
-  keep = eval.tasks();
-  for (const auto& t : keep)
+gea::Evaluation::Task task_of(const gea::Evaluation& eval, const std::string& name) {
+  for (const auto& t : eval.tasks())
     if (t.name == name) return t;
   throw gea::value_error("mujoco_agent: no evaluation of " + name);
 }
@@ -960,9 +960,8 @@ int main(int argc, char** argv) try {
   const double total = seconds_since(t_all);
 
   // Report.
-  std::vector<gea::Evaluation::Task> keep;
-  const auto rate = [&](const char* name) { return task_of(eval, name, keep); };
-  const auto expert_t = rate("expert"), via_t = rate("expert via tokenizer"), sft_t = rate("SFT"), ppo_t = rate("PPO");
+  const auto expert_t = task_of(eval, "expert"), via_t = task_of(eval, "expert via tokenizer");
+  const auto sft_t = task_of(eval, "SFT"), ppo_t = task_of(eval, "PPO");
   std::string report = "\n" + success_table(eval) + "\n| stage | time (s) |\n|---|---:|\n";
   for (const auto& [stage, s] : timings) report += "| " + stage + " | " + format("%.1f", s) + " |\n";
   report += "| **total** | " + format("%.1f", total) + " |\n\n";
