@@ -253,8 +253,8 @@ struct Options {
 
 void quick_preset(Options& o) {
   o.demos = 120, o.tok_steps = 1000, o.tok_hidden = 64, o.tok_codes = 32;
-  o.policy_hidden = 128, o.sft_steps = 3000, o.sft_batch = 128, o.ppo_updates = 60, o.envs = 12;
-  o.eval_episodes = 200, o.plots = false, o.min_sft = 30.0;
+  o.policy_hidden = 128, o.sft_steps = 3000, o.sft_batch = 128, o.ppo_updates = 100, o.envs = 12;
+  o.eval_episodes = 200, o.plots = false, o.min_sft = 20.0;
 }
 
 // ---------------------------------------------------------------------------
