@@ -14,8 +14,9 @@
 //                 | { "kind": "discrete" | "mixed", "words": ["...", ...] },
 //         "observation": { "width": 336, "height": 336 },       (optional)
 //         "fields": { "<user field>": "...", ... } } } }         (optional)
-// A malformed document is a format_error whose message gives the JSON path of
-// the offending value, e.g. $.domains.babyai.action.words[2].
+// A malformed document is a format_error whose message gives the JSON pointer
+// of the offending value, e.g. /domains/babyai/action/words/2 (the shared
+// reader, gea/detail/json_reader.hpp).
 #pragma once
 
 #include <cstdint>
@@ -28,6 +29,7 @@
 
 #include <nlohmann/json.hpp>
 
+#include "gea/detail/json_reader.hpp"
 #include "gea/error.hpp"
 #include "gea/prompt.hpp"
 
@@ -41,149 +43,82 @@ class DomainsReader {
   using json = nlohmann::json;
 
   DomainsReader(std::string_view where, std::string_view source)
-      : where_(where), source_(source) {}
+      : r_(std::string(where), std::string(source)) {}
 
   DomainTable read(const json& doc) const {
-    if (!doc.is_object()) fail("$", "expected an object, got ", type_of(doc));
-    only_keys(doc, "$", {"version", "description", "domains"});
-    const json& version = member(doc, "$", "version");
-    if (!version.is_number_integer() || version.get<std::int64_t>() != 1)
-      fail("$.version", "expected 1, got ", version.dump());
-    if (doc.contains("description")) string_member(doc, "$", "description");
-    const json& domains = member(doc, "$", "domains");
-    if (!domains.is_object()) fail("$.domains", "expected an object, got ", type_of(domains));
+    r_.only_keys(doc, "", {"version", "description", "domains"});
+    if (r_.integer(doc, "", "version") != 1)
+      r_.fail("/version", "expected 1, got ", doc["version"].dump());
+    if (doc.contains("description")) r_.string(doc, "", "description");
+    const json& domains = r_.object(r_.member(doc, "", "domains"), "/domains");
     DomainTable table;
     for (auto it = domains.begin(); it != domains.end(); ++it)
-      table.add(domain(it.key(), it.value(), key_path("$.domains", it.key())));
+      table.add(domain(it.key(), it.value(), json_child("/domains", it.key())));
     return table;
   }
 
  private:
-  template <class... Args>
-  [[noreturn]] void fail(const std::string& path, Args&&... what) const {
-    detail::fail<format_error>(where_, ": ", source_, ": ", path, ": ",
-                               std::forward<Args>(what)...);
-  }
-
-  static std::string type_of(const json& v) { return v.type_name(); }
-
-  /// JSONPath of `key` under `parent`: .key for identifiers, ["key"] otherwise.
-  static std::string key_path(const std::string& parent, const std::string& key) {
-    bool ident = !key.empty() && !(key[0] >= '0' && key[0] <= '9');
-    for (const char c : key)
-      ident = ident && ((c >= 'a' && c <= 'z') || (c >= 'A' && c <= 'Z') ||
-                        (c >= '0' && c <= '9') || c == '_');
-    return ident ? parent + "." + key : parent + "[" + json(key).dump() + "]";
-  }
-
-  void only_keys(const json& obj, const std::string& path,
-                 std::initializer_list<const char*> allowed) const {
-    for (auto it = obj.begin(); it != obj.end(); ++it) {
-      bool ok = false;
-      for (const char* a : allowed) ok = ok || it.key() == a;
-      if (ok) continue;
-      std::string list;
-      for (const char* a : allowed) list += (list.empty() ? "" : ", ") + std::string(a);
-      fail(key_path(path, it.key()), "unknown key (expected one of: ", list, ")");
-    }
-  }
-
-  const json& member(const json& obj, const std::string& path, const char* key) const {
-    const auto it = obj.find(key);
-    if (it == obj.end()) fail(path, "missing key \"", key, "\"");
-    return *it;
-  }
-
-  std::string string_member(const json& obj, const std::string& path, const char* key) const {
-    const json& v = member(obj, path, key);
-    if (!v.is_string()) fail(key_path(path, key), "expected a string, got ", type_of(v));
-    return v.get<std::string>();
-  }
-
-  std::int32_t int_member(const json& obj, const std::string& path, const char* key) const {
-    const json& v = member(obj, path, key);
-    if (!v.is_number_integer()) fail(key_path(path, key), "expected an integer, got ", v.dump());
-    const bool fits = v.is_number_unsigned()
-                          ? v.get<std::uint64_t>() <= std::uint64_t(INT32_MAX)
-                          : v.get<std::int64_t>() >= INT32_MIN && v.get<std::int64_t>() <= INT32_MAX;
-    if (!fits) fail(key_path(path, key), "integer ", v.dump(), " does not fit in int32");
-    return static_cast<std::int32_t>(v.get<std::int64_t>());
-  }
-
-  const json& object_member(const json& obj, const std::string& path, const char* key) const {
-    const json& v = member(obj, path, key);
-    if (!v.is_object()) fail(key_path(path, key), "expected an object, got ", type_of(v));
-    return v;
+  std::int32_t int32(const json& obj, const std::string& path, const char* key) const {
+    return static_cast<std::int32_t>(r_.integer(obj, path, key, INT32_MIN, INT32_MAX));
   }
 
   Domain domain(const std::string& name, const json& j, const std::string& path) const {
-    if (!j.is_object()) fail(path, "expected an object, got ", type_of(j));
-    only_keys(j, path, {"agent", "actions", "simulator", "camera", "action", "observation", "fields"});
+    r_.only_keys(j, path, {"agent", "actions", "simulator", "camera", "action", "observation", "fields"});
     Domain d;
     d.name = name;
-    d.agent = string_member(j, path, "agent");
-    d.actions = string_member(j, path, "actions");
-    d.simulator = string_member(j, path, "simulator");
-    d.camera = string_member(j, path, "camera");
+    d.agent = r_.string(j, path, "agent");
+    d.actions = r_.string(j, path, "actions");
+    d.simulator = r_.string(j, path, "simulator");
+    d.camera = r_.string(j, path, "camera");
 
-    const std::string apath = key_path(path, "action");
-    const json& action = object_member(j, path, "action");
-    const std::string kind = string_member(action, apath, "kind");
+    const std::string apath = json_child(path, "action");
+    const json& action = r_.object(r_.member(j, path, "action"), apath);
+    const std::string kind = r_.string(action, apath, "kind");
     if (kind == "continuous") {
-      only_keys(action, apath, {"kind", "dim", "embodiment"});
+      r_.only_keys(action, apath, {"kind", "dim", "embodiment"});
       d.action_kind = ActionKind::continuous;
-      d.action_dim = int_member(action, apath, "dim");
-      d.embodiment = string_member(action, apath, "embodiment");
+      d.action_dim = int32(action, apath, "dim");
+      d.embodiment = r_.string(action, apath, "embodiment");
     } else if (kind == "discrete" || kind == "mixed") {
-      only_keys(action, apath, {"kind", "words"});
+      r_.only_keys(action, apath, {"kind", "words"});
       d.action_kind = kind == "discrete" ? ActionKind::discrete : ActionKind::mixed;
-      const std::string wpath = key_path(apath, "words");
-      const json& words = member(action, apath, "words");
-      if (!words.is_array()) fail(wpath, "expected an array of strings, got ", type_of(words));
-      for (std::size_t i = 0; i < words.size(); ++i) {
-        if (!words[i].is_string())
-          fail(wpath + "[" + std::to_string(i) + "]", "expected a string, got ", type_of(words[i]));
-        d.action_words.push_back(words[i].get<std::string>());
-      }
+      const std::string wpath = json_child(apath, "words");
+      const json& words = r_.member(action, apath, "words");
+      if (!words.is_array()) r_.fail(wpath, "expected an array of strings, got ", describe_json(words));
+      for (std::size_t i = 0; i < words.size(); ++i)
+        d.action_words.push_back(r_.string_value(words[i], json_child(wpath, i)));
     } else {
-      fail(key_path(apath, "kind"), "unknown action kind \"", kind,
-           "\" (expected continuous, discrete or mixed)");
+      r_.fail(json_child(apath, "kind"), "unknown action kind ", quote_excerpt(kind),
+              " (expected continuous, discrete or mixed)");
     }
 
     if (j.contains("observation")) {
-      const std::string opath = key_path(path, "observation");
-      const json& obs = object_member(j, path, "observation");
-      only_keys(obs, opath, {"width", "height"});
-      d.observation.width = int_member(obs, opath, "width");
-      d.observation.height = int_member(obs, opath, "height");
+      const std::string opath = json_child(path, "observation");
+      const json& obs = r_.member(j, path, "observation");
+      r_.only_keys(obs, opath, {"width", "height"});
+      d.observation.width = int32(obs, opath, "width");
+      d.observation.height = int32(obs, opath, "height");
     }
     if (j.contains("fields")) {
-      const std::string fpath = key_path(path, "fields");
-      const json& fields = object_member(j, path, "fields");
+      const std::string fpath = json_child(path, "fields");
+      const json& fields = r_.object(r_.member(j, path, "fields"), fpath);
       for (auto it = fields.begin(); it != fields.end(); ++it)
-        d.fields[it.key()] = string_member(fields, fpath, it.key().c_str());
+        d.fields[it.key()] = r_.string_value(it.value(), json_child(fpath, it.key()));
     }
     try {
-      d.validate(path);
+      d.validate(path);  // its message starts with `path`
     } catch (const value_error& e) {
-      detail::fail<format_error>(where_, ": ", source_, ": ", e.what());
+      detail::fail<format_error>(r_.where(), ": ", r_.source(), ": ", e.what());
     }
     return d;
   }
 
-  std::string where_;
-  std::string source_;
+  JsonReader r_;
 };
 
 inline DomainTable parse_domains_text(std::string_view where, std::string_view text,
                                       std::string_view source) {
-  nlohmann::json doc;
-  try {
-    doc = nlohmann::json::parse(text.begin(), text.end());
-  } catch (const nlohmann::json::parse_error& e) {
-    fail<format_error>(where, ": ", source, ": not valid JSON (byte ", e.byte, "): ", e.what());
-  }
-  return DomainsReader(where, source).read(doc);
+  return DomainsReader(where, source).read(parse_json(text, where, source));
 }
 
 }  // namespace detail

@@ -14,65 +14,37 @@
 #include <string>
 #include <string_view>
 
+#include "gea/detail/json_reader.hpp"
 #include "gea/error.hpp"
 #include "gea/gui.hpp"
 
 namespace gea {
 
-namespace detail {
-namespace ui {
-
-inline const nlohmann::json& json_field(const nlohmann::json& j, const char* key,
-                                        const char* where) {
-  const auto it = j.find(key);
-  if (it == j.end())
-    fail<format_error>(where, ": ", j.at("action_type").get<std::string>(), " needs '", key,
-                       "', got ", j.dump());
-  return *it;
-}
-
-inline std::string json_string(const nlohmann::json& j, const char* key, const char* where) {
-  const nlohmann::json& v = json_field(j, key, where);
-  if (!v.is_string())
-    fail<format_error>(where, ": '", key, "' must be a string, got ", v.dump());
-  return v.get<std::string>();
-}
-
-inline double json_number(const nlohmann::json& j, const char* key, const char* where) {
-  const nlohmann::json& v = json_field(j, key, where);
-  if (!v.is_number())
-    fail<format_error>(where, ": '", key, "' must be a number, got ", v.dump());
-  return v.get<double>();
-}
-
-}  // namespace ui
-}  // namespace detail
-
 /// The action of one Android Control step. Taps are mapped to the patch of
 /// `grid` (the step's screen size) that holds (x, y); a tap off the screen is
 /// a value_error, or is clamped with OutOfScreen::clamp. A malformed object
 /// (no or unknown action_type, a missing or mistyped argument, an empty app
-/// name) is a format_error. Fields the type does not use are ignored.
+/// name) is a format_error whose message gives the JSON pointer. Other fields
+/// are ignored: the dataset's records carry more than gea reads (element_id),
+/// so this reader alone in gea is not strict about unknown keys.
 inline UiAction action_from_android_control(const nlohmann::json& j, const TapGrid& grid,
                                             OutOfScreen off_screen = OutOfScreen::error) {
   static constexpr const char* where = "gea::action_from_android_control()";
   grid.validate(where);
-  if (!j.is_object()) detail::fail<format_error>(where, ": expected a JSON object, got ", j.dump());
-  const auto type_it = j.find("action_type");
-  if (type_it == j.end() || !type_it->is_string())
-    detail::fail<format_error>(where, ": expected a string 'action_type', got ", j.dump());
-  const std::string name = type_it->get<std::string>();
-  ActionType type{};
-  try {
-    type = action_type_from_string(name);
-  } catch (const value_error& e) {
-    detail::fail<format_error>(where, ": ", e.what());
-  }
+  const detail::JsonReader r(where, "");
+  r.object(j, "");  // not only_keys(): the dataset's records carry more fields (element_id)
+  const std::string name = r.string(j, "", "action_type");
+  const ActionType type = r.convert("/action_type", [&] { return action_type_from_string(name); });
+  auto require = [&](const char* key) {
+    if (!r.optional(j, "", key)) r.fail(detail::json_child("", key), "is missing (", name, " needs it)");
+  };
   switch (type) {
     case ActionType::click:
     case ActionType::long_press: {
-      const double x = detail::ui::json_number(j, "x", where);
-      const double y = detail::ui::json_number(j, "y", where);
+      require("x");
+      require("y");
+      const double x = r.number(j, "", "x");
+      const double y = r.number(j, "", "y");
       Patch p;
       try {
         p = grid.patch(x, y, off_screen);
@@ -82,20 +54,19 @@ inline UiAction action_from_android_control(const nlohmann::json& j, const TapGr
       return type == ActionType::click ? UiAction::click(p) : UiAction::long_press(p);
     }
     case ActionType::scroll: {
-      const std::string dir = detail::ui::json_string(j, "direction", where);
-      try {
-        return UiAction::scroll(scroll_direction_from_string(dir));
-      } catch (const value_error& e) {
-        detail::fail<format_error>(where, ": ", e.what());
-      }
+      require("direction");
+      const std::string dir = r.string(j, "", "direction");
+      return UiAction::scroll(r.convert("/direction", [&] { return scroll_direction_from_string(dir); }));
     }
     case ActionType::open_app: {
-      std::string app = detail::ui::json_string(j, "app_name", where);
-      if (app.empty()) detail::fail<format_error>(where, ": open_app has an empty 'app_name'");
+      require("app_name");
+      std::string app = r.string(j, "", "app_name");
+      if (app.empty()) r.fail("/app_name", "open_app has an empty app name");
       return UiAction::open_app(std::move(app));
     }
     case ActionType::input_text:
-      return UiAction::input_text(detail::ui::json_string(j, "text", where));
+      require("text");
+      return UiAction::input_text(r.string(j, "", "text"));
     case ActionType::navigate_home: return UiAction::navigate_home();
     case ActionType::navigate_back: return UiAction::navigate_back();
     case ActionType::wait: return UiAction::wait();
@@ -107,13 +78,8 @@ inline UiAction action_from_android_control(const nlohmann::json& j, const TapGr
 /// dataset stores it); invalid JSON is a format_error.
 inline UiAction parse_android_control_action(std::string_view json_text, const TapGrid& grid,
                                              OutOfScreen off_screen = OutOfScreen::error) {
-  nlohmann::json j;
-  try {
-    j = nlohmann::json::parse(json_text.begin(), json_text.end());
-  } catch (const nlohmann::json::exception& e) {
-    detail::fail<format_error>("gea::parse_android_control_action(): invalid JSON ",
-                               detail::ui::quote_for_message(json_text), ": ", e.what());
-  }
+  const nlohmann::json j = detail::parse_json(json_text, "gea::parse_android_control_action()",
+                                              detail::quote_excerpt(json_text));
   return action_from_android_control(j, grid, off_screen);
 }
 

@@ -110,19 +110,22 @@ TEST_CASE("malformed Android Control actions are format errors", "[gui]") {
   };
   GEA_REQUIRE_THROWS(gea::parse_android_control_action(R"({"action_type": "click", "x": 3)", grid),
                      gea::format_error,
-                     Contains(R"(gea::parse_android_control_action(): invalid JSON "{"action_type": "click", "x": 3": )"));
-  REQUIRE_THAT(error_of("[1, 2]"), Contains("expected a JSON object, got [1,2]"));
-  REQUIRE_THAT(error_of(R"({"x": 3, "y": 4})"), Contains("expected a string 'action_type'"));
-  REQUIRE_THAT(error_of(R"({"action_type": 3})"), Contains("expected a string 'action_type'"));
-  REQUIRE_THAT(error_of(R"({"action_type": "swipe"})"), Contains("unknown action type 'swipe'"));
-  REQUIRE_THAT(error_of(R"({"action_type": "click", "y": 4})"), Contains("click needs 'x'"));
-  REQUIRE_THAT(error_of(R"({"action_type": "long_press", "x": 4})"), Contains("long_press needs 'y'"));
-  REQUIRE_THAT(error_of(R"({"action_type": "click", "x": "4", "y": 4})"), Contains("'x' must be a number, got \"4\""));
-  REQUIRE_THAT(error_of(R"({"action_type": "scroll"})"), Contains("scroll needs 'direction'"));
-  REQUIRE_THAT(error_of(R"({"action_type": "scroll", "direction": "sideways"})"), Contains("unknown direction 'sideways'"));
-  REQUIRE_THAT(error_of(R"({"action_type": "scroll", "direction": 1})"), Contains("'direction' must be a string"));
-  REQUIRE_THAT(error_of(R"({"action_type": "open_app"})"), Contains("open_app needs 'app_name'"));
-  REQUIRE_THAT(error_of(R"({"action_type": "open_app", "app_name": ""})"), Contains("empty 'app_name'"));
-  REQUIRE_THAT(error_of(R"({"action_type": "input_text", "text": null})"), Contains("'text' must be a string, got null"));
-  REQUIRE_THAT(error_of(R"({"action_type": "input_text"})"), Contains("needs 'text'"));
+                     Contains(R"(gea::parse_android_control_action(): "{\"action_type\": \"click\", \"x\": 3": not valid JSON (byte )"));
+  REQUIRE_THAT(error_of("[1, 2]"), Contains("/: expected an object, got an array of 2 values"));
+  REQUIRE_THAT(error_of(R"({"x": 3, "y": 4})"), Contains("/action_type: is missing"));
+  REQUIRE_THAT(error_of(R"({"action_type": 3})"), Contains("/action_type: expected a string, got number 3"));
+  REQUIRE_THAT(error_of(R"({"action_type": "swipe"})"), Contains("/action_type: gea::action_type_from_string(): unknown action type 'swipe'"));
+  REQUIRE_THAT(error_of(R"({"action_type": "click", "y": 4})"), Contains("/x: is missing (click needs it)"));
+  REQUIRE_THAT(error_of(R"({"action_type": "long_press", "x": 4})"), Contains("/y: is missing (long_press needs it)"));
+  REQUIRE_THAT(error_of(R"({"action_type": "click", "x": "4", "y": 4})"), Contains("/x: expected a number, got string \"4\""));
+  REQUIRE_THAT(error_of(R"({"action_type": "scroll"})"), Contains("/direction: is missing (scroll needs it)"));
+  REQUIRE_THAT(error_of(R"({"action_type": "scroll", "direction": "sideways"})"), Contains("/direction: gea::scroll_direction_from_string(): unknown direction 'sideways'"));
+  REQUIRE_THAT(error_of(R"({"action_type": "scroll", "direction": 1})"), Contains("/direction: expected a string, got number 1"));
+  REQUIRE_THAT(error_of(R"({"action_type": "open_app"})"), Contains("/app_name: is missing (open_app needs it)"));
+  REQUIRE_THAT(error_of(R"({"action_type": "open_app", "app_name": ""})"), Contains("/app_name: open_app has an empty app name"));
+  REQUIRE_THAT(error_of(R"({"action_type": "input_text", "text": null})"), Contains("/text: expected a string, got null"));
+  REQUIRE_THAT(error_of(R"({"action_type": "input_text"})"), Contains("/text: is missing (input_text needs it)"));
+  // Fields another type uses, or that gea does not read, are ignored.
+  REQUIRE(gea::parse_android_control_action(R"({"action_type": "wait", "x": 3, "element_id": 7})", grid) ==
+          UiAction::wait());
 }

@@ -63,50 +63,50 @@ TEST_CASE("A malformed domains.json names the JSON path", "[domains][errors]") {
   using gea::parse_domains;
   GEA_REQUIRE_THROWS(parse_domains("{\"version\": 1, \"domains\": {", "d.json"), format_error,
                      Contains("gea::parse_domains(): d.json: not valid JSON (byte"));
-  GEA_REQUIRE_THROWS(parse_domains("[]"), format_error, Contains("<string>: $: expected an object"));
+  GEA_REQUIRE_THROWS(parse_domains("[]"), format_error, Contains("<string>: /: expected an object"));
   GEA_REQUIRE_THROWS(parse_domains(R"({"domains": {}})"), format_error,
-                     Contains("$: missing key \"version\""));
+                     Contains("/version: is missing"));
   GEA_REQUIRE_THROWS(parse_domains(R"({"version": 2, "domains": {}})"), format_error,
-                     Contains("$.version: expected 1, got 2"));
+                     Contains("/version: expected 1, got 2"));
   GEA_REQUIRE_THROWS(parse_domains(R"({"version": 1, "domain": {}})"), format_error,
-                     Contains("$.domain: unknown key"));
+                     Contains("/domain: unknown key"));
   GEA_REQUIRE_THROWS(parse_domains(R"({"version": 1, "domains": []})"), format_error,
-                     Contains("$.domains: expected an object, got array"));
+                     Contains("/domains: expected an object, got an array"));
   GEA_REQUIRE_THROWS(parse_domains(doc(R"({"kind": "discrete", "words": ["left", 3]})")),
                      format_error,
-                     Contains("$.domains.babyai.action.words[1]: expected a string, got number"));
+                     Contains("/domains/babyai/action/words/1: expected a string, got number"));
   GEA_REQUIRE_THROWS(parse_domains(doc(R"({"kind": "discrete", "words": "left"})")), format_error,
-                     Contains("$.domains.babyai.action.words: expected an array of strings"));
+                     Contains("/domains/babyai/action/words: expected an array of strings"));
   GEA_REQUIRE_THROWS(parse_domains(doc(R"({"kind": "discrete"})")), format_error,
-                     Contains("$.domains.babyai.action: missing key \"words\""));
+                     Contains("/domains/babyai/action/words: is missing"));
   GEA_REQUIRE_THROWS(parse_domains(doc(R"({"kind": "hybrid", "words": []})")), format_error,
-                     Contains("$.domains.babyai.action.kind: unknown action kind \"hybrid\""));
+                     Contains("/domains/babyai/action/kind: unknown action kind \"hybrid\""));
   GEA_REQUIRE_THROWS(parse_domains(doc(R"({"kind": "discrete", "words": ["a"], "dim": 2})")),
-                     format_error, Contains("$.domains.babyai.action.dim: unknown key"));
+                     format_error, Contains("/domains/babyai/action/dim: unknown key"));
   GEA_REQUIRE_THROWS(parse_domains(doc(R"({"kind": "continuous", "dim": 2.5, "embodiment": "e"})")),
-                     format_error, Contains("$.domains.babyai.action.dim: expected an integer, got 2.5"));
+                     format_error, Contains("/domains/babyai/action/dim: expected an integer, got number 2.5"));
   GEA_REQUIRE_THROWS(
       parse_domains(doc(R"({"kind": "continuous", "dim": 4294967296, "embodiment": "e"})")),
-      format_error, Contains("$.domains.babyai.action.dim: integer 4294967296 does not fit"));
+      format_error, Contains("/domains/babyai/action/dim: expected an integer in [-2147483648, 2147483647], got 4294967296"));
   GEA_REQUIRE_THROWS(parse_domains(doc(R"({"kind": "continuous", "dim": 0, "embodiment": "e"})")),
-                     format_error, Contains("$.domains.babyai: domain 'babyai': a continuous domain needs action_dim > 0"));
+                     format_error, Contains("/domains/babyai: domain 'babyai': a continuous domain needs action_dim > 0"));
   GEA_REQUIRE_THROWS(parse_domains(doc(R"({"kind": "discrete", "words": ["a", "a"]})")),
-                     format_error, Contains("$.domains.babyai: domain 'babyai': action word 'a' appears twice"));
+                     format_error, Contains("/domains/babyai: domain 'babyai': action word 'a' appears twice"));
   GEA_REQUIRE_THROWS(parse_domains(doc(R"("discrete")")), format_error,
-                     Contains("$.domains.babyai.action: expected an object, got string"));
+                     Contains("/domains/babyai/action: expected an object, got string"));
   GEA_REQUIRE_THROWS(parse_domains(doc(R"({"kind": "discrete", "words": ["a"]})", R"("camra": "x", )")),
-                     format_error, Contains("$.domains.babyai.camra: unknown key (expected one of: agent, actions"));
+                     format_error, Contains("/domains/babyai/camra: unknown key (expected one of: agent, actions"));
   GEA_REQUIRE_THROWS(parse_domains(doc(R"({"kind": "discrete", "words": ["a"]})", R"("observation": {"width": 3}, )")),
-                     format_error, Contains("$.domains.babyai.observation: missing key \"height\""));
+                     format_error, Contains("/domains/babyai/observation/height: is missing"));
   GEA_REQUIRE_THROWS(parse_domains(doc(R"({"kind": "discrete", "words": ["a"]})", R"("fields": {"k": 1}, )")),
-                     format_error, Contains("$.domains.babyai.fields.k: expected a string, got number"));
-  // Names that are not identifiers are quoted in the path.
+                     format_error, Contains("/domains/babyai/fields/k: expected a string, got number"));
+  // A "/" in a name is escaped as ~1 in the JSON pointer (RFC 6901).
   GEA_REQUIRE_THROWS(
       parse_domains(R"({"version": 1, "domains": {"openx/x": {"agent": 1}}})"), format_error,
-      Contains("$.domains[\"openx/x\"].agent: expected a string, got number"));
+      Contains("/domains/openx~1x/agent: expected a string, got number"));
   GEA_REQUIRE_THROWS(
       parse_domains(R"({"version": 1, "domains": {"openx/x": {"agent": "a"}}})"), format_error,
-      Contains("$.domains[\"openx/x\"]: missing key \"actions\""));
+      Contains("/domains/openx~1x/actions: is missing"));
 }
 
 TEST_CASE("load_domains reports files it cannot read", "[domains][errors]") {
@@ -118,6 +118,6 @@ TEST_CASE("load_domains reports files it cannot read", "[domains][errors]") {
     out << R"({"version": 1, "domains": {"x": 3}})";
   }
   GEA_REQUIRE_THROWS(gea::load_domains(path), gea::format_error,
-                     Contains("gea::load_domains(): " + path + ": $.domains.x: expected an object"));
+                     Contains("gea::load_domains(): " + path + ": /domains/x: expected an object"));
   std::remove(path.c_str());
 }
