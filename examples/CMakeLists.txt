@@ -3,15 +3,30 @@
 # gea's build, each one calls gea_example_setup() to get gea's native flags and
 # a CTest entry that runs it on a small default.
 
-# gea_example_setup(<target> [ARGS <arguments for the test run>...])
+# gea_example_setup(<target> [ARGS <arguments for the test run>...]
+#                   [BAD_ARGS <a malformed command line>...])
+# Besides the run, every example is checked to print its usage on --help
+# (exit 0) and to reject an unknown flag, and BAD_ARGS, with exit status 2.
+set(GEA_EXPECT_EXIT "${CMAKE_CURRENT_LIST_DIR}/common/expect_exit.cmake")
 function(gea_example_setup target)
-  cmake_parse_arguments(EX "" "" "ARGS" ${ARGN})
+  cmake_parse_arguments(EX "" "" "ARGS;BAD_ARGS" ${ARGN})
   if(GEA_NATIVE)
     target_compile_options(${target} PRIVATE -march=native)
   endif()
   if(GEA_BUILD_TESTS)
     add_test(NAME example_${target} COMMAND ${target} ${EX_ARGS}
              WORKING_DIRECTORY ${CMAKE_CURRENT_BINARY_DIR})
+    add_test(NAME example_${target}_cli
+             COMMAND ${CMAKE_COMMAND} "-DCOMMAND=$<TARGET_FILE:${target}>;--help" -DEXIT=0
+                     "-DOUTPUT_MATCH=usage: ${target}.*--help" -P ${GEA_EXPECT_EXIT})
+    add_test(NAME example_${target}_unknown_flag
+             COMMAND ${CMAKE_COMMAND} "-DCOMMAND=$<TARGET_FILE:${target}>;--no-such-flag" -DEXIT=2
+                     "-DOUTPUT_MATCH=unknown option --no-such-flag" -P ${GEA_EXPECT_EXIT})
+    if(EX_BAD_ARGS)
+      add_test(NAME example_${target}_bad_args
+               COMMAND ${CMAKE_COMMAND} "-DCOMMAND=$<TARGET_FILE:${target}>;${EX_BAD_ARGS}" -DEXIT=2
+                       -P ${GEA_EXPECT_EXIT})
+    endif()
   endif()
 endfunction()
 

@@ -11,6 +11,8 @@
 // as the dataset stores them, a JSON string) and optionally
 // "step_instructions". FILE has one predicted action per line, step by step.
 // --expect-correct makes the run fail unless exactly N steps are correct.
+#include "args.hpp"
+
 #include <algorithm>
 #include <cstdio>
 #include <fstream>
@@ -193,26 +195,17 @@ int run(int argc, char** argv) {
   std::string episode_path, predictions_path, image_path, render_path;
   std::int32_t tolerance = 5;
   long expect_correct = -1;
-  for (int i = 1; i < argc; ++i) {
-    const std::string arg = argv[i];
-    const auto value = [&]() -> std::string {
-      if (i + 1 >= argc) gea::detail::fail<gea::value_error>(arg, " needs a value");
-      return argv[++i];
-    };
-    if (arg == "--predictions") predictions_path = value();
-    else if (arg == "--image") image_path = value();
-    else if (arg == "--render") render_path = value();
-    else if (arg == "--tolerance") tolerance = std::stoi(value());
-    else if (arg == "--expect-correct") expect_correct = std::stol(value());
-    else if (!arg.empty() && arg[0] != '-' && episode_path.empty()) episode_path = arg;
-    else gea::detail::fail<gea::value_error>("unknown argument '", arg, "'");
-  }
-  if (episode_path.empty()) {
-    std::fprintf(stderr,
-                 "usage: android_control EPISODE.json [--predictions FILE] [--image SCREENSHOT]\n"
-                 "                       [--render OUT.png] [--tolerance PATCHES] [--expect-correct N]\n");
-    return 2;
-  }
+  gea_example::Args args("android_control",
+                         "Turns an Android Control episode's actions into GEA's text actions, scores predicted\n"
+                         "actions with the step metric and draws the tap patches.");
+  args.positional("EPISODE", episode_path, "the episode as JSON")
+      .option("--predictions", predictions_path, "one predicted action per line, step by step")
+      .option("--image", image_path, "a screenshot to draw on")
+      .option("--render", render_path, "the PNG to write (android_control_grid.png with --image)")
+      .option("--tolerance", tolerance, "patches a tap may be off in each direction", std::int32_t(0))
+      .option("--expect-correct", expect_correct, "fail unless exactly N steps are correct (-1: no check)",
+              -1L);
+  args.parse(argc, argv);
 
   const Episode ep = read_episode(episode_path);
   print_targets(ep);
@@ -238,9 +231,9 @@ int run(int argc, char** argv) {
   }
 
   if (expect_correct >= 0 && acc.overall().correct != expect_correct) {
-    std::fprintf(stderr, "expected %ld correct steps, got %lld\n", expect_correct,
+    std::fprintf(stderr, "error: expected %ld correct steps, got %lld\n", expect_correct,
                  static_cast<long long>(acc.overall().correct));
-    return 1;
+    return gea_example::exit_failure;
   }
   return 0;
 }
@@ -251,7 +244,7 @@ int main(int argc, char** argv) {
   try {
     return run(argc, argv);
   } catch (const std::exception& e) {
-    std::fprintf(stderr, "android_control: %s\n", e.what());
-    return 1;
+    std::fprintf(stderr, "error: %s\n", e.what());
+    return gea_example::exit_failure;
   }
 }

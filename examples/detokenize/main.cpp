@@ -7,6 +7,8 @@
 // by level; whitespace or commas separate them. One action is printed per line.
 #include <gea/tokenizer.hpp>
 
+#include "args.hpp"
+
 #include <cstdio>
 #include <cstdlib>
 #include <iostream>
@@ -14,24 +16,24 @@
 #include <vector>
 
 int main(int argc, char** argv) try {
-  if (argc < 3) {
-    std::fprintf(stderr, "usage: %s CHECKPOINT EMBODIMENT [ID ...]   (ids on stdin when none are given)\n", argv[0]);
-    return 2;
-  }
-  auto tok = gea::ActionTokenizer::load(argv[1]);
-  const std::string embodiment = argv[2];
+  std::string checkpoint, embodiment;
+  std::vector<std::string> id_args;
+  gea_example::Args args("detokenize", "Turns LLM token ids back into actions with a tokenizer checkpoint.\n"
+                                       "Ids are read from stdin when none are given as arguments.");
+  args.positional("CHECKPOINT", checkpoint, "a tokenizer checkpoint (.safetensors)")
+      .positional("EMBODIMENT", embodiment, "the embodiment whose actions the ids encode")
+      .rest("ID", id_args, "token ids, Q per action, level by level");
+  args.parse(argc, argv);
+  auto tok = gea::ActionTokenizer::load(checkpoint);
   std::vector<std::int32_t> ids;
   auto parse = [&](const std::string& word) {
     char* end = nullptr;
-    const long v = std::strtol(word.c_str(), &end, 10);
-    if (word.empty() || *end != '\0' || v < INT32_MIN || v > INT32_MAX) {
-      std::fprintf(stderr, "not a token id: '%s'\n", word.c_str());
-      std::exit(2);
-    }
+    const long long v = std::strtoll(word.c_str(), &end, 10);
+    if (word.empty() || *end != '\0' || v < INT32_MIN || v > INT32_MAX) args.bad("not a token id: '" + word + "'");
     ids.push_back(std::int32_t(v));
   };
-  if (argc > 3) {
-    for (int i = 3; i < argc; ++i) parse(argv[i]);
+  if (!id_args.empty()) {
+    for (const auto& w : id_args) parse(w);
   } else {
     std::string word;
     char c;
@@ -53,5 +55,5 @@ int main(int argc, char** argv) try {
   return 0;
 } catch (const gea::error& e) {
   std::fprintf(stderr, "error: %s\n", e.what());
-  return 1;
+  return gea_example::exit_failure;
 }

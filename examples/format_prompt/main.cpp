@@ -11,6 +11,8 @@
 #include <gea/domains.hpp>
 #include <gea/prompt.hpp>
 #include <gea/sequence.hpp>
+
+#include "args.hpp"
 #include <cstdio>
 #include <cstdlib>
 #include <iostream>
@@ -81,32 +83,23 @@ std::vector<gea::Step> history(const gea::Domain& d, const gea::TokenMap& map, s
   return steps;
 }
 
-int usage() {
-  std::cerr << "usage: format_prompt [--domains domains.json] [--chat raw|chatml] [--context c] "
-               "<domain> <instruction...>\n";
-  return 2;
-}
-
 }  // namespace
 
 int main(int argc, char** argv) {
-  std::string domains_path, chat = "raw";
+  std::string domains_path, chat = "raw", domain_name;
   std::size_t context = 3;
-  std::vector<std::string> rest;
-  for (int i = 1; i < argc; ++i) {
-    const std::string a = argv[i];
-    if ((a == "--domains" || a == "--chat" || a == "--context") && i + 1 < argc) {
-      const std::string v = argv[++i];
-      if (a == "--domains") domains_path = v;
-      if (a == "--chat") chat = v;
-      if (a == "--context") context = std::size_t(std::strtoul(v.c_str(), nullptr, 10));
-    } else if (a.rfind("--", 0) == 0) {
-      return usage();
-    } else {
-      rest.push_back(a);
-    }
-  }
-  if (rest.size() < 2 || context == 0) return usage();
+  std::vector<std::string> words;
+  gea_example::Args args("format_prompt", "Prints a domain's prompt for an instruction, the token layout of a short\n"
+                                          "training sequence built on it, and the ids the next action may take.");
+  args.option("--domains", domains_path, "a domain table (JSON); the built-in table without it")
+      .option("--chat", chat, "raw or chatml")
+      .option("--context", context, "steps in the training sequence", std::size_t(1))
+      .positional("DOMAIN", domain_name, "a domain of the table, e.g. calvin")
+      .rest("WORD", words, "the instruction (at least one word)");
+  args.parse(argc, argv);
+  if (words.empty()) args.bad("missing the instruction");
+  std::vector<std::string> rest{domain_name};
+  rest.insert(rest.end(), words.begin(), words.end());
   std::string instruction = rest[1];
   for (std::size_t i = 2; i < rest.size(); ++i) instruction += " " + rest[i];
 
@@ -151,8 +144,8 @@ int main(int argc, char** argv) {
       if (free_after) std::cout << "then free text (its arguments)\n";
     }
   } catch (const gea::error& e) {
-    std::cerr << "format_prompt: " << e.what() << "\n";
-    return 1;
+    std::cerr << "error: " << e.what() << "\n";
+    return gea_example::exit_failure;
   }
   return 0;
 }

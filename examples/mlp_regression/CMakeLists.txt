@@ -5,6 +5,7 @@ if(NOT TARGET gea::gea)
 endif()
 add_executable(mlp_regression main.cpp)
 target_link_libraries(mlp_regression PRIVATE gea::gea)
+target_include_directories(mlp_regression PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/../common)  # args.hpp, progress.hpp
 if(COMMAND gea_example_setup)
-  gea_example_setup(mlp_regression ARGS --steps 1500)
+  gea_example_setup(mlp_regression BAD_ARGS --steps abc ARGS --steps 1500)
 endif()

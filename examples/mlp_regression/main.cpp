@@ -6,6 +6,8 @@
 #include <gea/optim.hpp>
 #include <gea/random.hpp>
 
+#include "args.hpp"
+
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
@@ -29,19 +31,10 @@ void sample(gea::Rng& rng, gea::RowMatrix<float>& x, gea::RowMatrix<float>& y) {
 
 int main(int argc, char** argv) {
   long steps = 3000;
-  unsigned long seed = 0;
-  for (int i = 1; i < argc; ++i) {
-    if (!std::strcmp(argv[i], "--steps") && i + 1 < argc) steps = std::atol(argv[++i]);
-    else if (!std::strcmp(argv[i], "--seed") && i + 1 < argc) seed = std::strtoul(argv[++i], nullptr, 10);
-    else {
-      std::fprintf(stderr, "usage: %s [--steps N] [--seed S]\n", argv[0]);
-      return 2;
-    }
-  }
-  if (steps < 10) {
-    std::fprintf(stderr, "--steps must be at least 10\n");
-    return 2;
-  }
+  std::uint64_t seed = 0;
+  gea_example::Args args("mlp_regression", "Fits a small MLP to a smooth function with AdamW.");
+  args.option("--steps", steps, "training steps", 10L).option("--seed", seed, "seed of initialisation and data");
+  args.parse(argc, argv);
 
   gea::Mlp mlp({2, 64, 64, 1}, gea::Activation::tanh, seed);
   gea::AdamW opt(mlp.num_parameters(), {/*lr=*/3e-3, 0.9, 0.999, 1e-8, /*weight_decay=*/1e-4});
@@ -70,5 +63,9 @@ int main(int argc, char** argv) {
     }
   }
   std::printf("validation mse fell from %.4f to %.5f\n", first_val, val);
-  return val < first_val * 0.1 ? 0 : 1;
+  if (!(val < first_val * 0.1)) {
+    std::fprintf(stderr, "error: the validation MSE did not fall tenfold (%.5f -> %.5f)\n", first_val, val);
+    return gea_example::exit_failure;
+  }
+  return 0;
 }

@@ -5,6 +5,7 @@ if(NOT TARGET gea::gea)
 endif()
 add_executable(ppo_cartpole main.cpp)
 target_link_libraries(ppo_cartpole PRIVATE gea::gea)
+target_include_directories(ppo_cartpole PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/../common)  # args.hpp, progress.hpp
 if(COMMAND gea_example_setup)
-  gea_example_setup(ppo_cartpole ARGS --seeds 1 --stop-at-bar --csv ppo_cartpole_curve.csv)
+  gea_example_setup(ppo_cartpole BAD_ARGS --seeds 1,x ARGS --seeds 1 --stop-at-bar --csv ppo_cartpole_curve.csv)
 endif()

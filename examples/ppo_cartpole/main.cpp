@@ -5,10 +5,17 @@
 // episodes reaches 475 (of 500) or the step budget runs out, prints the
 // learning curve and writes it as CSV.
 //
-//   ppo_cartpole [--seeds 0,1,2] [--max-steps 500000] [--stop-at-bar] [--csv curve.csv]
+//   ppo_cartpole [--seeds 0,1,2] [--max-steps 500000] [--stop-at-bar] [--csv curve.csv]   (--help)
 //
 // Exit status 0 when every seed reached the bar.
-#include <gea/gea.hpp>
+#include <gea/mlp.hpp>
+#include <gea/optim.hpp>
+#include <gea/ppo.hpp>
+#include <gea/random.hpp>
+
+#include "args.hpp"
+
+#include <charconv>
 
 #include <chrono>
 #include <cmath>
@@ -239,38 +246,25 @@ RunResult train(std::uint64_t seed, const Config& cfg) {
 
 Config parse(int argc, char** argv) {
   Config cfg;
-  for (int i = 1; i < argc; ++i) {
-    const std::string arg = argv[i];
-    auto value = [&]() -> std::string {
-      if (i + 1 >= argc) {
-        std::fprintf(stderr, "ppo_cartpole: %s needs a value\n", arg.c_str());
-        std::exit(2);
-      }
-      return argv[++i];
-    };
-    if (arg == "--seeds") {
-      cfg.seeds.clear();
-      const std::string list = value();
-      std::size_t at = 0;
-      while (at <= list.size()) {
-        const std::size_t comma = std::min(list.find(',', at), list.size());
-        cfg.seeds.push_back(std::stoull(list.substr(at, comma - at)));
-        at = comma + 1;
-      }
-    } else if (arg == "--max-steps") {
-      cfg.max_steps = std::stol(value());
-    } else if (arg == "--stop-at-bar") {
-      cfg.stop_at_bar = true;
-    } else if (arg == "--csv") {
-      cfg.csv = value();
-    } else {
-      std::fprintf(stderr, "usage: ppo_cartpole [--seeds 0,1,2] [--max-steps N] [--stop-at-bar] [--csv path]\n");
-      std::exit(2);
-    }
-  }
-  if (cfg.max_steps < kEnvs * kSteps) {
-    std::fprintf(stderr, "ppo_cartpole: --max-steps must be at least %d\n", kEnvs * kSteps);
-    std::exit(2);
+  std::string seeds = "0,1,2";
+  gea_example::Args args("ppo_cartpole", "PPO on CartPole-v1 with gea's RL pieces; exit status 0 when every seed\n"
+                                         "reaches a mean return of 475 over its last 20 episodes.");
+  args.option("--seeds", seeds, "comma-separated seeds")
+      .option("--max-steps", cfg.max_steps, "environment steps per seed", long(kEnvs * kSteps))
+      .flag("--stop-at-bar", cfg.stop_at_bar, "stop a seed once it reaches the bar")
+      .option("--csv", cfg.csv, "learning curve to write");
+  args.parse(argc, argv);
+  cfg.seeds.clear();
+  std::size_t at = 0;
+  while (at <= seeds.size()) {
+    const std::size_t comma = std::min(seeds.find(',', at), seeds.size());
+    const std::string item = seeds.substr(at, comma - at);
+    std::uint64_t v = 0;
+    const auto [ptr, ec] = std::from_chars(item.data(), item.data() + item.size(), v);
+    if (item.empty() || ec != std::errc() || ptr != item.data() + item.size())
+      args.bad("--seeds: expected non-negative integers separated by commas, got '" + seeds + "'");
+    cfg.seeds.push_back(v);
+    at = comma + 1;
   }
   return cfg;
 }
@@ -281,8 +275,8 @@ int main(int argc, char** argv) {
   const Config cfg = parse(argc, argv);
   std::ofstream csv(cfg.csv);
   if (!csv) {
-    std::fprintf(stderr, "ppo_cartpole: cannot write %s\n", cfg.csv.c_str());
-    return 2;
+    std::fprintf(stderr, "error: cannot write %s\n", cfg.csv.c_str());
+    return gea_example::exit_failure;
   }
   csv << "seed,steps,episodes,mean_return_last20,approx_kl_k3,clip_fraction,explained_variance,seconds\n";
   bool all = true;
@@ -303,5 +297,9 @@ int main(int argc, char** argv) {
                 r.reached ? "yes" : "no", r.steps_to_bar, r.best_mean, r.steps, r.seconds);
   }
   std::printf("learning curve written to %s\n", cfg.csv.c_str());
-  return all ? 0 : 1;
+  if (!all) {
+    std::fprintf(stderr, "error: not every seed reached a mean return of %.0f\n", kBar);
+    return gea_example::exit_failure;
+  }
+  return 0;
 }

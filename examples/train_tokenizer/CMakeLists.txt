@@ -5,6 +5,7 @@ if(NOT TARGET gea::gea)
 endif()
 add_executable(train_tokenizer main.cpp)
 target_link_libraries(train_tokenizer PRIVATE gea::gea)
+target_include_directories(train_tokenizer PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/../common)  # args.hpp, progress.hpp
 if(COMMAND gea_example_setup)
-  gea_example_setup(train_tokenizer ARGS --steps 700 --require-usage 0.5 --out ci_tokenizer.safetensors)
+  gea_example_setup(train_tokenizer BAD_ARGS --seed -3 ARGS --steps 700 --require-usage 0.5 --out ci_tokenizer.safetensors)
 endif()

@@ -5,10 +5,12 @@
 //   train_tokenizer                         built-in trajectories, small model (< 1 min on 2 cores)
 //   train_tokenizer --full                  GEA's sizes: 4096 hidden, 1024 latent, 2 x 512 codes
 //   train_tokenizer --npy calvin=a.npy ...  real actions, one [N, d] float32/float64 file per embodiment
-//   options: --steps N  --batch B  --lr X  --seed S  --out PATH  --hidden H  --latent D  --codes K
-//            --require-usage F   exit 1 unless every level uses at least this fraction of its codes
+//   train_tokenizer --help                  every option with its default
 #include <gea/npy.hpp>
 #include <gea/tokenizer.hpp>
+
+#include "args.hpp"
+#include "progress.hpp"
 
 #include <chrono>
 #include <cmath>
@@ -18,7 +20,6 @@
 #include <map>
 #include <set>
 #include <string>
-#include <unistd.h>
 #include <vector>
 
 namespace {
@@ -66,58 +67,35 @@ void split(Source& s, const gea::RowMatrix<float>& all) {
   s.val = all.bottomRows(n_val);
 }
 
-void usage(const char* argv0) {
-  std::fprintf(stderr,
-               "usage: %s [--full] [--npy NAME=PATH ...] [--steps N] [--batch B] [--lr X] [--seed S]\n"
-               "          [--hidden H] [--latent D] [--codes K] [--out PATH] [--require-usage F]\n",
-               argv0);
-}
-
 }  // namespace
 
 int main(int argc, char** argv) try {
   bool full = false;
-  long steps = 1500, batch = 256;
+  std::int64_t steps = 1500, batch = 256, hidden = 256, latent = 64, codes = 256;
   double lr = 2e-3, require_usage = 0.0;
-  unsigned long seed = 0;
-  long hidden = 256, latent = 64, codes = 256;
+  std::uint64_t seed = 0;
   std::string out = "tokenizer.safetensors";
+  std::vector<std::string> npy_specs;
+  gea_example::Args args("train_tokenizer",
+                         "Trains GEA's action tokenizer on built-in trajectories of four embodiments or on your\n"
+                         "own .npy action arrays, then reports validation MSE, code usage and a round trip.");
+  args.flag("--full", full, "GEA's sizes: 4096 hidden, 1024 latent, 2 x 512 codes")
+      .repeated("--npy", npy_specs, "NAME=PATH", "an [N, d] float32/float64 array of one embodiment's actions")
+      .option("--steps", steps, "training steps", std::int64_t(1))
+      .option("--batch", batch, "actions per step", std::int64_t(1))
+      .option("--lr", lr, "peak learning rate (not given in the paper)", 0.0)
+      .option("--seed", seed, "seed of initialisation and sampling")
+      .option("--hidden", hidden, "hidden width (without --full)", std::int64_t(1))
+      .option("--latent", latent, "latent and code dim (without --full)", std::int64_t(1))
+      .option("--codes", codes, "codes per level (without --full)", std::int64_t(1))
+      .option("--out", out, "checkpoint to write")
+      .option("--require-usage", require_usage, "fail unless every level uses this fraction of its codes", 0.0, 1.0);
+  args.parse(argc, argv);
   std::vector<std::pair<std::string, std::string>> npy;
-  for (int i = 1; i < argc; ++i) {
-    const std::string a = argv[i];
-    auto next = [&]() -> const char* {
-      if (i + 1 >= argc) {
-        usage(argv[0]);
-        std::exit(2);
-      }
-      return argv[++i];
-    };
-    if (a == "--full") full = true;
-    else if (a == "--steps") steps = std::atol(next());
-    else if (a == "--batch") batch = std::atol(next());
-    else if (a == "--lr") lr = std::atof(next());
-    else if (a == "--seed") seed = std::strtoul(next(), nullptr, 10);
-    else if (a == "--hidden") hidden = std::atol(next());
-    else if (a == "--latent") latent = std::atol(next());
-    else if (a == "--codes") codes = std::atol(next());
-    else if (a == "--out") out = next();
-    else if (a == "--require-usage") require_usage = std::atof(next());
-    else if (a == "--npy") {
-      const std::string spec = next();
-      const auto eq = spec.find('=');
-      if (eq == std::string::npos || eq == 0) {
-        std::fprintf(stderr, "--npy takes NAME=PATH, got '%s'\n", spec.c_str());
-        return 2;
-      }
-      npy.emplace_back(spec.substr(0, eq), spec.substr(eq + 1));
-    } else {
-      usage(argv[0]);
-      return 2;
-    }
-  }
-  if (steps < 1 || batch < 1) {
-    std::fprintf(stderr, "--steps and --batch must be positive\n");
-    return 2;
+  for (const auto& spec : npy_specs) {
+    const auto eq = spec.find('=');
+    if (eq == std::string::npos || eq == 0 || eq + 1 == spec.size()) args.bad("--npy takes NAME=PATH, got '" + spec + "'");
+    npy.emplace_back(spec.substr(0, eq), spec.substr(eq + 1));
   }
 
   gea::TokenizerConfig config;  // GEA's sizes
@@ -144,8 +122,8 @@ int main(int argc, char** argv) try {
       Source s{name, {}, {}};
       const auto all = gea::load_npy<float>(path);
       if (all.rows() < 10) {
-        std::fprintf(stderr, "%s: need at least 10 actions, got %ld\n", path.c_str(), long(all.rows()));
-        return 2;
+        std::fprintf(stderr, "error: %s: need at least 10 actions, got %ld\n", path.c_str(), long(all.rows()));
+        return gea_example::exit_failure;
       }
       split(s, all);
       sources.push_back(std::move(s));
@@ -185,26 +163,23 @@ int main(int argc, char** argv) try {
   };
   tok.init_codebooks(sample(std::max<gea::Index>(4 * config.rvq.codebook_size, batch)));
 
-  const bool tty = isatty(fileno(stderr));
+  gea_example::Progress progress("training", long(steps));
   const auto t0 = std::chrono::steady_clock::now();
   gea::TrainStats st;
   double first_mse = 0;
-  for (long s = 0; s < steps; ++s) {
+  for (std::int64_t s = 0; s < steps; ++s) {
     st = tok.train_step(sample(batch));
     if (s == 0) first_mse = st.reconstruction_mse;
-    const bool report = s + 1 == steps || (s + 1) % std::max(1L, steps / 10) == 0;
-    if (tty || report) {
-      const int width = 30, done = int(double(s + 1) / double(steps) * width);
-      std::fprintf(stderr, "%s[%.*s%*s] %5ld/%ld  loss %.5f  mse %.5f  commit %.5f  ppl", tty ? "\r" : "", done,
-                   "##############################", width - done, "", s + 1, steps, st.loss,
-                   st.reconstruction_mse, st.commitment_loss);
-      for (const auto& l : st.levels) std::fprintf(stderr, " %.1f", l.perplexity);
-      std::fprintf(stderr, tty && !report ? "" : "\n");
-    }
+    char detail[160];
+    int n = std::snprintf(detail, sizeof detail, "loss %.5f  mse %.5f  commit %.5f  ppl", st.loss,
+                          st.reconstruction_mse, st.commitment_loss);
+    for (const auto& l : st.levels)
+      if (n > 0 && n < int(sizeof detail)) n += std::snprintf(detail + n, sizeof detail - std::size_t(n), " %.1f", l.perplexity);
+    progress.update(long(s + 1), detail);
   }
   const double secs = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-  std::printf("trained %ld steps of %ld actions in %.1f s; reconstruction MSE %.5f -> %.5f\n", steps, batch, secs,
-              first_mse, st.reconstruction_mse);
+  std::printf("trained %ld steps of %ld actions in %.1f s; reconstruction MSE %.5f -> %.5f\n", long(steps),
+              long(batch), secs, first_mse, st.reconstruction_mse);
 
   // Validation: MSE per embodiment (normalised units) and code usage.
   gea::ActionBatch val;
@@ -252,11 +227,16 @@ int main(int argc, char** argv) try {
   tok.save(out);
   std::printf("\ncheckpoint written to %s\n", out.c_str());
   if (!usage_ok) {
-    std::fprintf(stderr, "code usage is below the required %.0f%% at some level\n", 100 * require_usage);
-    return 1;
+    std::fprintf(stderr, "error: code usage is below the required %.0f%% at some level\n", 100 * require_usage);
+    return gea_example::exit_failure;
   }
-  return st.reconstruction_mse < first_mse ? 0 : 1;
+  if (steps >= 100 && !(st.reconstruction_mse < first_mse)) {
+    std::fprintf(stderr, "error: the reconstruction MSE did not fall in %ld steps (%.5f -> %.5f)\n", long(steps),
+                 first_mse, st.reconstruction_mse);
+    return gea_example::exit_failure;
+  }
+  return 0;
 } catch (const gea::error& e) {
   std::fprintf(stderr, "error: %s\n", e.what());
-  return 1;
+  return gea_example::exit_failure;
 }
