@@ -19,11 +19,17 @@ if(DEFINED Eigen3_VERSION AND Eigen3_VERSION VERSION_LESS 3.4)
 endif()
 find_package(nlohmann_json 3.9 REQUIRED)
 
+# <gea/version.hpp> is generated from the project version into the build tree
+# (and installed beside the other headers).
+set(GEA_GENERATED_INCLUDE_DIR ${CMAKE_CURRENT_BINARY_DIR}/include)
+configure_file(cmake/version.hpp.in ${GEA_GENERATED_INCLUDE_DIR}/gea/version.hpp @ONLY)
+
 add_library(gea INTERFACE)
 add_library(gea::gea ALIAS gea)
 target_compile_features(gea INTERFACE cxx_std_17)
 target_include_directories(gea INTERFACE
   $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>
+  $<BUILD_INTERFACE:${GEA_GENERATED_INCLUDE_DIR}>
   $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
 target_link_libraries(gea INTERFACE Eigen3::Eigen nlohmann_json::nlohmann_json)
 
@@ -54,21 +60,26 @@ if(GEA_BUILD_BENCHMARKS)
   add_subdirectory(benchmarks)
 endif()
 
+# The targets, exported from the build tree as well: a sibling project can use
+# this build without installing it (-Dgea_DIR=<this build directory>).
+set(gea_targets gea)
+if(TARGET gea_vision)
+  list(APPEND gea_targets gea_vision)
+endif()
+include(CMakePackageConfigHelpers)
+export(TARGETS ${gea_targets} NAMESPACE gea:: FILE ${CMAKE_CURRENT_BINARY_DIR}/geaTargets.cmake)
+configure_package_config_file(cmake/geaConfig.cmake.in ${CMAKE_CURRENT_BINARY_DIR}/geaConfig.cmake
+  INSTALL_DESTINATION ${CMAKE_INSTALL_DATADIR}/cmake/gea)
+write_basic_package_version_file(${CMAKE_CURRENT_BINARY_DIR}/geaConfigVersion.cmake
+  COMPATIBILITY SameMinorVersion ARCH_INDEPENDENT)
+
 if(GEA_INSTALL)
-  include(CMakePackageConfigHelpers)
   install(DIRECTORY include/gea DESTINATION ${CMAKE_INSTALL_INCLUDEDIR})
+  install(FILES ${GEA_GENERATED_INCLUDE_DIR}/gea/version.hpp DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}/gea)
   install(FILES data/domains.json DESTINATION ${CMAKE_INSTALL_DATADIR}/gea)
-  set(gea_targets gea)
-  if(TARGET gea_vision)
-    list(APPEND gea_targets gea_vision)
-  endif()
   install(TARGETS ${gea_targets} EXPORT geaTargets)
   set(GEA_CMAKE_DIR ${CMAKE_INSTALL_DATADIR}/cmake/gea)
   install(EXPORT geaTargets NAMESPACE gea:: DESTINATION ${GEA_CMAKE_DIR})
-  configure_package_config_file(cmake/geaConfig.cmake.in
-    ${CMAKE_CURRENT_BINARY_DIR}/geaConfig.cmake INSTALL_DESTINATION ${GEA_CMAKE_DIR})
-  write_basic_package_version_file(${CMAKE_CURRENT_BINARY_DIR}/geaConfigVersion.cmake
-    COMPATIBILITY SameMinorVersion ARCH_INDEPENDENT)
   install(FILES ${CMAKE_CURRENT_BINARY_DIR}/geaConfig.cmake
                 ${CMAKE_CURRENT_BINARY_DIR}/geaConfigVersion.cmake
           DESTINATION ${GEA_CMAKE_DIR})

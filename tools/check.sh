@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Builds and runs every test: the Release suite (examples included), the same
-# suite under AddressSanitizer + UndefinedBehaviorSanitizer, and the two kinds
-# of consumer project (find_package after install, and add_subdirectory).
+# suite under AddressSanitizer + UndefinedBehaviorSanitizer, and the consumer
+# project each supported way (find_package after install and from the build
+# tree, add_subdirectory, FetchContent).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 tools/deps.sh --peers
@@ -26,7 +27,14 @@ cmake --install build/release --prefix build/prefix >/dev/null
 cmake -S tests/consumer -B build/consumer-installed -DCMAKE_PREFIX_PATH="$PWD/build/prefix"
 cmake --build build/consumer-installed -j "$jobs"
 build/consumer-installed/consumer
+cmake -S tests/consumer -B build/consumer-buildtree -Dgea_DIR="$PWD/build/release"
+cmake --build build/consumer-buildtree -j "$jobs"
+build/consumer-buildtree/consumer
 cmake -S tests/consumer -B build/consumer-subdir -DGEA_CONSUMER_SUBDIR="$PWD"
 cmake --build build/consumer-subdir -j "$jobs"
 build/consumer-subdir/consumer
+# FetchContent from this repository at its checked-out commit (committed files only).
+cmake -S tests/consumer -B build/consumer-fetch -DGEA_CONSUMER_GIT="$PWD" -DGEA_CONSUMER_TAG="$(git rev-parse HEAD)"
+cmake --build build/consumer-fetch -j "$jobs"
+build/consumer-fetch/consumer
 echo "== All checks passed"

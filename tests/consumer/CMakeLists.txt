@@ -1,11 +1,20 @@
-# A project that uses gea the two supported ways:
-#   cmake -S tests/consumer -B b -DCMAKE_PREFIX_PATH=<gea install prefix>   (find_package)
+# A project that uses gea each supported way:
+#   cmake -S tests/consumer -B b -DCMAKE_PREFIX_PATH=<gea install prefix>   (find_package, installed)
+#   cmake -S tests/consumer -B b -Dgea_DIR=<gea build directory>            (find_package, build tree)
 #   cmake -S tests/consumer -B b -DGEA_CONSUMER_SUBDIR=<gea source tree>    (add_subdirectory)
+#   cmake -S tests/consumer -B b -DGEA_CONSUMER_GIT=<gea repository> -DGEA_CONSUMER_TAG=<commit>
+#                                                                            (FetchContent)
 cmake_minimum_required(VERSION 3.21)
 project(gea_consumer CXX)
 set(GEA_CONSUMER_SUBDIR "" CACHE PATH "gea source tree to use through add_subdirectory")
+set(GEA_CONSUMER_GIT "" CACHE STRING "gea git repository to use through FetchContent")
+set(GEA_CONSUMER_TAG "main" CACHE STRING "commit or branch of GEA_CONSUMER_GIT")
 if(GEA_CONSUMER_SUBDIR)
   add_subdirectory(${GEA_CONSUMER_SUBDIR} gea)
+elseif(GEA_CONSUMER_GIT)
+  include(FetchContent)
+  FetchContent_Declare(gea GIT_REPOSITORY ${GEA_CONSUMER_GIT} GIT_TAG ${GEA_CONSUMER_TAG})
+  FetchContent_MakeAvailable(gea)
 else()
   find_package(gea CONFIG REQUIRED)
 endif()
