@@ -1,0 +1,52 @@
+#!/usr/bin/env bash
+# Compile time of small translation units that each include one gea header and
+# use it once, against <Eigen/Core> alone: the median of 3 compiles of each,
+# g++ -std=c++17 -O2 -c, in seconds. Run it on a quiet machine: other work on
+# the cores inflates every figure.
+#   tools/compile_time.sh [CXX]
+set -euo pipefail
+cd "$(dirname "$0")/.."
+cxx=${1:-g++}
+dir=$(mktemp -d)
+trap 'rm -rf "$dir"' EXIT
+mkdir -p "$dir/include/gea"
+sed -e 's/@PROJECT_VERSION_MAJOR@/0/;s/@PROJECT_VERSION_MINOR@/0/;s/@PROJECT_VERSION_PATCH@/0/;s/@PROJECT_VERSION@/0.0.0/' \
+  cmake/version.hpp.in > "$dir/include/gea/version.hpp"
+
+unit() {  # unit NAME HEADER BODY
+  printf '#include <%s>\nint main() {\n%s\n}\n' "$2" "$3" > "$dir/$1.cpp"
+}
+unit eigen_core "Eigen/Core" 'Eigen::MatrixXf a = Eigen::MatrixXf::Random(4, 4); return int((a * a).sum());'
+unit rvq "gea/rvq.hpp" 'gea::RvqOptions o; o.levels = 2; o.codebook_size = 16; o.dim = 8;
+  gea::ResidualVQ q(o); const gea::RowMatrix<float> x = gea::RowMatrix<float>::Random(4, 8);
+  return int(q.encode(x)(0, 0));'
+unit tokenizer_model "gea/tokenizer/model.hpp" 'gea::TokenizerConfig c; c.hidden = 8; c.latent = 4; c.rvq.codebook_size = 4;
+  c.embodiments.add({"arm", 3, gea::Normalizer::none(3)});
+  const gea::TokenizerModel m(c, 0); const gea::RowMatrix<float> a = gea::RowMatrix<float>::Zero(1, 3);
+  return int(m.decode(m.encode(a, "arm"), "arm").cols());'
+unit tokenizer_all "gea/tokenizer.hpp" 'return 0;'
+unit gae "gea/rl/gae.hpp" 'const gea::RowMatrix<float> r = gea::RowMatrix<float>::Zero(4, 2);
+  return int(gea::gae(r, r, gea::RowMatrix<bool>::Zero(4, 2), gea::Vector<float>::Zero(2)).advantages.size());'
+unit ppo_all "gea/ppo.hpp" 'return 0;'
+
+printf '| translation unit | seconds | x Eigen/Core |\n|---|---:|---:|\n'
+base=""
+for f in eigen_core rvq tokenizer_model tokenizer_all gae ppo_all; do
+  times=()
+  ok=1
+  for _ in 1 2 3; do
+    start=$(date +%s.%N)
+    if ! "$cxx" -std=c++17 -O2 -I include -I "$dir/include" -I /usr/include/eigen3 -c "$dir/$f.cpp" -o "$dir/$f.o" 2>"$dir/$f.err"; then
+      ok=0; break
+    fi
+    end=$(date +%s.%N)
+    times+=("$(awk -v a="$end" -v b="$start" 'BEGIN { print a - b }')")
+  done
+  if [ $ok -eq 0 ]; then
+    printf '| %s | does not compile here (%s) | |\n' "$f" "$(head -c 120 "$dir/$f.err" | tr '\n' ' ')"
+    continue
+  fi
+  med=$(printf '%s\n' "${times[@]}" | sort -n | sed -n 2p)
+  [ -z "$base" ] && base=$med
+  printf '| %s | %.2f | %.2f |\n' "$f" "$med" "$(awk -v a="$med" -v b="$base" 'BEGIN { print a / b }')"
+done
