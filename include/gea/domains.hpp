@@ -29,6 +29,7 @@
 
 #include <nlohmann/json.hpp>
 
+#include "gea/detail/file.hpp"
 #include "gea/detail/json_reader.hpp"
 #include "gea/error.hpp"
 #include "gea/prompt.hpp"
@@ -131,12 +132,8 @@ inline DomainTable parse_domains(std::string_view text, std::string_view source 
 /// The domain table in the file `path` (io_error if it cannot be read).
 inline DomainTable load_domains(const std::string& path) {
   static constexpr const char* where = "gea::load_domains()";
-  std::ifstream in(path, std::ios::binary);
-  if (!in) detail::fail<io_error>(where, ": cannot open '", path, "'");
-  std::ostringstream text;
-  text << in.rdbuf();
-  if (in.bad()) detail::fail<io_error>(where, ": cannot read '", path, "'");
-  return detail::parse_domains_text(where, text.str(), path);
+  const std::vector<char> text = detail::read_file<char>(path, where);
+  return detail::parse_domains_text(where, std::string_view(text.data(), text.size()), path);
 }
 
 }  // namespace gea

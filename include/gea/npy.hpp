@@ -16,6 +16,8 @@
 #include <vector>
 
 #include "gea/detail/bytes.hpp"
+#include "gea/detail/file.hpp"
+#include "gea/detail/quote.hpp"
 #include "gea/error.hpp"
 #include "gea/matrix.hpp"
 
@@ -34,7 +36,7 @@ struct NpyHeader {
 // Parses the Python-literal header dict: {'descr': '<f4', 'fortran_order': False, 'shape': (3, 4), }
 inline NpyHeader parse_npy_header(const std::string& h, const std::string& path) {
   auto bad = [&](const std::string& what) -> void {
-    fail<format_error>("gea::load_npy(): '", path, "': ", what, " in header ", h);
+    fail<format_error>("gea::load_npy(): '", path, "': ", what, " in header ", quote_excerpt(h));
   };
   auto value_of = [&](const std::string& key) -> std::string {
     const auto k = h.find("'" + key + "'");
@@ -94,9 +96,7 @@ inline NpyHeader parse_npy_header(const std::string& h, const std::string& path)
 /// Reads a 1-d (as N x 1) or 2-d .npy array into an N x d row-major matrix of S.
 template <class S = float>
 RowMatrix<S> load_npy(const std::string& path) {
-  std::ifstream in(path, std::ios::binary);
-  if (!in) detail::fail<io_error>("gea::load_npy(): cannot open '", path, "'");
-  std::vector<unsigned char> bytes((std::istreambuf_iterator<char>(in)), {});
+  const std::vector<unsigned char> bytes = detail::read_file(path, "gea::load_npy()");
   auto bad = [&](const std::string& what) { detail::fail<format_error>("gea::load_npy(): '", path, "': ", what); };
   if (bytes.size() < 10 || std::memcmp(bytes.data(), "\x93NUMPY", 6) != 0) bad("not a .npy file (no magic)");
   const int major = bytes[6];
@@ -118,8 +118,14 @@ RowMatrix<S> load_npy(const std::string& path) {
     bad("array has rank " + std::to_string(h.shape.size()) + ", expected 1 or 2");
   const Index rows = Index(h.shape[0]), cols = h.shape.size() == 2 ? Index(h.shape[1]) : 1;
   const std::size_t data_at = start + header_len;
+  // Each dim is below 2^40, but their product need not fit in 64 bits: compare
+  // without multiplying past what the file can hold.
+  const std::size_t have = bytes.size() - data_at;
+  if (cols != 0 && std::size_t(rows) > have / h.item / std::size_t(cols) + 1)
+    bad("shape (" + std::to_string(rows) + ", " + std::to_string(cols) + ") needs more bytes than the file's " +
+        std::to_string(have));
   const std::size_t need = std::size_t(rows) * std::size_t(cols) * h.item;
-  if (bytes.size() - data_at != need)
+  if (have != need)
     bad("data has " + std::to_string(bytes.size() - data_at) + " bytes, shape needs " + std::to_string(need));
   const bool host_little = detail::host_is_little_endian();
   const bool swap = (h.byte_order == '<' && !host_little) || (h.byte_order == '>' && host_little);

@@ -29,10 +29,21 @@
 #include <vector>
 
 #include "gea/detail/bytes.hpp"
+#include "gea/detail/file.hpp"
+#include "gea/detail/json_reader.hpp"
+#include "gea/detail/quote.hpp"
+#include "gea/detail/utf8.hpp"
 #include "gea/error.hpp"
 #include "gea/matrix.hpp"
 
 namespace gea {
+
+/// The largest safetensors header gea reads (the safetensors format's own
+/// reference reader stops at 100 MB too).
+inline constexpr std::uint64_t max_safetensors_header_bytes = 100'000'000;
+/// The most tensors one safetensors file may hold (gea's choice; GEA's
+/// tokenizer checkpoint holds 19).
+inline constexpr std::size_t max_safetensors_tensors = 1'000'000;
 
 namespace detail {
 
@@ -98,6 +109,59 @@ constexpr const char* dtype_of() {
   else static_assert(sizeof(S) == 0, "gea::SafetensorsWriter: unsupported element type");
 }
 
+// A SAX pass over a safetensors header: the first duplicate key of any object,
+// nesting deeper than max_json_depth, or more than max_safetensors_tensors
+// entries stop it with `problem` set.
+struct SafetensorsHeaderCheck {
+  std::vector<std::set<std::string>> keys;  // one set per open object (empty for arrays)
+  std::vector<bool> is_object;
+  std::size_t top_level_keys = 0;
+  std::string problem;
+
+  bool open(bool object) {
+    if (is_object.size() >= max_json_depth) {
+      problem = "header nests deeper than " + std::to_string(max_json_depth) + " levels (gea::max_json_depth)";
+      return false;
+    }
+    is_object.push_back(object);
+    keys.emplace_back();
+    return true;
+  }
+  bool close() {
+    is_object.pop_back();
+    keys.pop_back();
+    return true;
+  }
+  bool null() { return true; }
+  bool boolean(bool) { return true; }
+  bool number_integer(std::int64_t) { return true; }
+  bool number_unsigned(std::uint64_t) { return true; }
+  bool number_float(double, const std::string&) { return true; }
+  bool string(std::string&) { return true; }
+  bool binary(std::vector<std::uint8_t>&) { return true; }
+  bool start_object(std::size_t) { return open(true); }
+  bool end_object() { return close(); }
+  bool start_array(std::size_t) { return open(false); }
+  bool end_array() { return close(); }
+  bool key(std::string& k) {
+    if (is_object.size() == 1 && ++top_level_keys > max_safetensors_tensors + 1) {
+      problem = "header holds more than gea::max_safetensors_tensors (" + std::to_string(max_safetensors_tensors) +
+                ") tensors";
+      return false;
+    }
+    if (!keys.back().insert(k).second) {
+      problem = (is_object.size() == 1 ? "tensor name " : "key ") + quote_excerpt(k, '\'') + " appears twice in " +
+                (is_object.size() == 1 ? "the header" : "an object of the header");
+      return false;
+    }
+    return true;
+  }
+  bool parse_error(std::size_t position, const std::string&, const nlohmann::json::exception& e) {
+    problem = "header is not valid JSON (byte " + std::to_string(position) + "): " + e.what();
+    return false;
+  }
+};
+
 inline std::string shape_string(const std::vector<std::int64_t>& shape) {
   std::string s = "[";
   for (std::size_t i = 0; i < shape.size(); ++i) s += (i ? ", " : "") + std::to_string(shape[i]);
@@ -118,16 +182,7 @@ class SafetensorsFile {
   /// Reads and validates `path`; throws io_error if it cannot be read and
   /// format_error if it is not a well-formed safetensors file.
   static SafetensorsFile load(const std::string& path) {
-    std::ifstream in(path, std::ios::binary);
-    if (!in)
-      detail::fail<io_error>("gea::SafetensorsFile::load(): cannot open '", path, "'");
-    in.seekg(0, std::ios::end);
-    const auto file_size = static_cast<std::uint64_t>(in.tellg());
-    in.seekg(0);
-    std::vector<unsigned char> bytes(file_size);
-    if (file_size > 0 && !in.read(reinterpret_cast<char*>(bytes.data()), std::streamsize(file_size)))
-      detail::fail<io_error>("gea::SafetensorsFile::load(): cannot read '", path, "'");
-    return parse(std::move(bytes), path);
+    return parse(detail::read_file(path, "gea::SafetensorsFile::load()"), path);
   }
 
   /// Validates an in-memory file; `name` is used in messages.
@@ -213,8 +268,8 @@ class SafetensorsFile {
 
  private:
   [[noreturn]] void fail(const char* entry, const std::string& tensor, const std::string& what) const {
-    detail::fail<format_error>("gea::SafetensorsFile::", entry, ": '", path_, "': tensor '", tensor,
-                               "' ", what);
+    detail::fail<format_error>("gea::SafetensorsFile::", entry, ": '", path_, "': tensor ",
+                               detail::quote_excerpt(tensor, '\''), " ", what);
   }
   [[noreturn]] void fail_file(const std::string& what) const {
     detail::fail<format_error>("gea::SafetensorsFile::load(): '", path_, "': ", what);
@@ -281,26 +336,27 @@ class SafetensorsFile {
     data_start_ = 8 + std::size_t(n);
     const std::size_t data_size = std::size_t(size) - data_start_;
 
-    // Duplicate keys are legal JSON that nlohmann would silently collapse:
-    // catch them while parsing.
-    std::set<std::string> seen;
-    std::string duplicate;
-    nlohmann::json::parser_callback_t cb = [&](int depth, nlohmann::json::parse_event_t event,
-                                               nlohmann::json& parsed) {
-      if (depth == 1 && event == nlohmann::json::parse_event_t::key && parsed.is_string()) {
-        const auto& k = parsed.get_ref<const std::string&>();
-        if (!seen.insert(k).second && duplicate.empty()) duplicate = k;
-      }
-      return true;
-    };
-    nlohmann::json header;
+    if (n > max_safetensors_header_bytes)
+      fail_file("header of " + std::to_string(n) + " bytes is larger than gea::max_safetensors_header_bytes (" +
+                std::to_string(max_safetensors_header_bytes) + ")");
+
+    // Duplicate keys are legal JSON that nlohmann would silently collapse, so a
+    // linear SAX pass finds them (and bounds nesting and the tensor count)
+    // before the document is built.
+    const char* begin = reinterpret_cast<const char*>(bytes_.data() + 8);
+    detail::SafetensorsHeaderCheck check;
     try {
-      const char* begin = reinterpret_cast<const char*>(bytes_.data() + 8);
-      header = nlohmann::json::parse(begin, begin + n, cb);
+      nlohmann::json::sax_parse(begin, begin + n, &check);
     } catch (const nlohmann::json::exception& e) {
       fail_file(std::string("header is not valid JSON: ") + e.what());
     }
-    if (!duplicate.empty()) fail_file("tensor name '" + duplicate + "' appears twice in the header");
+    if (!check.problem.empty()) fail_file(check.problem);
+    nlohmann::json header;
+    try {
+      header = nlohmann::json::parse(begin, begin + n);
+    } catch (const nlohmann::json::exception& e) {
+      fail_file(std::string("header is not valid JSON: ") + e.what());
+    }
     if (!header.is_object()) fail_file("header must be a JSON object");
 
     for (auto it = header.begin(); it != header.end(); ++it) {
@@ -309,7 +365,8 @@ class SafetensorsFile {
       if (name == "__metadata__") {
         if (!v.is_object()) fail_file("__metadata__ must be an object of strings");
         for (auto m = v.begin(); m != v.end(); ++m) {
-          if (!m.value().is_string()) fail_file("__metadata__ value '" + m.key() + "' is not a string");
+          if (!m.value().is_string())
+            fail_file("__metadata__ value " + detail::quote_excerpt(m.key(), '\'') + " is not a string");
           metadata_[m.key()] = m.value().get<std::string>();
         }
         continue;
@@ -348,7 +405,7 @@ class SafetensorsFile {
     TensorInfo t;
     t.dtype = v["dtype"].get<std::string>();
     const detail::DtypeInfo* d = detail::find_dtype(t.dtype);
-    if (!d) fail("load()", name, "has unknown dtype '" + t.dtype + "'");
+    if (!d) fail("load()", name, "has unknown dtype " + detail::quote_excerpt(t.dtype, '\''));
     std::uint64_t count = 1;
     for (const auto& dim : v["shape"]) {
       if (!dim.is_number_unsigned()) fail("load()", name, "has a shape entry that is not a non-negative integer");
@@ -410,6 +467,7 @@ class SafetensorsWriter {
     static constexpr const char* where = "gea::SafetensorsWriter::add_tensor()";
     if (name.empty() || name == "__metadata__")
       detail::fail<value_error>(where, ": '", name, "' is not a valid tensor name");
+    require_utf8(name, where, "tensor name");
     for (const auto& e : entries_)
       if (e.name == name) detail::fail<value_error>(where, ": tensor '", name, "' was already added");
     std::size_t count = 1;
@@ -423,7 +481,11 @@ class SafetensorsWriter {
     entries_.push_back(std::move(e));
   }
 
-  void set_metadata(const std::string& key, const std::string& value) { metadata_[key] = value; }
+  void set_metadata(const std::string& key, const std::string& value) {
+    require_utf8(key, "gea::SafetensorsWriter::set_metadata()", "key");
+    require_utf8(value, "gea::SafetensorsWriter::set_metadata()", "value");
+    metadata_[key] = value;
+  }
 
   /// The file's bytes.
   std::vector<unsigned char> serialize() const {
@@ -468,6 +530,13 @@ class SafetensorsWriter {
   }
 
  private:
+  static void require_utf8(const std::string& text, const char* where, const char* what) {
+    const std::size_t at = detail::invalid_utf8_at(text);
+    if (at != std::string::npos)
+      detail::fail<value_error>(where, ": the ", what, " ", detail::quote_excerpt(text, '\''),
+                                " is not valid UTF-8 (byte ", at, ")");
+  }
+
   struct Entry {
     std::string name, dtype;
     std::vector<std::int64_t> shape;

@@ -39,6 +39,21 @@ TEST_CASE("load_npy rejects what it cannot read", "[npy][errors]") {
   const std::string path = gea_test::temp_path("short.npy");
   std::ofstream(path, std::ios::binary).write(bytes.data(), std::streamsize(bytes.size() - 4));
   GEA_REQUIRE_THROWS(gea::load_npy<float>(path), gea::format_error, Catch::Contains("shape needs 48"));
+  // Each dim below 2^40, their product past 2^64 (2^39 x 2^39 x 8 bytes would
+  // wrap to a small size).
+  {
+    std::string header = "{'descr': '<f8', 'fortran_order': False, 'shape': (549755813888, 549755813888), }";
+    header.append(118 - header.size(), ' ');
+    header += '\n';
+    std::ofstream out(path, std::ios::binary);
+    out.write("\x93NUMPY\x01\x00", 8);
+    const char len[2] = {char(header.size() & 0xff), char(header.size() >> 8)};
+    out.write(len, 2);
+    out << header << std::string(16, '\0');
+  }
+  GEA_REQUIRE_THROWS(gea::load_npy<float>(path), gea::format_error,
+                     Catch::Contains("shape (549755813888, 549755813888) needs more bytes than the file's 16"));
+  GEA_REQUIRE_THROWS(gea::load_npy<float>(GEA_TEST_DATA_DIR), gea::io_error, Catch::Contains("it is a directory"));
   std::ofstream(path, std::ios::binary) << "not numpy at all";
   GEA_REQUIRE_THROWS(gea::load_npy<float>(path), gea::format_error, Catch::Contains("magic"));
   std::remove(path.c_str());

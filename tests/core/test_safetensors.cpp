@@ -135,10 +135,39 @@ TEST_CASE("safetensors rejects malformed files with a format_error", "[safetenso
     require_format_error(R"({"__metadata__":{"k":1},"a":{"dtype":"F32","shape":[2],"data_offsets":[0,8]}})", 8,
                          "not a string");
   }
+  SECTION("duplicate keys inside an entry or the metadata") {
+    require_format_error(R"({"a":{"dtype":"F32","dtype":"F32","shape":[2],"data_offsets":[0,8]}})", 8,
+                         "key 'dtype' appears twice");
+    require_format_error(R"({"__metadata__":{"k":"1","k":"2"},"a":{"dtype":"F32","shape":[2],"data_offsets":[0,8]}})",
+                         8, "key 'k' appears twice");
+  }
+  SECTION("deep nesting is rejected before the document is built") {
+    const std::string deep = R"({"a":)" + std::string(100000, '[') + std::string(100000, ']') + "}";
+    require_format_error(deep, 0, "nests deeper than 64 levels");
+  }
+  SECTION("a long hostile name is quoted in part") {
+    const std::string name(100000, 'n');
+    try {
+      gea::SafetensorsFile::parse(make_file("{\"" + name + "\":{\"dtype\":\"X\",\"shape\":[0],\"data_offsets\":[0,0]}}", 0),
+                                  "bad.st");
+      FAIL("no error");
+    } catch (const gea::format_error& e) {
+      REQUIRE(std::string(e.what()).size() < 400);
+      REQUIRE_THAT(e.what(), Catch::Contains("(100000 bytes)") && Catch::Contains("unknown dtype 'X'"));
+    }
+  }
   SECTION("missing fields") {
     require_format_error(R"({"a":{"shape":[2],"data_offsets":[0,8]}})", 8, "dtype");
     require_format_error(R"({"a":{"dtype":"F32","shape":[2]}})", 8, "data_offsets");
   }
+}
+
+TEST_CASE("a header with many tensors is checked in linear time", "[safetensors]") {
+  gea::SafetensorsWriter w;
+  const gea::Vector<float> one = gea::Vector<float>::Zero(1);
+  for (int i = 0; i < 100000; ++i) w.add_tensor<float>("t" + std::to_string(i), {1}, one.data());
+  const auto f = gea::SafetensorsFile::parse(w.serialize(), "many.st");  // seconds before the SAX check
+  REQUIRE(f.names().size() == 100000);
 }
 
 TEST_CASE("safetensors names the tensor a request does not fit", "[safetensors][errors]") {
@@ -155,6 +184,11 @@ TEST_CASE("safetensors names the tensor a request does not fit", "[safetensors][
   REQUIRE_THROWS_AS(f.require_shape("w", {3, 2}), gea::format_error);
   REQUIRE_NOTHROW(f.require_shape("w", {2, 3}));
   REQUIRE_THROWS_AS(gea::SafetensorsFile::load("/nonexistent/x.safetensors"), gea::io_error);
+  GEA_REQUIRE_THROWS(gea::SafetensorsFile::load(GEA_TEST_DATA_DIR), gea::io_error, Catch::Contains("it is a directory"));
+  GEA_REQUIRE_THROWS(gea::SafetensorsFile::load("/dev/null"), gea::io_error, Catch::Contains("not a regular file"));
+  GEA_REQUIRE_THROWS(w.add_vector("bad\xff", gea::Vector<float>::Zero(2)), gea::value_error,
+                     Catch::Contains("is not valid UTF-8 (byte 3)"));
+  GEA_REQUIRE_THROWS(w.set_metadata("k", "\xc0\x80"), gea::value_error, Catch::Contains("value"));
   REQUIRE_THROWS_AS(w.add_vector("w2", gea::RowMatrix<float>::Zero(2, 2)), gea::shape_error);
   REQUIRE_THROWS_AS(w.add("w", gea::RowMatrix<float>::Zero(1, 1)), gea::value_error);
 }

@@ -112,6 +112,9 @@ TEST_CASE("A malformed domains.json names the JSON path", "[domains][errors]") {
 TEST_CASE("load_domains reports files it cannot read", "[domains][errors]") {
   GEA_REQUIRE_THROWS(gea::load_domains("/nonexistent/domains.json"), gea::io_error,
                      Contains("gea::load_domains(): cannot open '/nonexistent/domains.json'"));
+  GEA_REQUIRE_THROWS(gea::load_domains(GEA_TEST_DATA_DIR), gea::io_error, Contains("it is a directory"));
+  GEA_REQUIRE_THROWS(gea::parse_domains(std::string(1000, '{')), gea::format_error,
+                     Contains("JSON nests deeper than 64 levels"));
   const std::string path = gea_test::temp_path("bad_domains.json");
   {
     std::ofstream out(path);

@@ -14,16 +14,16 @@ inline constexpr std::size_t max_quote_bytes = 200;
 
 namespace detail {
 
-/// `text` cut to max_quote_bytes, in double quotes, with quotes and
-/// backslashes escaped, \n \r \t written so, and other control or non-ASCII
-/// bytes as \xHH.
-inline std::string quote_excerpt(std::string_view text) {
+/// `text` cut to max_quote_bytes, between `quote` characters, with the quote
+/// and backslashes escaped, \n \r \t written so, and other control or
+/// non-ASCII bytes as \xHH.
+inline std::string quote_excerpt(std::string_view text, char quote = '"') {
   static constexpr char hex[] = "0123456789abcdef";
-  std::string out = "\"";
+  std::string out(1, quote);
   const std::size_t n = text.size() < max_quote_bytes ? text.size() : max_quote_bytes;
   for (std::size_t i = 0; i < n; ++i) {
     const auto c = static_cast<unsigned char>(text[i]);
-    if (c == '"' || c == '\\') {
+    if (c == static_cast<unsigned char>(quote) || c == '\\') {
       out += '\\';
       out += char(c);
     } else if (c == '\n') {
@@ -40,7 +40,7 @@ inline std::string quote_excerpt(std::string_view text) {
       out += char(c);
     }
   }
-  out += '"';
+  out += quote;
   if (n < text.size()) out += "... (" + std::to_string(text.size()) + " bytes)";
   return out;
 }
