@@ -21,6 +21,9 @@ cmake --build build/sanitize -j "$jobs"
 ASAN_OPTIONS=detect_leaks=1 UBSAN_OPTIONS=print_stacktrace=1 \
   ctest --test-dir build/sanitize --output-on-failure
 
+echo "== Fuzzing (libFuzzer, clang 14): every target for a few seconds on its seed corpus"
+tests/fuzz/run "${GEA_FUZZ_SECONDS:-8}"
+
 echo "== Consumers"
 rm -rf build/prefix build/consumer-*
 cmake --install build/release --prefix build/prefix >/dev/null

@@ -4,8 +4,8 @@
 #   tools/deps.sh --peers  also the benchmark peers (libtorch, FAISS)
 #   tools/deps.sh --golden also PyTorch for regenerating tests/data
 set -euo pipefail
-packages=(g++ cmake make libeigen3-dev nlohmann-json3-dev catch2 libbenchmark-dev
-          libopenblas-dev libopencv-dev)
+packages=(g++ cmake make git libeigen3-dev nlohmann-json3-dev catch2 libbenchmark-dev
+          libopenblas-dev libopencv-dev clang-14 libclang-rt-14-dev)
 for arg in "$@"; do
   case "$arg" in
     --peers) packages+=(libtorch-dev libfaiss-dev) ;;

@@ -34,9 +34,9 @@ struct NpyHeader {
 };
 
 // Parses the Python-literal header dict: {'descr': '<f4', 'fortran_order': False, 'shape': (3, 4), }
-inline NpyHeader parse_npy_header(const std::string& h, const std::string& path) {
+inline NpyHeader parse_npy_header(const std::string& h, const std::string& path, const char* where) {
   auto bad = [&](const std::string& what) -> void {
-    fail<format_error>("gea::load_npy(): '", path, "': ", what, " in header ", quote_excerpt(h));
+    fail<format_error>(where, ": '", path, "': ", what, " in header ", quote_excerpt(h));
   };
   auto value_of = [&](const std::string& key) -> std::string {
     const auto k = h.find("'" + key + "'");
@@ -93,11 +93,12 @@ inline NpyHeader parse_npy_header(const std::string& h, const std::string& path)
 
 }  // namespace detail
 
-/// Reads a 1-d (as N x 1) or 2-d .npy array into an N x d row-major matrix of S.
+/// Reads the bytes of a 1-d (as N x 1) or 2-d .npy array into an N x d
+/// row-major matrix of S; `path` names them in errors.
 template <class S = float>
-RowMatrix<S> load_npy(const std::string& path) {
-  const std::vector<unsigned char> bytes = detail::read_file(path, "gea::load_npy()");
-  auto bad = [&](const std::string& what) { detail::fail<format_error>("gea::load_npy(): '", path, "': ", what); };
+RowMatrix<S> parse_npy(const std::vector<unsigned char>& bytes, const std::string& path = "<memory>",
+                       const char* where = "gea::parse_npy()") {
+  auto bad = [&](const std::string& what) { detail::fail<format_error>(where, ": '", path, "': ", what); };
   if (bytes.size() < 10 || std::memcmp(bytes.data(), "\x93NUMPY", 6) != 0) bad("not a .npy file (no magic)");
   const int major = bytes[6];
   std::size_t header_len = 0, start = 0;
@@ -113,7 +114,7 @@ RowMatrix<S> load_npy(const std::string& path) {
   }
   if (header_len > bytes.size() - start) bad("header runs past the end of the file");
   const std::string header(reinterpret_cast<const char*>(bytes.data() + start), header_len);
-  const detail::NpyHeader h = detail::parse_npy_header(header, path);
+  const detail::NpyHeader h = detail::parse_npy_header(header, path, where);
   if (h.shape.empty() || h.shape.size() > 2)
     bad("array has rank " + std::to_string(h.shape.size()) + ", expected 1 or 2");
   const Index rows = Index(h.shape[0]), cols = h.shape.size() == 2 ? Index(h.shape[1]) : 1;
@@ -156,6 +157,12 @@ RowMatrix<S> load_npy(const std::string& path) {
     out(r, c) = S(v);
   }
   return out;
+}
+
+/// Reads a 1-d (as N x 1) or 2-d .npy file into an N x d row-major matrix of S.
+template <class S = float>
+RowMatrix<S> load_npy(const std::string& path) {
+  return parse_npy<S>(detail::read_file(path, "gea::load_npy()"), path, "gea::load_npy()");
 }
 
 /// Writes an N x d matrix as a little-endian C-order .npy file (version 1.0) of f4 or f8.

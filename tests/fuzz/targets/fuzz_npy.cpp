@@ -1,0 +1,8 @@
+// The .npy reader on arbitrary bytes.
+#include <gea/npy.hpp>
+
+#include "../fuzz.hpp"
+
+extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size) {
+  return gea_fuzz::run([&] { (void)gea::parse_npy<float>(std::vector<unsigned char>(data, data + size), "fuzz.npy"); });
+}
