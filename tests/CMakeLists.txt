@@ -37,16 +37,25 @@ foreach(entry IN LISTS gea_test_entries)
   add_test(NAME ${component} COMMAND ${target} ${filter})
 endforeach()
 
-# Every public header compiles alone: one generated translation unit each.
-file(GLOB gea_public_headers CONFIGURE_DEPENDS "${PROJECT_SOURCE_DIR}/include/gea/*.hpp")
+# Every public header compiles alone: one generated translation unit each, for
+# the top level and every subfolder but detail/. The OpenCV headers (vision.hpp
+# and vision/preprocess.hpp) only when OpenCV is found.
+set(gea_include_dir "${PROJECT_SOURCE_DIR}/include")
+file(GLOB gea_public_headers RELATIVE "${gea_include_dir}" CONFIGURE_DEPENDS
+     "${gea_include_dir}/gea/*.hpp" "${gea_include_dir}/gea/*/*.hpp")
+set(gea_opencv_headers gea/vision.hpp gea/vision/preprocess.hpp)
 set(header_sources "")
 foreach(header IN LISTS gea_public_headers)
-  get_filename_component(stem "${header}" NAME_WE)
-  if(stem STREQUAL "vision" AND NOT TARGET gea::vision)
+  if(header MATCHES "^gea/detail/")
     continue()
   endif()
+  if(header IN_LIST gea_opencv_headers AND NOT TARGET gea::vision)
+    continue()
+  endif()
+  string(REGEX REPLACE "^gea/(.*)\\.hpp$" "\\1" stem "${header}")
+  string(REPLACE "/" "__" stem "${stem}")
   set(tu "${CMAKE_CURRENT_BINARY_DIR}/headers/${stem}.cpp")
-  file(CONFIGURE OUTPUT "${tu}" CONTENT "#include <gea/${stem}.hpp>\n#include <gea/${stem}.hpp>\n")
+  file(CONFIGURE OUTPUT "${tu}" CONTENT "#include <${header}>\n#include <${header}>\n")
   list(APPEND header_sources "${tu}")
 endforeach()
 file(CONFIGURE OUTPUT "${CMAKE_CURRENT_BINARY_DIR}/headers/main.cpp" CONTENT "int main() { return 0; }\n")

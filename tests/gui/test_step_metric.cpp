@@ -1,13 +1,13 @@
 #include <catch2/catch.hpp>
 
 #include <cmath>
-#include <gea/gui.hpp>
+#include <gea/gui/step_metric.hpp>
 #include <gea_test.hpp>
 
 using gea::ActionType;
 using gea::ScrollDirection;
 using gea::StepAccuracy;
-using gea::StepMatch;
+using gea::StepMatchOptions;
 using gea::UiAction;
 using gea::step_correct;
 using Catch::Contains;
@@ -35,15 +35,15 @@ TEST_CASE("a tap is correct within 5 patches both ways: 5 passes, 6 fails", "[gu
 }
 
 TEST_CASE("the tap tolerance is a parameter", "[gui]") {
-  StepMatch exact;
+  StepMatchOptions exact;
   exact.tap_tolerance = 0;
   REQUIRE(step_correct(UiAction::click({3, 4}), UiAction::click({3, 4}), exact));
   REQUIRE_FALSE(step_correct(UiAction::click({3, 5}), UiAction::click({3, 4}), exact));
-  StepMatch wide;
+  StepMatchOptions wide;
   wide.tap_tolerance = 10;
   REQUIRE(step_correct(UiAction::click({13, 14}), UiAction::click({3, 4}), wide));
   REQUIRE_FALSE(step_correct(UiAction::click({14, 4}), UiAction::click({3, 4}), wide));
-  StepMatch bad;
+  StepMatchOptions bad;
   bad.tap_tolerance = -1;
   GEA_REQUIRE_THROWS(step_correct(UiAction::wait(), UiAction::wait(), bad), gea::value_error,
                      Contains("gea::step_correct(): tap_tolerance must be >= 0, got -1"));
@@ -60,7 +60,7 @@ TEST_CASE("input text is correct when either string contains the other", "[gui]"
   REQUIRE_FALSE(step_correct(UiAction::input_text("helloworld"), truth));
   // Literal by default; ASCII case folding by option.
   REQUIRE_FALSE(step_correct(UiAction::input_text("Hello"), truth));
-  StepMatch fold;
+  StepMatchOptions fold;
   fold.text_ignore_case = true;
   REQUIRE(step_correct(UiAction::input_text("Hello"), truth, fold));
   REQUIRE(step_correct(UiAction::input_text("SAY HELLO WORLD"), truth, fold));
@@ -123,7 +123,7 @@ TEST_CASE("StepAccuracy counts overall and per type of the truth", "[gui]") {
 }
 
 TEST_CASE("StepAccuracy applies its own match options", "[gui]") {
-  StepMatch loose;
+  StepMatchOptions loose;
   loose.tap_tolerance = 8;
   StepAccuracy strict, wide(loose);
   REQUIRE_FALSE(strict.add(UiAction::click({0, 0}), UiAction::click({7, 7})));

@@ -1,7 +1,7 @@
 #include <catch2/catch.hpp>
 
 #include <cmath>
-#include <gea/gui.hpp>
+#include <gea/gui/tap_grid.hpp>
 #include <gea_test.hpp>
 
 using gea::OutOfScreen;

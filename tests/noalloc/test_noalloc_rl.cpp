@@ -3,8 +3,10 @@
 
 #include <catch2/catch.hpp>
 
-#include <gea/lora.hpp>
-#include <gea/ppo.hpp>
+#include <gea/random.hpp>
+#include <gea/rl/lora.hpp>
+#include <gea/rl/sft_loss.hpp>
+#include <gea/rl/token_head.hpp>
 
 using gea_test::without_malloc;
 
@@ -41,6 +43,25 @@ TEST_CASE("TokenPolicyHead evaluate and gradient allocate nothing after the firs
     for (int i = 0; i < 3; ++i) {
       head.evaluate(logits, allowed, rows, taken);
       head.add_gradient(d_lp, d_h, d_logits);
+    }
+  }));
+  gea::Rng rng(3);
+  head.sample(logits, allowed, rows, rng);
+  REQUIRE_NOTHROW(without_malloc([&] {
+    for (int i = 0; i < 3; ++i) head.sample(logits, allowed, rows, rng);
+  }));
+}
+
+TEST_CASE("SftLoss forward and gradient allocate nothing after the first call", "[noalloc][ppo]") {
+  const gea::RowMatrix<float> logits = gea::RowMatrix<float>::Random(5, 12);
+  const gea::IdVector labels = (gea::IdVector(5) << 203, -100, 200, 211, 205).finished();
+  gea::RowMatrix<float> d_logits = gea::RowMatrix<float>::Zero(5, 12);
+  gea::SftLoss sft(200);
+  sft.forward(logits, labels);
+  REQUIRE_NOTHROW(without_malloc([&] {
+    for (int i = 0; i < 3; ++i) {
+      sft.forward(logits, labels);
+      sft.add_gradient(d_logits, 0.1);
     }
   }));
 }

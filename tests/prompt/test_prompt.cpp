@@ -2,7 +2,7 @@
 
 #include <gea/action.hpp>
 #include <gea/builtin_domains.hpp>
-#include <gea/prompt.hpp>
+#include <gea/prompt/prompt.hpp>
 #include <string>
 
 #include "gea_test.hpp"

@@ -1,7 +1,7 @@
 #include <catch2/catch.hpp>
 
 #include <cmath>
-#include <gea/sampling.hpp>
+#include <gea/prompt/sampling.hpp>
 #include <limits>
 #include <map>
 #include <string>

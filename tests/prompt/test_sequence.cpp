@@ -1,7 +1,7 @@
 #include <catch2/catch.hpp>
 
 #include <gea/builtin_domains.hpp>
-#include <gea/sequence.hpp>
+#include <gea/prompt/sequence.hpp>
 #include <functional>
 #include <map>
 #include <memory>

@@ -1,6 +1,6 @@
 #include <catch2/catch.hpp>
 
-#include <gea/ppo.hpp>
+#include <gea/rl/gae.hpp>
 #include <gea/safetensors.hpp>
 
 #include "gea_test.hpp"

@@ -1,6 +1,6 @@
 #include <catch2/catch.hpp>
 
-#include <gea/lora.hpp>
+#include <gea/rl/lora.hpp>
 
 #include <cstring>
 

@@ -1,6 +1,6 @@
 #include <catch2/catch.hpp>
 
-#include <gea/scores.hpp>
+#include <gea/rl/scores.hpp>
 
 #include <fstream>
 #include <sstream>
@@ -139,4 +139,18 @@ TEST_CASE("Evaluation of normalised scores", "[scores][eval]") {
   REQUIRE(raw.json() == "{\"benchmark\": \"CartPole \\\"v1\\\"\", \"metric\": \"mean_return\", \"mean\": null, \"tasks\": []}");
   raw.add("balance", 500);
   REQUIRE(raw.mean() == 500);
+}
+
+TEST_CASE("Score enums have string forms", "[scores]") {
+  for (auto m : {gea::Metric::success_rate, gea::Metric::atari, gea::Metric::atari_absolute,
+                 gea::Metric::procgen_easy, gea::Metric::procgen_hard, gea::Metric::mean_return})
+    REQUIRE(gea::metric_from_string(gea::to_string(m)) == m);
+  REQUIRE(std::string(gea::to_string(gea::Metric::atari_absolute)) == "atari_absolute");
+  for (auto a : {gea::AtariNumerator::difference, gea::AtariNumerator::absolute})
+    REQUIRE(gea::atari_numerator_from_string(gea::to_string(a)) == a);
+  for (auto p : {gea::ProcgenMode::easy, gea::ProcgenMode::hard})
+    REQUIRE(gea::procgen_mode_from_string(gea::to_string(p)) == p);
+  GEA_REQUIRE_THROWS(gea::metric_from_string("elo"), gea::value_error,
+                     Catch::Contains("gea::metric_from_string(): unknown metric 'elo'"));
+  REQUIRE_THROWS_AS(gea::procgen_mode_from_string("medium"), gea::value_error);
 }

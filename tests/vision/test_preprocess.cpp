@@ -2,7 +2,7 @@
 
 #include <cstdio>
 #include <gea/random.hpp>
-#include <gea/vision.hpp>
+#include <gea/vision/preprocess.hpp>
 #include <gea_test.hpp>
 
 using gea::ImagePreprocessor;

@@ -4,7 +4,7 @@
 
 #include <gea/random.hpp>
 #include <gea/safetensors.hpp>
-#include <gea/visual_tokens.hpp>
+#include <gea/vision/visual_tokens.hpp>
 #include <gea_test.hpp>
 #include <sstream>
 

@@ -2,7 +2,7 @@
 
 #include <algorithm>
 #include <gea/builtin_domains.hpp>
-#include <gea/gui.hpp>
+#include <gea/gui/ui_action.hpp>
 #include <gea/random.hpp>
 #include <gea_test.hpp>
 #include <string>

@@ -1,0 +1,382 @@
+// gea/gui/ui_action.hpp: phone-UI actions as GEA speaks them (Android Control), and
+// the one-line text grammar the model emits them in.
+//
+// An action is one of Android Control's click, long_press, scroll, open_app,
+// input_text, navigate_home, navigate_back and wait (gea_facts.md, "Android
+// Control").
+//
+// Text grammar (format_ui_action writes it, parse_ui_action reads it back):
+//   click C R | long_press C R | scroll up|down|left|right |
+//   open_app "NAME" | input_text "TEXT" | navigate_home | navigate_back | wait
+// The verbs are the dataset's action types: the words of the android_control
+// domain's "Actions:" line and of its constrained decoding (<gea/prompt/prompt.hpp>,
+// <gea/prompt/sequence.hpp>). C and R are patch indices in [0, cols) and [0, rows).
+// Inside quotes \" stands for ", \\ for \, and \n, \r, \t for a newline,
+// carriage return and tab.
+//
+// JSON (Android Control's raw actions) lives in <gea/gui_json.hpp>, so this
+// header costs no nlohmann/json.
+#pragma once
+
+#include <array>
+#include <cstddef>
+#include <cstdint>
+#include <string>
+#include <string_view>
+#include <utility>
+
+#include "gea/detail/enum_names.hpp"
+#include "gea/error.hpp"
+#include "gea/gui/tap_grid.hpp"
+
+namespace gea {
+
+/// Android Control's action types, with the dataset's names.
+enum class ActionType { click, long_press, scroll, open_app, input_text, navigate_home, navigate_back, wait };
+inline constexpr std::array<ActionType, 8> action_types = {
+    ActionType::click,      ActionType::long_press,    ActionType::scroll,
+    ActionType::open_app,   ActionType::input_text,    ActionType::navigate_home,
+    ActionType::navigate_back, ActionType::wait};
+
+namespace detail {
+inline constexpr EnumName<ActionType> action_type_names[] = {
+    {ActionType::click, "click"}, {ActionType::long_press, "long_press"},
+    {ActionType::scroll, "scroll"}, {ActionType::open_app, "open_app"},
+    {ActionType::input_text, "input_text"}, {ActionType::navigate_home, "navigate_home"},
+    {ActionType::navigate_back, "navigate_back"}, {ActionType::wait, "wait"}
+};
+}  // namespace detail
+
+inline const char* to_string(ActionType v) { return detail::enum_to_string(v, detail::action_type_names); }
+
+/// The type named `name` (Android Control's action_type); value_error otherwise.
+inline ActionType action_type_from_string(std::string_view s) {
+  return detail::enum_from_string(s, detail::action_type_names, "gea::action_type_from_string()", "action type");
+}
+
+enum class ScrollDirection { up, down, left, right };
+
+namespace detail {
+inline constexpr EnumName<ScrollDirection> scroll_direction_names[] = {
+    {ScrollDirection::up, "up"}, {ScrollDirection::down, "down"}, {ScrollDirection::left, "left"},
+    {ScrollDirection::right, "right"}
+};
+}  // namespace detail
+
+inline const char* to_string(ScrollDirection v) { return detail::enum_to_string(v, detail::scroll_direction_names); }
+
+/// The direction named `name` (up, down, left or right); value_error otherwise.
+inline ScrollDirection scroll_direction_from_string(std::string_view s) {
+  return detail::enum_from_string(s, detail::scroll_direction_names, "gea::scroll_direction_from_string()", "direction");
+}
+
+/// One UI action. Only the fields of its type mean anything (and only they
+/// take part in ==): `patch` for click and long_press, `direction` for scroll,
+/// `text` for open_app (the app's name) and input_text (the typed text).
+struct UiAction {
+  ActionType type = ActionType::wait;
+  Patch patch;
+  ScrollDirection direction = ScrollDirection::down;
+  std::string text;
+
+  static UiAction click(Patch p) { return with_patch(ActionType::click, p); }
+  static UiAction long_press(Patch p) { return with_patch(ActionType::long_press, p); }
+  static UiAction scroll(ScrollDirection d) {
+    UiAction a;
+    a.type = ActionType::scroll;
+    a.direction = d;
+    return a;
+  }
+  static UiAction open_app(std::string name) { return with_text(ActionType::open_app, std::move(name)); }
+  static UiAction input_text(std::string text) { return with_text(ActionType::input_text, std::move(text)); }
+  static UiAction navigate_home() { return of_type(ActionType::navigate_home); }
+  static UiAction navigate_back() { return of_type(ActionType::navigate_back); }
+  static UiAction wait() { return of_type(ActionType::wait); }
+
+  bool has_patch() const { return type == ActionType::click || type == ActionType::long_press; }
+  bool has_text() const { return type == ActionType::open_app || type == ActionType::input_text; }
+
+  friend bool operator==(const UiAction& a, const UiAction& b) {
+    if (a.type != b.type) return false;
+    if (a.has_patch()) return a.patch == b.patch;
+    if (a.type == ActionType::scroll) return a.direction == b.direction;
+    if (a.has_text()) return a.text == b.text;
+    return true;
+  }
+  friend bool operator!=(const UiAction& a, const UiAction& b) { return !(a == b); }
+
+ private:
+  static UiAction of_type(ActionType t) {
+    UiAction a;
+    a.type = t;
+    return a;
+  }
+  static UiAction with_patch(ActionType t, Patch p) {
+    UiAction a = of_type(t);
+    a.patch = p;
+    return a;
+  }
+  static UiAction with_text(ActionType t, std::string s) {
+    UiAction a = of_type(t);
+    a.text = std::move(s);
+    return a;
+  }
+};
+
+namespace detail {
+namespace ui {
+
+/// `text` in double quotes for an error message, cut at 120 characters, with
+/// line breaks shown as \n.
+inline std::string quote_for_message(std::string_view text) {
+  constexpr std::size_t limit = 120;
+  std::string out = "\"";
+  for (std::size_t i = 0; i < text.size() && i < limit; ++i) {
+    if (text[i] == '\n') out += "\\n";
+    else if (text[i] == '\r') out += "\\r";
+    else out += text[i];
+  }
+  if (text.size() > limit) out += "...";
+  return out + "\"";
+}
+
+inline char ascii_lower(char c) { return c >= 'A' && c <= 'Z' ? char(c - 'A' + 'a') : c; }
+
+inline bool is_word_char(char c) {
+  return (c >= 'a' && c <= 'z') || (c >= 'A' && c <= 'Z') || (c >= '0' && c <= '9') || c == '_';
+}
+
+inline bool equal_ignoring_case(std::string_view a, std::string_view b) {
+  if (a.size() != b.size()) return false;
+  for (std::size_t i = 0; i < a.size(); ++i)
+    if (ascii_lower(a[i]) != ascii_lower(b[i])) return false;
+  return true;
+}
+
+inline std::string lowered(std::string_view s) {
+  std::string out(s);
+  for (char& c : out) c = ascii_lower(c);
+  return out;
+}
+
+/// Reads one action in the text grammar; every failure names the whole text.
+class UiActionScanner {
+ public:
+  UiActionScanner(std::string_view text, std::int32_t cols, std::int32_t rows)
+      : text_(text), cols_(cols), rows_(rows) {}
+
+  UiAction action() {
+    while (pos_ < text_.size() && is_space(text_[pos_])) ++pos_;
+    if (pos_ == text_.size()) fail("no action");
+    const std::string verb = word();
+    if (verb == "click") return UiAction::click(patch());
+    if (compound(verb, "long", "press")) return UiAction::long_press(patch());
+    if (verb == "scroll") {
+      const std::string dir = word();
+      if (dir.empty()) fail("missing scroll direction");
+      for (ScrollDirection d : {ScrollDirection::up, ScrollDirection::down, ScrollDirection::left,
+                                ScrollDirection::right})
+        if (dir == to_string(d)) return UiAction::scroll(d);
+      fail("unknown scroll direction '" + dir + "' (expected up, down, left or right)");
+    }
+    if (compound(verb, "open", "app")) {
+      std::string name = argument("app name");
+      if (name.empty()) fail("empty app name");
+      return UiAction::open_app(std::move(name));
+    }
+    if (compound(verb, "input", "text")) return UiAction::input_text(argument("text"));
+    if (verb == "navigate_home") return UiAction::navigate_home();
+    if (verb == "navigate_back") return UiAction::navigate_back();
+    if (verb == "navigate") {
+      const std::string where = word();
+      if (where == "home") return UiAction::navigate_home();
+      if (where == "back") return UiAction::navigate_back();
+      fail(where.empty() ? std::string("navigate needs home or back")
+                         : "unknown navigation '" + where + "' (expected home or back)");
+    }
+    if (verb == "wait") return UiAction::wait();
+    unknown_verb(verb);
+  }
+
+ private:
+  static bool is_space(char c) { return c == ' ' || c == '\t' || c == '\n' || c == '\r'; }
+  static bool is_blank(char c) { return c == ' ' || c == '\t'; }
+
+  [[noreturn]] void fail(const std::string& what) const {
+    detail::fail<value_error>("gea::parse_ui_action(): ", what, " in ", quote_for_message(text_));
+  }
+
+  [[noreturn]] void unknown_verb(const std::string& verb) const {
+    fail((verb.empty() ? std::string("no verb") : "unknown verb '" + verb + "'") +
+         " (expected click, long_press, scroll, open_app, input_text, navigate_home, "
+         "navigate_back or wait)");
+  }
+
+  void skip_blanks() {
+    while (pos_ < text_.size() && is_blank(text_[pos_])) ++pos_;
+  }
+
+  // The next run of word characters, lowered; empty when none follows.
+  std::string word() {
+    skip_blanks();
+    const std::size_t begin = pos_;
+    while (pos_ < text_.size() && is_word_char(text_[pos_])) ++pos_;
+    return lowered(text_.substr(begin, pos_ - begin));
+  }
+
+  // Whether the verb is first_second, written with an underscore or as two
+  // words (then the second is read here); `first` and anything else after it
+  // is an unknown verb.
+  bool compound(const std::string& verb, const char* first, const char* second) {
+    if (verb == std::string(first) + "_" + second) return true;
+    if (verb != first) return false;
+    const std::string w = word();
+    if (w != second) unknown_verb(verb + (w.empty() ? "" : " " + w));
+    return true;
+  }
+
+  static bool is_digit(char c) { return c >= '0' && c <= '9'; }
+
+  // An integer, signed or not, that ends at a word boundary (so 31x and 1.5
+  // are not read as 31 and 1).
+  std::int32_t index(const char* name, std::int32_t count) {
+    skip_blanks();
+    const std::size_t begin = pos_;
+    bool negative = false;
+    if (pos_ < text_.size() && (text_[pos_] == '-' || text_[pos_] == '+'))
+      negative = text_[pos_++] == '-';
+    std::int64_t value = 0;
+    std::size_t digits = 0;
+    for (; pos_ < text_.size() && is_digit(text_[pos_]); ++pos_, ++digits)
+      if (value <= count) value = value * 10 + (text_[pos_] - '0');  // past count it is out anyway
+    const bool ends = pos_ == text_.size() ||
+                      !(is_word_char(text_[pos_]) ||
+                        (text_[pos_] == '.' && pos_ + 1 < text_.size() && is_digit(text_[pos_ + 1])));
+    if (digits == 0 || !ends) {
+      std::size_t end = begin;
+      while (end < text_.size() && !is_space(text_[end])) ++end;
+      if (end == begin) fail(std::string("missing ") + name + " (expected an integer)");
+      fail(std::string("bad ") + name + " '" + std::string(text_.substr(begin, end - begin)) +
+           "' (expected an integer)");
+    }
+    if (negative) value = -value;
+    if (value < 0 || value >= count)
+      fail(std::string(name) + " " + std::string(text_.substr(begin, pos_ - begin)) +
+           " is outside [0, " + std::to_string(count) + ")");
+    return std::int32_t(value);
+  }
+
+  Patch patch() {
+    const std::int32_t col = index("column", cols_);
+    const std::int32_t row = index("row", rows_);
+    return {col, row};
+  }
+
+  // A quoted string with escapes, or (tolerated) the rest of the line unquoted.
+  std::string argument(const char* name) {
+    skip_blanks();
+    if (pos_ == text_.size() || text_[pos_] == '\n' || text_[pos_] == '\r')
+      fail(std::string("missing ") + name);
+    std::string out;
+    if (text_[pos_] != '"') {
+      std::size_t end = pos_;
+      while (end < text_.size() && text_[end] != '\n' && text_[end] != '\r') ++end;
+      out = std::string(text_.substr(pos_, end - pos_));
+      while (!out.empty() && is_blank(out.back())) out.pop_back();
+      pos_ = end;
+      return out;
+    }
+    for (++pos_; pos_ < text_.size(); ++pos_) {
+      const char c = text_[pos_];
+      if (c == '"') {
+        ++pos_;
+        return out;
+      }
+      if (c == '\\' && pos_ + 1 < text_.size()) {
+        const char e = text_[++pos_];
+        switch (e) {
+          case '"': out += '"'; break;
+          case '\\': out += '\\'; break;
+          case 'n': out += '\n'; break;
+          case 'r': out += '\r'; break;
+          case 't': out += '\t'; break;
+          default: out += '\\'; out += e;  // not an escape: kept as written
+        }
+        continue;
+      }
+      out += c;
+    }
+    fail(std::string("unterminated quoted ") + name);
+  }
+
+  std::string_view text_;
+  std::int32_t cols_, rows_;
+  std::size_t pos_ = 0;
+};
+
+inline void require_grid_size(std::int32_t cols, std::int32_t rows, const char* where) {
+  if (cols <= 0 || rows <= 0)
+    fail<value_error>(where, ": the grid must have positive cols and rows, got ", cols, " x ", rows);
+}
+
+}  // namespace ui
+}  // namespace detail
+
+/// The text the model emits for `action`, e.g. `click 12 31` or
+/// `input_text "hello world"`. A patch outside the cols x rows grid or an open
+/// app without a name is a value_error.
+inline std::string format_ui_action(const UiAction& action, std::int32_t cols = 50,
+                                    std::int32_t rows = 50) {
+  static constexpr const char* where = "gea::format_ui_action()";
+  detail::ui::require_grid_size(cols, rows, where);
+  const auto quoted = [](const std::string& s) {
+    std::string out = "\"";
+    for (char c : s) {
+      switch (c) {
+        case '"': out += "\\\""; break;
+        case '\\': out += "\\\\"; break;
+        case '\n': out += "\\n"; break;
+        case '\r': out += "\\r"; break;
+        case '\t': out += "\\t"; break;
+        default: out += c;
+      }
+    }
+    return out + "\"";
+  };
+  const std::string verb = to_string(action.type);
+  if (action.has_patch()) {
+    const Patch p = action.patch;
+    if (p.col < 0 || p.col >= cols || p.row < 0 || p.row >= rows)
+      detail::fail<value_error>(where, ": patch (", p.col, ", ", p.row, ") is outside the ", cols,
+                                " x ", rows, " grid");
+    return verb + " " + std::to_string(p.col) + " " + std::to_string(p.row);
+  }
+  switch (action.type) {
+    case ActionType::scroll: return verb + " " + to_string(action.direction);
+    case ActionType::open_app:
+      if (action.text.empty()) detail::fail<value_error>(where, ": open_app has an empty app name");
+      return verb + " " + quoted(action.text);
+    case ActionType::input_text: return verb + " " + quoted(action.text);
+    case ActionType::navigate_home:
+    case ActionType::navigate_back:
+    case ActionType::wait: return verb;
+    default: break;
+  }
+  detail::fail<logic_error>(where, ": unhandled action type ", int(action.type));
+}
+
+/// Reads the model's text back into an action. Tolerant in form: any case,
+/// a space for the underscore of a verb (`long press`, `navigate home`), any
+/// run of spaces or tabs between words, leading white space, and anything
+/// after a complete action (an end-of-turn token, a second line) is ignored;
+/// an app name or text may also be given unquoted, running to the end of the
+/// line. Strict in meaning: an unknown verb, a missing argument, a patch index
+/// outside the cols x rows grid, an unknown scroll direction or an
+/// unterminated quote is a value_error quoting the text.
+inline UiAction parse_ui_action(std::string_view text, std::int32_t cols = 50,
+                                std::int32_t rows = 50) {
+  detail::ui::require_grid_size(cols, rows, "gea::parse_ui_action()");
+  return detail::ui::UiActionScanner(text, cols, rows).action();
+}
+
+}  // namespace gea

@@ -1,0 +1,207 @@
+// gea/rl/ppo_loss.hpp: the clipped PPO objective of one minibatch, its value loss,
+// diagnostics and gradients.
+//
+// GEA's RL stage (gea_facts.md, "RL stage"): PPO with clip 0.2.
+#pragma once
+
+#include <Eigen/Core>
+#include <algorithm>
+#include <cmath>
+#include <limits>
+#include <string_view>
+
+#include "gea/detail/enum_names.hpp"
+#include "gea/error.hpp"
+#include "gea/matrix.hpp"
+
+namespace gea {
+
+/// The value loss, all with the factor 0.5: none; mse 0.5 (V - R)^2;
+/// clipped_max 0.5 max((V - R)^2, (Vc - R)^2) with Vc = V_old + clamp(V - V_old,
+/// -c, c) (CleanRL); clipped_prediction 0.5 (Vc - R)^2, the clipped
+/// prediction alone (Stable-Baselines3, Habitat). Stable-Baselines3 leaves out
+/// the 0.5: its vf_coef c is gea's value_coef 2c.
+enum class ValueLoss { none, mse, clipped_max, clipped_prediction };
+
+namespace detail {
+inline constexpr EnumName<ValueLoss> value_loss_names[] = {
+    {ValueLoss::none, "none"}, {ValueLoss::mse, "mse"}, {ValueLoss::clipped_max, "clipped_max"},
+    {ValueLoss::clipped_prediction, "clipped_prediction"}
+};
+}  // namespace detail
+
+inline const char* to_string(ValueLoss v) { return detail::enum_to_string(v, detail::value_loss_names); }
+
+inline ValueLoss value_loss_from_string(std::string_view s) {
+  return detail::enum_from_string(s, detail::value_loss_names, "gea::value_loss_from_string()", "value loss");
+}
+
+struct PpoOptions {
+  double clip = 0.2;  // GEA
+  ValueLoss value_loss = ValueLoss::mse;
+  double value_clip = 0.2;  // for the clipped value losses
+  double value_coef = 0.5;
+  double entropy_coef = 0.0;  // not given for GEA
+  bool normalize_advantages = true;
+
+  void validate(const char* where) const {
+    auto bad = [&](const char* name, double v) {
+      detail::fail<value_error>(where, ": ", name, " must be finite and >= 0, got ", v);
+    };
+    if (!(clip >= 0.0) || !std::isfinite(clip)) bad("clip", clip);
+    if (!(value_clip >= 0.0) || !std::isfinite(value_clip)) bad("value_clip", value_clip);
+    if (!(value_coef >= 0.0) || !std::isfinite(value_coef)) bad("value_coef", value_coef);
+    if (!std::isfinite(entropy_coef))
+      detail::fail<value_error>(where, ": entropy_coef must be finite, got ", entropy_coef);
+  }
+};
+
+/// One minibatch of S steps. returns and values may be empty with
+/// ValueLoss::none, old_values unless the value loss is clipped, entropies
+/// when entropy_coef is 0.
+template <class Scalar>
+struct PpoBatchT {
+  Vector<Scalar> log_probs;      // log pi_new(a | s): a step's summed token log-probs
+  Vector<Scalar> old_log_probs;  // log pi_old(a | s) recorded at rollout
+  Vector<Scalar> advantages;     // GAE advantages (normalised here when asked)
+  Vector<Scalar> returns;        // value targets
+  Vector<Scalar> values;         // current value predictions
+  Vector<Scalar> old_values;     // value predictions at rollout
+  Vector<Scalar> entropies;      // a step's summed token entropies
+};
+using PpoBatch = PpoBatchT<float>;
+
+template <class Scalar>
+struct PpoResultT {
+  double loss = 0;          // policy_loss + value_coef * value_loss - entropy_coef * entropy
+  double policy_loss = 0;   // mean of max(-A r, -A clamp(r, 1 - clip, 1 + clip))
+  double value_loss = 0;    // with its 0.5, before value_coef
+  double entropy = 0;       // mean step entropy (0 when none was given)
+  double approx_kl_k1 = 0;  // mean(-log r)
+  double approx_kl_k3 = 0;  // mean(r - 1 - log r)
+  double clip_fraction = 0; // fraction of steps with |r - 1| > clip
+  double explained_variance = std::numeric_limits<double>::quiet_NaN();  // 1 - Var(R - V) / Var(R)
+  Vector<Scalar> d_log_probs;  // d loss / d log_probs (spread it to the tokens: StepTokens)
+  Vector<Scalar> d_values;     // d loss / d values (empty with ValueLoss::none)
+  Vector<Scalar> d_entropies;  // d loss / d entropies (empty when none were given)
+};
+using PpoResult = PpoResultT<float>;
+
+/// 1 - Var(target - prediction) / Var(target), NaN when Var(target) is 0
+/// (numpy's and Stable-Baselines3's convention).
+template <class DA, class DB>
+double explained_variance(const Eigen::MatrixBase<DA>& prediction, const Eigen::MatrixBase<DB>& target) {
+  if (prediction.size() != target.size() || target.size() == 0)
+    detail::fail<shape_error>("gea::explained_variance(): need two non-empty inputs of one size, got ",
+                              prediction.size(), " and ", target.size());
+  const Eigen::ArrayXd y = target.derived().reshaped().template cast<double>().array();
+  const Eigen::ArrayXd r = y - prediction.derived().reshaped().template cast<double>().array();
+  const double var_y = (y - y.mean()).square().mean();
+  if (var_y == 0.0) return std::numeric_limits<double>::quiet_NaN();
+  return 1.0 - (r - r.mean()).square().mean() / var_y;
+}
+
+/// The clipped PPO objective of one minibatch, its parts, diagnostics and
+/// gradients, as CleanRL / Stable-Baselines3 compute them with autograd
+/// (including torch's halving of a gradient at a tie of max()). Advantages are
+/// normalised per minibatch when asked: (A - mean) / (std + 1e-8), std with
+/// N - 1, which needs at least 2 steps.
+template <class Scalar>
+PpoResultT<Scalar> ppo_loss(const PpoBatchT<Scalar>& b, const PpoOptions& o = {}) {
+  static constexpr const char* where = "gea::ppo_loss()";
+  o.validate(where);
+  const Index n = b.log_probs.size();
+  if (n == 0) detail::fail<shape_error>(where, ": the minibatch is empty");
+  auto check = [&](const Vector<Scalar>& v, const char* name, bool required) {
+    if (v.size() == 0 && !required) return false;
+    if (v.size() != n)
+      detail::fail<shape_error>(where, ": ", name, " has ", v.size(), " entries, expected ", n,
+                                " (one per step, as log_probs)");
+    detail::require_finite(v, where, name);
+    return true;
+  };
+  const bool value = o.value_loss != ValueLoss::none;
+  const bool clipped = o.value_loss == ValueLoss::clipped_max || o.value_loss == ValueLoss::clipped_prediction;
+  check(b.log_probs, "log_probs", true);
+  check(b.old_log_probs, "old_log_probs", true);
+  check(b.advantages, "advantages", true);
+  const bool has_returns = check(b.returns, "returns", value);
+  const bool has_values = check(b.values, "values", value);
+  check(b.old_values, "old_values", clipped);
+  const bool has_entropy = check(b.entropies, "entropies", o.entropy_coef != 0.0);
+
+  Eigen::ArrayXd adv = b.advantages.template cast<double>().array();
+  if (o.normalize_advantages) {
+    if (n < 2)
+      detail::fail<value_error>(where, ": advantage normalisation needs at least 2 steps, got 1");
+    const double mean = adv.mean();
+    const double std = std::sqrt((adv - mean).square().sum() / double(n - 1));
+    adv = (adv - mean) / (std + 1e-8);
+  }
+
+  PpoResultT<Scalar> r;
+  const double inv_n = 1.0 / double(n);
+  r.d_log_probs.resize(n);
+  double pg = 0, k1 = 0, k3 = 0, clipped_count = 0;
+  for (Index i = 0; i < n; ++i) {
+    const double log_ratio = double(b.log_probs(i)) - double(b.old_log_probs(i));
+    const double ratio = std::exp(log_ratio);
+    const double a = adv(i);
+    const double unclipped = -a * ratio;
+    const double clipped_term = -a * std::clamp(ratio, 1.0 - o.clip, 1.0 + o.clip);
+    pg += std::max(unclipped, clipped_term);
+    // At a tie (ratio inside the clip range) torch halves the gradient between
+    // two equal branches whose gradients are equal: the total is -A r.
+    r.d_log_probs(i) = Scalar(unclipped >= clipped_term ? -a * ratio * inv_n : 0.0);
+    k1 -= log_ratio;
+    k3 += (ratio - 1.0) - log_ratio;
+    if (std::abs(ratio - 1.0) > o.clip) clipped_count += 1;
+  }
+  r.policy_loss = pg * inv_n;
+  r.approx_kl_k1 = k1 * inv_n;
+  r.approx_kl_k3 = k3 * inv_n;
+  r.clip_fraction = clipped_count * inv_n;
+
+  if (value) {
+    r.d_values.resize(n);
+    double vl = 0;
+    const double scale = o.value_coef * inv_n;  // d(0.5 e^2)/de = e
+    for (Index i = 0; i < n; ++i) {
+      const double v = b.values(i), ret = b.returns(i);
+      double grad = 0;
+      if (o.value_loss == ValueLoss::mse) {
+        vl += (v - ret) * (v - ret);
+        grad = v - ret;
+      } else {
+        const double vo = b.old_values(i);
+        const double delta = v - vo;
+        const double vc = vo + std::clamp(delta, -o.value_clip, o.value_clip);
+        const double pass = std::abs(delta) <= o.value_clip ? 1.0 : 0.0;  // clamp's gradient
+        const double eu = (v - ret) * (v - ret), ec = (vc - ret) * (vc - ret);
+        if (o.value_loss == ValueLoss::clipped_prediction) {
+          vl += ec;
+          grad = (vc - ret) * pass;
+        } else {
+          vl += std::max(eu, ec);
+          if (eu > ec)
+            grad = v - ret;
+          else if (ec > eu)
+            grad = (vc - ret) * pass;
+          else
+            grad = 0.5 * (v - ret) + 0.5 * (vc - ret) * pass;
+        }
+      }
+      r.d_values(i) = Scalar(grad * scale);
+    }
+    r.value_loss = 0.5 * vl * inv_n;
+  }
+  if (has_entropy) {
+    r.entropy = b.entropies.template cast<double>().mean();
+    r.d_entropies = Vector<Scalar>::Constant(n, Scalar(-o.entropy_coef * inv_n));
+  }
+  if (has_values && has_returns) r.explained_variance = explained_variance(b.values, b.returns);
+  r.loss = r.policy_loss + o.value_coef * r.value_loss - o.entropy_coef * r.entropy;
+  return r;
+}
+
+}  // namespace gea

@@ -1,0 +1,84 @@
+// gea/rl/step_tokens.hpp: which token rows make up each step of a rollout.
+//
+// A step's action is one or more tokens (Q RVQ tokens for a continuous action,
+// a few text tokens for a discrete one); token rows are laid out step after
+// step, and StepTokens says which rows belong to which step.
+#pragma once
+
+#include <Eigen/Core>
+#include <cstddef>
+#include <utility>
+#include <vector>
+
+#include "gea/error.hpp"
+#include "gea/matrix.hpp"
+
+namespace gea {
+
+/// Which token rows make up each step: step s owns rows [offset(s), offset(s + 1)).
+/// A step's log-prob is the sum of its tokens' log-probs, its entropy the sum
+/// of theirs; gradients spread back unchanged to each token.
+class StepTokens {
+ public:
+  StepTokens() : offsets_{0} {}
+
+  /// Offsets of each step's first row, plus the total row count at the end.
+  explicit StepTokens(std::vector<Index> offsets) : offsets_(std::move(offsets)) {
+    static constexpr const char* where = "gea::StepTokens::StepTokens()";
+    if (offsets_.empty() || offsets_.front() != 0)
+      detail::fail<value_error>(where, ": offsets must start at 0");
+    for (std::size_t s = 1; s < offsets_.size(); ++s)
+      if (offsets_[s] <= offsets_[s - 1])
+        detail::fail<value_error>(where, ": step ", s - 1, " has no tokens (offsets ",
+                                  offsets_[s - 1], ", ", offsets_[s], ")");
+  }
+
+  /// `steps` steps of `tokens_per_step` tokens each (Q for RVQ actions).
+  static StepTokens uniform(Index steps, Index tokens_per_step) {
+    if (steps < 0 || tokens_per_step <= 0)
+      detail::fail<value_error>("gea::StepTokens::uniform(): need steps >= 0 and tokens_per_step > 0, got ",
+                                steps, " and ", tokens_per_step);
+    std::vector<Index> offsets(std::size_t(steps) + 1);
+    for (Index s = 0; s <= steps; ++s) offsets[std::size_t(s)] = s * tokens_per_step;
+    return StepTokens(std::move(offsets));
+  }
+
+  /// From each step's token count.
+  static StepTokens from_counts(const std::vector<Index>& counts) {
+    std::vector<Index> offsets(counts.size() + 1, 0);
+    for (std::size_t s = 0; s < counts.size(); ++s) offsets[s + 1] = offsets[s] + counts[s];
+    return StepTokens(std::move(offsets));
+  }
+
+  Index steps() const { return Index(offsets_.size()) - 1; }
+  Index tokens() const { return offsets_.back(); }
+  Index offset(Index s) const { return offsets_[std::size_t(s)]; }
+  Index count(Index s) const { return offsets_[std::size_t(s) + 1] - offsets_[std::size_t(s)]; }
+
+  /// Per-token values -> per-step sums.
+  template <class Derived>
+  Vector<typename Derived::Scalar> sum(const Eigen::MatrixBase<Derived>& per_token) const {
+    check(per_token.size(), tokens(), "gea::StepTokens::sum()", "per-token values");
+    Vector<typename Derived::Scalar> out(steps());
+    for (Index s = 0; s < steps(); ++s) out(s) = per_token.derived().reshaped().segment(offset(s), count(s)).sum();
+    return out;
+  }
+
+  /// Per-step values -> each token gets its step's value (the gradient of sum()).
+  template <class Derived>
+  Vector<typename Derived::Scalar> spread(const Eigen::MatrixBase<Derived>& per_step) const {
+    check(per_step.size(), steps(), "gea::StepTokens::spread()", "per-step values");
+    Vector<typename Derived::Scalar> out(tokens());
+    for (Index s = 0; s < steps(); ++s) out.segment(offset(s), count(s)).setConstant(per_step.derived().reshaped()(s));
+    return out;
+  }
+
+ private:
+  static void check(Index got, Index expected, const char* where, const char* what) {
+    if (got != expected)
+      detail::fail<shape_error>(where, ": ", what, " has ", got, " entries, expected ", expected);
+  }
+  std::vector<Index> offsets_;
+};
+
+}  // namespace gea

@@ -1,0 +1,202 @@
+#include <catch2/catch.hpp>
+
+#include <gea/rl/ppo_loss.hpp>
+#include <gea/rl/step_tokens.hpp>
+#include <gea/rl/token_head.hpp>
+#include <gea/safetensors.hpp>
+
+#include "gea_test.hpp"
+
+namespace {
+
+template <class S>
+using M = gea::RowMatrix<S>;
+
+struct PpoFixture {
+  gea::SafetensorsFile file;
+  gea::AllowedTokens allowed;
+  gea::StepTokens steps;
+  std::int32_t first_id = 0;
+
+  PpoFixture() : file(gea::SafetensorsFile::load(gea_test::data("ppo_loss.safetensors"))) {
+    const auto& meta = file.metadata();
+    first_id = std::stoi(meta.at("first_id"));
+    allowed.add_range(std::stoi(meta.at("range_first")), std::stoi(meta.at("range_end")));
+    allowed.add(file.tensor<std::int32_t>("list_set"));
+    std::vector<gea::Index> counts;
+    for (auto c : file.tensor<std::int64_t>("counts")) counts.push_back(gea::Index(c));
+    steps = gea::StepTokens::from_counts(counts);
+  }
+  double meta(const char* key) const { return std::stod(file.metadata().at(key)); }
+};
+
+// Compares two log-softmax matrices: the same -inf pattern, close finite entries.
+template <class A, class B>
+double masked_rel_err(const A& a, const B& b) {
+  double worst = 0;
+  for (gea::Index i = 0; i < b.rows(); ++i)
+    for (gea::Index j = 0; j < b.cols(); ++j) {
+      if (std::isinf(double(b(i, j))) != std::isinf(double(a(i, j)))) return INFINITY;
+      if (!std::isinf(double(b(i, j))))
+        worst = std::max(worst, std::abs(double(a(i, j)) - double(b(i, j))) / (1 + std::abs(double(b(i, j)))));
+    }
+  return worst;
+}
+
+template <class S>
+void check_ppo_against_torch(double tol) {
+  PpoFixture fx;
+  const auto& f = fx.file;
+  gea::TokenPolicyHeadT<S> head(fx.first_id);
+  const M<S> logits = f.matrix<S>("logits");
+  head.evaluate(logits, fx.allowed, gea::IdVector(f.vector<std::int32_t>("row_sets")),
+                f.vector<std::int32_t>("taken"));
+  CHECK(masked_rel_err(head.log_softmax(), f.matrix<double>("log_softmax")) < tol);
+  CHECK(gea_test::rel_err(head.log_probs(), f.vector<double>("token_log_probs")) < tol);
+  CHECK(gea_test::rel_err(head.entropies(), f.vector<double>("token_entropies")) < tol);
+  gea::PpoBatchT<S> batch;
+  batch.log_probs = fx.steps.sum(head.log_probs());
+  batch.entropies = fx.steps.sum(head.entropies());
+  CHECK(gea_test::rel_err(batch.log_probs, f.vector<double>("step_log_probs")) < tol);
+  CHECK(gea_test::rel_err(batch.entropies, f.vector<double>("step_entropies")) < tol);
+  batch.old_log_probs = f.vector<S>("old_log_probs");
+  batch.advantages = f.vector<S>("advantages");
+  batch.returns = f.vector<S>("returns");
+  batch.values = f.vector<S>("values");
+  batch.old_values = f.vector<S>("old_values");
+  for (const char* mode : {"none", "mse", "clipped_max", "clipped_prediction"})
+    for (bool norm : {true, false}) {
+      const std::string tag = std::string(mode) + (norm ? ".norm" : ".raw");
+      INFO("case " << tag);
+      gea::PpoOptions o;
+      o.clip = fx.meta("clip");
+      o.value_loss = gea::value_loss_from_string(mode);
+      o.value_clip = fx.meta("value_clip");
+      o.value_coef = fx.meta("value_coef");
+      o.entropy_coef = fx.meta("entropy_coef");
+      o.normalize_advantages = norm;
+      const auto r = gea::ppo_loss(batch, o);
+      const auto s = f.vector<double>(tag + ".scalars");
+      const double got[] = {r.loss, r.policy_loss, r.value_loss, r.entropy, r.approx_kl_k1, r.approx_kl_k3,
+                            r.clip_fraction, r.explained_variance};
+      for (int k = 0; k < 8; ++k) {
+        INFO("scalar " << k);
+        CHECK(std::abs(got[k] - s(k)) < tol * (1 + std::abs(s(k))));
+      }
+      CHECK(gea_test::rel_err(r.d_log_probs, f.vector<double>(tag + ".d_step_log_probs")) < tol);
+      if (o.value_loss != gea::ValueLoss::none) {
+        CHECK(gea_test::rel_err(r.d_values, f.vector<double>(tag + ".d_values")) < tol);
+      } else {
+        CHECK(r.d_values.size() == 0);
+      }
+      M<S> d_logits = M<S>::Zero(logits.rows(), logits.cols());
+      head.add_gradient(fx.steps, r.d_log_probs, r.d_entropies, d_logits);
+      CHECK(gea_test::rel_err(d_logits, f.matrix<double>(tag + ".d_logits")) < tol);
+    }
+}
+
+}  // namespace
+
+TEST_CASE("PPO loss, parts and gradients match PyTorch autograd", "[ppo][golden]") {
+  check_ppo_against_torch<double>(1e-12);
+  check_ppo_against_torch<float>(2e-5);
+}
+
+TEST_CASE("PPO policy gradient follows the clipping rule", "[ppo]") {
+  // One step per case: A > 0 clips above 1 + clip, A < 0 below 1 - clip.
+  gea::PpoOptions o;
+  o.value_loss = gea::ValueLoss::none;
+  o.normalize_advantages = false;
+  gea::PpoBatchT<double> b;
+  b.old_log_probs = gea::Vector<double>::Zero(4);
+  b.log_probs.resize(4);
+  b.log_probs << std::log(1.5), std::log(1.5), std::log(0.5), std::log(1.1);
+  b.advantages.resize(4);
+  b.advantages << 2.0, -2.0, -1.0, 3.0;
+  const auto r = gea::ppo_loss(b, o);
+  // d/dlogp = -A r / N where the unclipped term is the max, else 0.
+  REQUIRE(r.d_log_probs(0) == 0.0);
+  REQUIRE(r.d_log_probs(1) == Approx(2.0 * 1.5 / 4));
+  REQUIRE(r.d_log_probs(2) == 0.0);
+  REQUIRE(r.d_log_probs(3) == Approx(-3.0 * 1.1 / 4));
+  REQUIRE(r.clip_fraction == 0.75);
+  REQUIRE(r.policy_loss == Approx((-2.0 * 1.2 + 2.0 * 1.5 + 1.0 * 0.8 - 3.0 * 1.1) / 4));
+  // At ratio 1 everywhere the KL estimates are 0 and nothing clips.
+  b.log_probs = b.old_log_probs;
+  const auto same = gea::ppo_loss(b, o);
+  REQUIRE(same.approx_kl_k1 == 0.0);
+  REQUIRE(same.approx_kl_k3 == 0.0);
+  REQUIRE(same.clip_fraction == 0.0);
+  REQUIRE(same.policy_loss == Approx(-b.advantages.mean()));
+}
+
+TEST_CASE("PPO options default to GEA's clip and reject bad values", "[ppo][errors]") {
+  const gea::PpoOptions o;
+  REQUIRE(o.clip == 0.2);
+  REQUIRE(o.normalize_advantages);
+  REQUIRE_THROWS_AS(gea::value_loss_from_string("huber"), gea::value_error);
+  for (auto v : {gea::ValueLoss::none, gea::ValueLoss::mse, gea::ValueLoss::clipped_max,
+                 gea::ValueLoss::clipped_prediction})
+    REQUIRE(gea::value_loss_from_string(gea::to_string(v)) == v);
+  gea::PpoBatchT<double> b;
+  b.log_probs = gea::Vector<double>::Zero(3);
+  b.old_log_probs = gea::Vector<double>::Zero(3);
+  b.advantages = gea::Vector<double>::Ones(3);
+  b.returns = gea::Vector<double>::Ones(3);
+  b.values = gea::Vector<double>::Zero(3);
+  REQUIRE_NOTHROW(gea::ppo_loss(b));
+  gea::PpoOptions bad;
+  bad.clip = -0.1;
+  REQUIRE_THROWS_AS(gea::ppo_loss(b, bad), gea::value_error);
+  bad = {};
+  bad.entropy_coef = std::nan("");
+  REQUIRE_THROWS_AS(gea::ppo_loss(b, bad), gea::value_error);
+}
+
+TEST_CASE("PPO loss rejects bad minibatches", "[ppo][errors]") {
+  gea::PpoBatchT<float> b;
+  b.log_probs = gea::Vector<float>::Zero(4);
+  b.old_log_probs = gea::Vector<float>::Zero(4);
+  b.advantages = gea::Vector<float>::LinSpaced(4, -1, 1);
+  b.returns = gea::Vector<float>::Ones(4);
+  b.values = gea::Vector<float>::Zero(4);
+  REQUIRE_NOTHROW(gea::ppo_loss(b));
+  auto with = [&](auto change) {
+    gea::PpoBatchT<float> c = b;
+    change(c);
+    return c;
+  };
+  GEA_REQUIRE_THROWS(gea::ppo_loss(with([](auto& c) { c.old_log_probs.resize(3); })), gea::shape_error,
+                     Catch::Contains("gea::ppo_loss()") && Catch::Contains("old_log_probs has 3 entries, expected 4"));
+  REQUIRE_THROWS_AS(gea::ppo_loss(with([](auto& c) { c.returns.resize(0); })), gea::shape_error);
+  GEA_REQUIRE_THROWS(gea::ppo_loss(with([](auto& c) { c.values(2) = NAN; })), gea::value_error,
+                     Catch::Contains("values has a non-finite value"));
+  REQUIRE_THROWS_AS(gea::ppo_loss(with([](auto& c) { c.advantages(0) = INFINITY; })), gea::value_error);
+  REQUIRE_THROWS_AS(gea::ppo_loss(with([](auto& c) { c.log_probs(1) = NAN; })), gea::value_error);
+  REQUIRE_THROWS_AS(gea::ppo_loss(gea::PpoBatchT<float>{}), gea::shape_error);
+  gea::PpoOptions clipped;
+  clipped.value_loss = gea::ValueLoss::clipped_max;
+  GEA_REQUIRE_THROWS(gea::ppo_loss(b, clipped), gea::shape_error, Catch::Contains("old_values has 0 entries"));
+  gea::PpoOptions ent;
+  ent.entropy_coef = 0.01;
+  REQUIRE_THROWS_AS(gea::ppo_loss(b, ent), gea::shape_error);
+  // Normalising one advantage would divide by a zero-sample std.
+  auto one = with([](auto& c) {
+    for (auto* v : {&c.log_probs, &c.old_log_probs, &c.advantages, &c.returns, &c.values}) v->conservativeResize(1);
+  });
+  REQUIRE_THROWS_AS(gea::ppo_loss(one), gea::value_error);
+  gea::PpoOptions raw;
+  raw.normalize_advantages = false;
+  REQUIRE_NOTHROW(gea::ppo_loss(one, raw));
+}
+
+TEST_CASE("Explained variance", "[ppo]") {
+  gea::Vector<double> y(4), p(4);
+  y << 1, 2, 3, 4;
+  p << 1, 2, 3, 4;
+  REQUIRE(gea::explained_variance(p, y) == 1.0);
+  p.setConstant(2.5);
+  REQUIRE(gea::explained_variance(p, y) == Approx(0.0).margin(1e-15));
+  REQUIRE(std::isnan(gea::explained_variance(p, gea::Vector<double>::Ones(4))));
+  REQUIRE_THROWS_AS(gea::explained_variance(p, gea::Vector<double>::Ones(3)), gea::shape_error);
+}
