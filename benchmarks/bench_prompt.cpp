@@ -5,8 +5,9 @@
 #include <benchmark/benchmark.h>
 
 #include <gea/builtin_domains.hpp>
-#include <gea/sampling.hpp>
-#include <gea/sequence.hpp>
+#include <gea/prompt/prompt.hpp>
+#include <gea/prompt/sampling.hpp>
+#include <gea/prompt/sequence.hpp>
 
 #include <string>
 #include <vector>

@@ -4,8 +4,8 @@
 // each against libtorch doing the same work when GEA_BENCH_HAVE_TORCH.
 // gea runs on one thread; torch's thread count is the benchmark argument and
 // is set explicitly before each run.
-#include <gea/lora.hpp>
-#include <gea/ppo.hpp>
+#include <gea/rl/lora.hpp>
+#include <gea/rl/token_head.hpp>
 
 #include "bench_support.hpp"
 

@@ -9,7 +9,7 @@
 //                        channels-last memory (no copies around the kernel);
 //   torch_nchw_kernel    the kernel alone on an NCHW tensor made beforehand.
 // With GEA_BENCH_HAVE_VISION, also the preprocessing of a 1080 x 1920 screen.
-#include <gea/visual_tokens.hpp>
+#include <gea/vision/visual_tokens.hpp>
 
 #include "bench_support.hpp"
 
@@ -17,7 +17,7 @@
 #include <torch/torch.h>
 #endif
 #ifdef GEA_BENCH_HAVE_VISION
-#include <gea/vision.hpp>
+#include <gea/vision/preprocess.hpp>
 #endif
 
 namespace {

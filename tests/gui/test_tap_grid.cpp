@@ -115,3 +115,10 @@ TEST_CASE("patch_distance is the larger of the column and row differences", "[gu
   REQUIRE(gea::patch_distance({10, 0}, {0, 10}) == 10);
   REQUIRE(gea::patch_distance({INT32_MIN, 0}, {INT32_MAX, 0}) == 4294967295LL);
 }
+
+TEST_CASE("OutOfScreen has string forms", "[gui]") {
+  for (auto v : {gea::OutOfScreen::error, gea::OutOfScreen::clamp})
+    REQUIRE(gea::out_of_screen_from_string(gea::to_string(v)) == v);
+  GEA_REQUIRE_THROWS(gea::out_of_screen_from_string("wrap"), gea::value_error,
+                     Catch::Contains("unknown off-screen rule 'wrap' (expected error or clamp)"));
+}

@@ -219,3 +219,10 @@ TEST_CASE("the text actions start with the android_control domain's action words
     REQUIRE((text.size() == word.size() || text[word.size()] == ' '));
   }
 }
+
+TEST_CASE("format_ui_action rejects an action type outside the enum", "[gui]") {
+  gea::UiAction bad;
+  bad.type = static_cast<gea::ActionType>(42);
+  GEA_REQUIRE_THROWS(gea::format_ui_action(bad), gea::value_error,
+                     Catch::Contains("gea::format_ui_action(): action type 42"));
+}

@@ -155,3 +155,13 @@ TEST_CASE("Sampler errors", "[sampling][errors]") {
   GEA_REQUIRE_THROWS(gea::MixtureSampler({{"a", 1.0, {3}}}, 3).realised_proportions(rng, 0),
                      value_error, Contains("draws must be positive"));
 }
+
+TEST_CASE("MixtureSampler's accessors reject a dataset index it does not hold", "[sampling][errors]") {
+  const gea::MixtureSampler m(gea_mixture(), 3);
+  REQUIRE(m.name(12) == "vqa");
+  REQUIRE(m.weight(12) == 3.0);
+  REQUIRE(m.spans(0).context() == 3);
+  GEA_REQUIRE_THROWS(m.name(13), gea::value_error, Catch::Contains("gea::MixtureSampler::name(): dataset 13 is outside [0, 13)"));
+  REQUIRE_THROWS_AS(m.weight(99), gea::value_error);
+  REQUIRE_THROWS_AS(m.spans(13), gea::value_error);
+}

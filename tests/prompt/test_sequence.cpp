@@ -354,3 +354,18 @@ TEST_CASE("SequenceBuilder rejects bad options and bad steps", "[sequence][error
                        Contains("do not start with the ids of its type 'click'"));
   }
 }
+
+TEST_CASE("Sequence enums have string forms", "[sequence]") {
+  for (auto v : {gea::SegmentKind::prompt, gea::SegmentKind::image, gea::SegmentKind::action,
+                 gea::SegmentKind::end_of_action})
+    REQUIRE(gea::segment_kind_from_string(gea::to_string(v)) == v);
+  REQUIRE(std::string(gea::to_string(gea::SegmentKind::end_of_action)) == "end_of_action");
+  for (auto v : {gea::ImageTokens::repeated, gea::ImageTokens::single})
+    REQUIRE(gea::image_tokens_from_string(gea::to_string(v)) == v);
+  for (auto v : {gea::LossOn::all_steps, gea::LossOn::last_step})
+    REQUIRE(gea::loss_on_from_string(gea::to_string(v)) == v);
+  for (auto v : {gea::TextIdCheck::error, gea::TextIdCheck::allow})
+    REQUIRE(gea::text_id_check_from_string(gea::to_string(v)) == v);
+  GEA_REQUIRE_THROWS(gea::loss_on_from_string("first_step"), gea::value_error,
+                     Catch::Contains("gea::loss_on_from_string(): unknown loss rule 'first_step'"));
+}

@@ -227,3 +227,14 @@ TEST_CASE("cv::Exception is wrapped with the entry point", "[vision]") {
                      Contains("(code -209)"));
   REQUIRE(gea::detail::with_opencv("gea::test()", [] { return 7; }) == 7);
 }
+
+TEST_CASE("interpolation and resize mode have string forms", "[vision]") {
+  for (auto v : {gea::Interpolation::nearest, gea::Interpolation::bilinear, gea::Interpolation::bicubic,
+                 gea::Interpolation::area, gea::Interpolation::lanczos})
+    REQUIRE(gea::interpolation_from_string(gea::to_string(v)) == v);
+  for (auto v : {gea::ResizeMode::stretch, gea::ResizeMode::letterbox})
+    REQUIRE(gea::resize_mode_from_string(gea::to_string(v)) == v);
+  GEA_REQUIRE_THROWS(gea::interpolation_from_string("cubic"), gea::value_error,
+                     Catch::Contains("gea::interpolation_from_string(): unknown interpolation 'cubic'"));
+  REQUIRE_THROWS_AS(gea::resize_mode_from_string("crop"), gea::value_error);
+}

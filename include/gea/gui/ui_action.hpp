@@ -26,6 +26,7 @@
 #include <utility>
 
 #include "gea/detail/enum_names.hpp"
+#include "gea/detail/quote.hpp"
 #include "gea/error.hpp"
 #include "gea/gui/tap_grid.hpp"
 
@@ -329,20 +330,7 @@ inline std::string format_ui_action(const UiAction& action, std::int32_t cols = 
                                     std::int32_t rows = 50) {
   static constexpr const char* where = "gea::format_ui_action()";
   detail::ui::require_grid_size(cols, rows, where);
-  const auto quoted = [](const std::string& s) {
-    std::string out = "\"";
-    for (char c : s) {
-      switch (c) {
-        case '"': out += "\\\""; break;
-        case '\\': out += "\\\\"; break;
-        case '\n': out += "\\n"; break;
-        case '\r': out += "\\r"; break;
-        case '\t': out += "\\t"; break;
-        default: out += c;
-      }
-    }
-    return out + "\"";
-  };
+  const auto quoted = [](const std::string& s) { return detail::quote_escaped(s, detail::OtherControls::keep); };
   const std::string verb = to_string(action.type);
   if (action.has_patch()) {
     const Patch p = action.patch;
@@ -362,7 +350,7 @@ inline std::string format_ui_action(const UiAction& action, std::int32_t cols = 
     case ActionType::wait: return verb;
     default: break;
   }
-  detail::fail<logic_error>(where, ": unhandled action type ", int(action.type));
+  detail::fail<value_error>(where, ": action type ", int(action.type), " is not one of the 8 action types");
 }
 
 /// Reads the model's text back into an action. Tolerant in form: any case,

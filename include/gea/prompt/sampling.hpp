@@ -134,9 +134,9 @@ class MixtureSampler {
   }
 
   std::size_t size() const { return spans_.size(); }
-  const std::string& name(std::size_t i) const { return names_.at(i); }
-  double weight(std::size_t i) const { return weights_.at(i); }
-  const SpanSampler& spans(std::size_t i) const { return spans_.at(i); }
+  const std::string& name(std::size_t i) const { return names_[checked(i, "gea::MixtureSampler::name()")]; }
+  double weight(std::size_t i) const { return weights_[checked(i, "gea::MixtureSampler::weight()")]; }
+  const SpanSampler& spans(std::size_t i) const { return spans_[checked(i, "gea::MixtureSampler::spans()")]; }
 
   /// weight / total per dataset.
   std::vector<double> probabilities() const {
@@ -172,6 +172,11 @@ class MixtureSampler {
   }
 
  private:
+  std::size_t checked(std::size_t i, const char* where) const {
+    if (i >= size()) detail::fail<value_error>(where, ": dataset ", i, " is outside [0, ", size(), ")");
+    return i;
+  }
+
   std::vector<SpanSampler> spans_;
   double total_ = 0.0;  // the sum of the weights, in dataset order
   std::vector<double> weights_;

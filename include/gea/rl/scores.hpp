@@ -26,6 +26,7 @@
 #include <vector>
 
 #include "gea/detail/enum_names.hpp"
+#include "gea/detail/quote.hpp"
 #include "gea/error.hpp"
 #include "gea/matrix.hpp"
 
@@ -376,25 +377,7 @@ class Evaluation {
     return buf;
   }
   static std::string quote(std::string_view text) {
-    std::string s = "\"";
-    for (const char c : text) {
-      switch (c) {
-        case '"': s += "\\\""; break;
-        case '\\': s += "\\\\"; break;
-        case '\n': s += "\\n"; break;
-        case '\t': s += "\\t"; break;
-        case '\r': s += "\\r"; break;
-        default:
-          if (static_cast<unsigned char>(c) < 0x20) {
-            char buf[8];
-            std::snprintf(buf, sizeof buf, "\\u%04x", unsigned(static_cast<unsigned char>(c)));
-            s += buf;
-          } else {
-            s += c;
-          }
-      }
-    }
-    return s + "\"";
+    return detail::quote_escaped(text, detail::OtherControls::unicode_escape);
   }
 
   std::string benchmark_;
