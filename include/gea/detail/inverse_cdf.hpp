@@ -9,9 +9,13 @@
 // candidate of positive weight, never one of zero weight.
 #pragma once
 
-#include <Eigen/Core>
+#include <cstddef>
 
 namespace gea::detail {
+
+// Indices are std::ptrdiff_t, which is Eigen::Index (Eigen's default index type),
+// named without <Eigen/Core> so that a sampler with no matrix (the dataset
+// mixture) needs no Eigen.
 
 class InverseCdf {
  public:
@@ -19,7 +23,7 @@ class InverseCdf {
 
   /// Offers candidate i of weight w; returns false once a pick is made, so a
   /// loop may stop early (offering more after that changes nothing).
-  bool offer(Eigen::Index i, double w) {
+  bool offer(std::ptrdiff_t i, double w) {
     if (pick_ >= 0) return false;
     if (!(w > 0.0)) return true;
     acc_ += w;
@@ -29,13 +33,13 @@ class InverseCdf {
   }
 
   /// The pick, or -1 when no candidate had positive weight.
-  Eigen::Index result() const { return pick_ >= 0 ? pick_ : last_; }
+  std::ptrdiff_t result() const { return pick_ >= 0 ? pick_ : last_; }
 
  private:
   double target_;
   double acc_ = 0.0;
-  Eigen::Index pick_ = -1;
-  Eigen::Index last_ = -1;
+  std::ptrdiff_t pick_ = -1;
+  std::ptrdiff_t last_ = -1;
 };
 
 }  // namespace gea::detail

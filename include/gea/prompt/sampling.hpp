@@ -18,7 +18,6 @@
 
 #include "gea/detail/inverse_cdf.hpp"
 #include "gea/error.hpp"
-#include "gea/matrix.hpp"
 #include "gea/random.hpp"
 
 namespace gea {
@@ -147,7 +146,7 @@ class MixtureSampler {
 
   std::size_t pick_dataset(Rng& rng) const {
     detail::InverseCdf draw(rng.uniform01() * total_);
-    for (std::size_t i = 0; i < weights_.size() && draw.offer(Index(i), weights_[i]); ++i) {
+    for (std::size_t i = 0; i < weights_.size() && draw.offer(std::ptrdiff_t(i), weights_[i]); ++i) {
     }
     return std::size_t(draw.result());
   }
