@@ -37,6 +37,11 @@ struct StepMatchOptions {
   /// Whether input text is compared ignoring ASCII case. The rule ("either
   /// string contains the other") does not say; false reads it literally.
   bool text_ignore_case = false;
+
+  void validate(const char* where) const {
+    if (tap_tolerance < 0)
+      detail::fail<value_error>(where, ": tap_tolerance must be >= 0, got ", tap_tolerance);
+  }
 };
 
 using StepMatch [[deprecated("renamed gea::StepMatchOptions")]] = StepMatchOptions;
@@ -47,9 +52,7 @@ using StepMatch [[deprecated("renamed gea::StepMatchOptions")]] = StepMatchOptio
 /// any, as the rule reads); for scroll, the direction matches; for open app,
 /// the names match ignoring ASCII case.
 inline bool step_correct(const UiAction& predicted, const UiAction& truth, const StepMatchOptions& match = {}) {
-  if (match.tap_tolerance < 0)
-    detail::fail<value_error>("gea::step_correct(): tap_tolerance must be >= 0, got ",
-                              match.tap_tolerance);
+  match.validate("gea::step_correct()");
   if (predicted.type != truth.type) return false;
   switch (truth.type) {
     case ActionType::click:
@@ -74,11 +77,7 @@ class StepAccuracy {
     double rate() const { return total == 0 ? std::nan("") : double(correct) / double(total); }
   };
 
-  explicit StepAccuracy(StepMatchOptions match = {}) : match_(match) {
-    if (match.tap_tolerance < 0)
-      detail::fail<value_error>("gea::StepAccuracy: tap_tolerance must be >= 0, got ",
-                                match.tap_tolerance);
-  }
+  explicit StepAccuracy(StepMatchOptions match = {}) : match_(match) { match.validate("gea::StepAccuracy"); }
 
   /// Scores one step and returns whether it was correct.
   bool add(const UiAction& predicted, const UiAction& truth) {
