@@ -2,7 +2,7 @@
 
 #include <algorithm>
 #include <gea/builtin_domains.hpp>
-#include <gea/gui.hpp>
+#include <gea/gui/ui_action.hpp>
 #include <gea/random.hpp>
 #include <gea_test.hpp>
 #include <string>
@@ -218,4 +218,11 @@ TEST_CASE("the text actions start with the android_control domain's action words
     REQUIRE(text.compare(0, word.size(), word) == 0);
     REQUIRE((text.size() == word.size() || text[word.size()] == ' '));
   }
+}
+
+TEST_CASE("format_ui_action rejects an action type outside the enum", "[gui]") {
+  gea::UiAction bad;
+  bad.type = static_cast<gea::ActionType>(42);
+  GEA_REQUIRE_THROWS(gea::format_ui_action(bad), gea::value_error,
+                     Catch::Contains("gea::format_ui_action(): action type 42"));
 }
