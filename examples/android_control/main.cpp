@@ -210,7 +210,7 @@ int run(int argc, char** argv) {
   const Episode ep = read_episode(episode_path);
   print_targets(ep);
 
-  gea::StepMatch match;
+  gea::StepMatchOptions match;
   match.tap_tolerance = tolerance;
   gea::StepAccuracy acc(match);
   std::vector<Scored> predicted;

@@ -10,8 +10,12 @@
 // Exit status 0 when every seed reached the bar.
 #include <gea/mlp.hpp>
 #include <gea/optim.hpp>
-#include <gea/ppo.hpp>
 #include <gea/random.hpp>
+#include <gea/rl/allowed_tokens.hpp>
+#include <gea/rl/gae.hpp>
+#include <gea/rl/minibatch.hpp>
+#include <gea/rl/ppo_loss.hpp>
+#include <gea/rl/token_head.hpp>
 
 #include "args.hpp"
 
@@ -155,7 +159,8 @@ RunResult train(std::uint64_t seed, const Config& cfg) {
   gea::PpoOptions ppo;
   ppo.value_loss = gea::ValueLoss::clipped_max;
   ppo.entropy_coef = 0.01;
-  gea::MinibatchSampler sampler(kSteps, kEnvs, {kEpochs, kMinibatches, gea::MinibatchOver::samples, seed});
+  gea::MinibatchSampler sampler(kSteps, kEnvs, {kEpochs, kMinibatches, gea::MinibatchOver::samples});
+  gea::Rng minibatch_rng(seed);  // the generator the sampler used to seed itself with: same minibatches
 
   RunResult result;
   for (long update = 0; update < updates; ++update) {
@@ -197,7 +202,7 @@ RunResult train(std::uint64_t seed, const Config& cfg) {
     double kl = 0, clipfrac = 0;
     int minibatches = 0;
     for (int epoch = 0; epoch < kEpochs; ++epoch)
-      for (const auto& idx : sampler.next_epoch()) {
+      for (const auto& idx : sampler.next_epoch(minibatch_rng)) {
         const gea::Index b = gea::Index(idx.size());
         const Matrix x = obs(idx, Eigen::all);
         head.evaluate(policy.forward(x), allowed, 0, actions(idx));

@@ -41,7 +41,7 @@ std::string parse_error(const std::string& text) {
   } catch (const gea::value_error& e) {
     const std::string msg = e.what();
     REQUIRE_THAT(msg, Contains("gea::parse_ui_action(): "));
-    REQUIRE_THAT(msg, Contains("in " + gea::detail::ui::quote_for_message(text)));
+    REQUIRE_THAT(msg, Contains("in " + gea::detail::quote_excerpt(text)));
     return msg;
   }
   FAIL("no error for \"" << text << "\"");
@@ -171,8 +171,8 @@ TEST_CASE("parse_ui_action is strict about meaning", "[gui]") {
 TEST_CASE("parse errors quote long or multi-line text briefly", "[gui]") {
   const std::string msg = parse_error("jump\n" + std::string(500, 'x'));
   REQUIRE_THAT(msg, Contains("in \"jump\\nxxx"));
-  REQUIRE_THAT(msg, Contains("xxx...\""));
-  REQUIRE(msg.size() < 300);
+  REQUIRE_THAT(msg, Contains("xxx\"... (505 bytes)"));
+  REQUIRE(msg.size() < 400);
 }
 
 TEST_CASE("format_ui_action refuses actions that would not parse back", "[gui]") {

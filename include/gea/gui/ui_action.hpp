@@ -127,20 +127,6 @@ struct UiAction {
 namespace detail {
 namespace ui {
 
-/// `text` in double quotes for an error message, cut at 120 characters, with
-/// line breaks shown as \n.
-inline std::string quote_for_message(std::string_view text) {
-  constexpr std::size_t limit = 120;
-  std::string out = "\"";
-  for (std::size_t i = 0; i < text.size() && i < limit; ++i) {
-    if (text[i] == '\n') out += "\\n";
-    else if (text[i] == '\r') out += "\\r";
-    else out += text[i];
-  }
-  if (text.size() > limit) out += "...";
-  return out + "\"";
-}
-
 inline char ascii_lower(char c) { return c >= 'A' && c <= 'Z' ? char(c - 'A' + 'a') : c; }
 
 inline bool is_word_char(char c) {
@@ -204,7 +190,7 @@ class UiActionScanner {
   static bool is_blank(char c) { return c == ' ' || c == '\t'; }
 
   [[noreturn]] void fail(const std::string& what) const {
-    detail::fail<value_error>("gea::parse_ui_action(): ", what, " in ", quote_for_message(text_));
+    detail::fail<value_error>("gea::parse_ui_action(): ", what, " in ", detail::quote_excerpt(text_));
   }
 
   [[noreturn]] void unknown_verb(const std::string& verb) const {
