@@ -4,7 +4,7 @@
 // builder's own cost, not a tokenizer's.
 #include <benchmark/benchmark.h>
 
-#include <gea/builtin_domains.hpp>
+#include <gea/prompt/builtin_domains.hpp>
 #include <gea/prompt/prompt.hpp>
 #include <gea/prompt/sampling.hpp>
 #include <gea/prompt/sequence.hpp>

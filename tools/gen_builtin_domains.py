@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Writes include/gea/builtin_domains.hpp from data/domains.json.
+"""Writes include/gea/prompt/builtin_domains.hpp from data/domains.json.
 
 The header holds the same domain table as the JSON file, compiled in, so a
 program needs neither the file nor nlohmann/json at run time. Run it after
@@ -14,10 +14,10 @@ import pathlib
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 SOURCE = ROOT / "data" / "domains.json"
-TARGET = ROOT / "include" / "gea" / "builtin_domains.hpp"
+TARGET = ROOT / "include" / "gea" / "prompt" / "builtin_domains.hpp"
 
 HEAD = """\
-// gea/builtin_domains.hpp: GEA's domain table (data/domains.json) compiled in,
+// gea/prompt/builtin_domains.hpp: GEA's domain table (data/domains.json) compiled in,
 // for programs that should need no file at run time. Generated from
 // data/domains.json by tools/gen_builtin_domains.py: edit the JSON and rerun
 // the script rather than editing this file.
@@ -28,7 +28,7 @@ HEAD = """\
 #include <utility>
 #include <vector>
 
-#include "gea/prompt.hpp"
+#include "gea/prompt/domain_table.hpp"
 
 namespace gea {
 namespace detail {

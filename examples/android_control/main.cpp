@@ -17,7 +17,7 @@
 #include <cstdio>
 #include <fstream>
 #include <gea/gui.hpp>
-#include <gea/gui_json.hpp>
+#include <gea/gui/android_control_json.hpp>
 #include <gea/vision.hpp>
 #include <iostream>
 #include <nlohmann/json.hpp>

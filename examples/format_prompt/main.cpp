@@ -4,11 +4,11 @@
 //   format_prompt [--domains domains.json] [--chat raw|chatml] [--context c]
 //                 <domain> <instruction...>
 //
-// Without --domains the table compiled into <gea/builtin_domains.hpp> is used.
+// Without --domains the table compiled into <gea/prompt/builtin_domains.hpp> is used.
 // The text tokenizer is a toy (one id per whitespace-separated word); a real
 // program passes its LLM's tokenizer instead.
-#include <gea/builtin_domains.hpp>
-#include <gea/domains.hpp>
+#include <gea/prompt/builtin_domains.hpp>
+#include <gea/prompt/domains_json.hpp>
 #include <gea/prompt.hpp>
 #include <gea/sequence.hpp>
 

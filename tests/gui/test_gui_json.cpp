@@ -1,6 +1,6 @@
 #include <catch2/catch.hpp>
 
-#include <gea/gui_json.hpp>
+#include <gea/gui/android_control_json.hpp>
 #include <gea_test.hpp>
 #include <string>
 #include <vector>

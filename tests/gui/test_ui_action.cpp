@@ -1,7 +1,7 @@
 #include <catch2/catch.hpp>
 
 #include <algorithm>
-#include <gea/builtin_domains.hpp>
+#include <gea/prompt/builtin_domains.hpp>
 #include <gea/gui/ui_action.hpp>
 #include <gea/random.hpp>
 #include <gea_test.hpp>

@@ -2,8 +2,8 @@
 
 #include <cstdio>
 #include <fstream>
-#include <gea/builtin_domains.hpp>
-#include <gea/domains.hpp>
+#include <gea/prompt/builtin_domains.hpp>
+#include <gea/prompt/domains_json.hpp>
 #include <string>
 
 #include "gea_test.hpp"

@@ -1,7 +1,7 @@
 #include <catch2/catch.hpp>
 
 #include <gea/action.hpp>
-#include <gea/builtin_domains.hpp>
+#include <gea/prompt/builtin_domains.hpp>
 #include <gea/prompt/prompt.hpp>
 #include <string>
 

@@ -1,6 +1,6 @@
 #include <catch2/catch.hpp>
 
-#include <gea/builtin_domains.hpp>
+#include <gea/prompt/builtin_domains.hpp>
 #include <gea/prompt/sequence.hpp>
 #include <functional>
 #include <map>

@@ -14,7 +14,7 @@
 // Inside quotes \" stands for ", \\ for \, and \n, \r, \t for a newline,
 // carriage return and tab.
 //
-// JSON (Android Control's raw actions) lives in <gea/gui_json.hpp>, so this
+// JSON (Android Control's raw actions) lives in <gea/gui/android_control_json.hpp>, so this
 // header costs no nlohmann/json.
 #pragma once
 

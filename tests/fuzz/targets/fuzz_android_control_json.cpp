@@ -1,6 +1,6 @@
 // One Android Control action (JSON text) on a screen whose size the first
 // bytes choose, the action written back and read again.
-#include <gea/gui_json.hpp>
+#include <gea/gui/android_control_json.hpp>
 
 #include "../fuzz.hpp"
 

@@ -1,5 +1,5 @@
 // A domain table (domains.json) from arbitrary text.
-#include <gea/domains.hpp>
+#include <gea/prompt/domains_json.hpp>
 
 #include "../fuzz.hpp"
 
