@@ -8,8 +8,12 @@
 //
 // Each Linear stores weight [out x in] row-major and bias [out], as
 // torch.nn.Linear, inside one flat parameter buffer (weight then bias, layer
-// after layer); gradients live in a second buffer of the same layout. A batch
-// is N x features, one sample per row.
+// after layer); gradients live in a second buffer of the same layout, made
+// when training first needs it. A batch is N x features, one sample per row.
+//
+// forward(x) keeps its activations for backward(); forward(x, workspace) is
+// const and keeps them in the caller's workspace, so one MLP can serve
+// several threads for inference, each with its own workspace.
 #pragma once
 
 #include <Eigen/Core>
@@ -138,6 +142,25 @@ class MlpT {
   /// drawn as torch.nn.Linear draws them (uniform in +-1/sqrt(in)) from `seed`.
   explicit MlpT(std::vector<Index> widths, Activation activation = Activation::relu,
                 std::uint64_t seed = 0)
+      : MlpT(std::move(widths), activation, seed, true) {}
+
+  /// The same shape with every parameter 0: for weights that are loaded next,
+  /// so that no random initialisation is paid for and then overwritten.
+  static MlpT zeros(std::vector<Index> widths, Activation activation = Activation::relu) {
+    return MlpT(std::move(widths), activation, 0, false);
+  }
+
+  /// Scratch of one forward pass: each layer's pre-activation and activation
+  /// and its product's GEMM plan. A caller that owns one per thread can run
+  /// the const forward() of one shared MLP from several threads at once.
+  class Workspace {
+    friend class MlpT;
+    std::vector<Matrix> pre, act;
+    std::vector<detail::GemmPlan<Scalar>> plans;
+  };
+
+ private:
+  MlpT(std::vector<Index> widths, Activation activation, std::uint64_t seed, bool init)
       : widths_(std::move(widths)), activation_(activation) {
     if (widths_.size() < 2)
       detail::fail<shape_error>("gea::Mlp::Mlp(): need at least {in, out} widths, got ",
@@ -154,14 +177,12 @@ class MlpT {
     }
     offsets_.back() = total;
     params_ = VectorType::Zero(total);
-    grads_ = VectorType::Zero(total);
-    pre_.resize(num_layers());
-    act_.resize(num_layers());
     delta_.resize(num_layers());
-    plans_.resize(3 * num_layers());
-    reset_parameters(seed);
+    plans_.resize(2 * num_layers());
+    if (init) reset_parameters(seed);
   }
 
+ public:
   Index num_layers() const { return widths_.empty() ? 0 : static_cast<Index>(widths_.size()) - 1; }
   const std::vector<Index>& widths() const { return widths_; }
   Index in_features() const { return widths_.front(); }
@@ -171,8 +192,10 @@ class MlpT {
   /// All parameters, flat: layer 0 weight [out x in] row-major, layer 0 bias, layer 1 ...
   VectorType& parameters() { return params_; }
   const VectorType& parameters() const { return params_; }
-  /// Gradients, same layout as parameters().
-  VectorType& gradients() { return grads_; }
+  /// Gradients, same layout as parameters(). The buffer is allocated (zero)
+  /// when training first needs it: an MLP used only for inference holds none,
+  /// and the const overload returns an empty vector until then.
+  VectorType& gradients() { return grads(); }
   const VectorType& gradients() const { return grads_; }
   Index num_parameters() const { return params_.size(); }
 
@@ -186,8 +209,8 @@ class MlpT {
   }
   BiasMap bias(Index l) { return {params_.data() + bias_offset(l), widths_[l + 1]}; }
   ConstBiasMap bias(Index l) const { return {params_.data() + bias_offset(l), widths_[l + 1]}; }
-  WeightMap weight_grad(Index l) { return {grads_.data() + weight_offset(l), widths_[l + 1], widths_[l]}; }
-  BiasMap bias_grad(Index l) { return {grads_.data() + bias_offset(l), widths_[l + 1]}; }
+  WeightMap weight_grad(Index l) { return {grads().data() + weight_offset(l), widths_[l + 1], widths_[l]}; }
+  BiasMap bias_grad(Index l) { return {grads().data() + bias_offset(l), widths_[l + 1]}; }
 
   /// torch.nn.Linear's default init: weight and bias uniform in +-1/sqrt(in).
   void reset_parameters(std::uint64_t seed) {
@@ -208,35 +231,28 @@ class MlpT {
   }
   bool training() const { return training_; }
 
-  void zero_grad() { grads_.setZero(); }
+  void zero_grad() { grads().setZero(); }
 
-  /// Y = MLP(X) for X of N x in_features(). The returned reference stays valid
-  /// until the next forward(). After the first call at a batch size, nothing
-  /// is allocated.
+  /// Y = MLP(X) for X of N x in_features(). Keeps what backward() needs (in
+  /// training mode). The returned reference stays valid until the next
+  /// forward(). After the first call at a batch size, nothing is allocated.
   const Matrix& forward(const Eigen::Ref<const Matrix>& x) {
     static constexpr const char* where = "gea::Mlp::forward()";
-    if (num_layers() == 0) detail::fail<logic_error>(where, ": the MLP has no layers");
-    detail::require_cols(x, in_features(), where, "input");
-    const Index n = x.rows();
-    input_.resize(n, in_features());
+    check_input(x, where);
+    input_.resize(x.rows(), in_features());
     input_ = x;
-    const Matrix* in = &input_;
-    for (Index l = 0; l < num_layers(); ++l) {
-      Matrix& pre = pre_[l];
-      pre.resize(n, widths_[l + 1]);
-      // pre = in * W^T + b: one GEMM on contiguous row-major buffers.
-      pre.rowwise() = bias(l).transpose();
-      plans_[3 * l].run(false, true, n, widths_[l + 1], widths_[l], Scalar(1), in->data(),
-                        widths_[l], weight(l).data(), widths_[l], Scalar(1), pre.data(),
-                        widths_[l + 1]);
-      if (l + 1 == num_layers()) break;
-      Matrix& act = act_[l];
-      act.resize(n, widths_[l + 1]);
-      detail::activate(activation_, pre.data(), act.data(), pre.size());
-      in = &act;
-    }
+    const Matrix& y = run(input_.data(), in_features(), input_.rows(), own_);
     has_cache_ = training_;
-    return pre_.back();
+    return y;
+  }
+
+  /// Y = MLP(X) with the scratch in `ws`, the same numbers as forward(); const,
+  /// so threads that each own a workspace can share one MLP. The returned
+  /// reference lives in `ws` until its next use. Allocation-free after the
+  /// first call at a batch size.
+  const Matrix& forward(const Eigen::Ref<const Matrix>& x, Workspace& ws) const {
+    check_input(x, "gea::Mlp::forward()");
+    return run(x.data(), x.outerStride(), x.rows(), ws);
   }
 
   /// Given dL/dY for the last training-mode forward(), accumulates parameter
@@ -247,30 +263,73 @@ class MlpT {
       detail::fail<logic_error>(where, ": call forward() in training mode first");
     const Index n = input_.rows();
     detail::require_shape(dy, n, out_features(), where, "output gradient");
+    grads();
     const Index last = num_layers() - 1;
     delta_[last].resize(n, out_features());
     delta_[last] = dy;
     for (Index l = last; l >= 0; --l) {
       const Matrix& g = delta_[l];
-      const Matrix& in = l == 0 ? input_ : act_[l - 1];
+      const Matrix& in = l == 0 ? input_ : own_.act[l - 1];
       const Index out_w = widths_[l + 1], in_w = widths_[l];
       // dW += g^T in, db += column sums of g
-      plans_[3 * l + 1].run(true, false, out_w, in_w, n, Scalar(1), g.data(), out_w, in.data(),
+      plans_[2 * l].run(true, false, out_w, in_w, n, Scalar(1), g.data(), out_w, in.data(),
                             in_w, Scalar(1), weight_grad(l).data(), in_w);
       bias_grad(l).transpose() += g.colwise().sum();
       // dIn = g W
       Matrix& d_in = l == 0 ? grad_input_ : delta_[l - 1];
       d_in.resize(n, in_w);
-      plans_[3 * l + 2].run(false, false, n, in_w, out_w, Scalar(1), g.data(), out_w,
+      plans_[2 * l + 1].run(false, false, n, in_w, out_w, Scalar(1), g.data(), out_w,
                             weight(l).data(), in_w, Scalar(0), d_in.data(), in_w);
       if (l > 0)
-        detail::activate_backward(activation_, pre_[l - 1].data(), act_[l - 1].data(),
+        detail::activate_backward(activation_, own_.pre[l - 1].data(), own_.act[l - 1].data(),
                                   d_in.data(), d_in.size());
     }
     return grad_input_;
   }
 
  private:
+  // The gradient buffer, made on first use. A buffer a caller resized is an error.
+  VectorType& grads() {
+    if (grads_.size() == 0) grads_ = VectorType::Zero(params_.size());
+    if (grads_.size() != params_.size())
+      detail::fail<shape_error>("gea::Mlp: the gradient buffer must hold ", params_.size(),
+                                " values, got ", grads_.size());
+    return grads_;
+  }
+
+  void check_input(const Eigen::Ref<const Matrix>& x, const char* where) const {
+    if (num_layers() == 0) detail::fail<logic_error>(where, ": the MLP has no layers");
+    detail::require_cols(x, in_features(), where, "input");
+  }
+
+  // The layers on n rows at x (row stride ldx), into ws; returns the output.
+  const Matrix& run(const Scalar* x, Index ldx, Index n, Workspace& ws) const {
+    const Index L = num_layers();
+    if (Index(ws.pre.size()) != L) {
+      ws.pre.resize(std::size_t(L));
+      ws.act.resize(std::size_t(L));
+      ws.plans.resize(std::size_t(L));
+    }
+    const Scalar* in = x;
+    Index ld = ldx;
+    for (Index l = 0; l < L; ++l) {
+      Matrix& pre = ws.pre[std::size_t(l)];
+      pre.resize(n, widths_[l + 1]);
+      // pre = in * W^T + b: one GEMM on contiguous row-major buffers.
+      pre.rowwise() = bias(l).transpose();
+      ws.plans[std::size_t(l)].run(false, true, n, widths_[l + 1], widths_[l], Scalar(1), in, ld,
+                                   weight(l).data(), widths_[l], Scalar(1), pre.data(),
+                                   widths_[l + 1]);
+      if (l + 1 == L) break;
+      Matrix& act = ws.act[std::size_t(l)];
+      act.resize(n, widths_[l + 1]);
+      detail::activate(activation_, pre.data(), act.data(), pre.size());
+      in = act.data();
+      ld = widths_[l + 1];
+    }
+    return ws.pre[std::size_t(L - 1)];
+  }
+
   Index check_layer(Index l) const {
     if (l < 0 || l >= num_layers())
       detail::fail<value_error>("gea::Mlp: layer ", l, " is outside [0, ", num_layers(), ")");
@@ -282,7 +341,8 @@ class MlpT {
   Activation activation_ = Activation::relu;
   VectorType params_, grads_;
   Matrix input_, grad_input_;
-  std::vector<Matrix> pre_, act_, delta_;
+  Workspace own_;  // forward()'s scratch, kept for backward()
+  std::vector<Matrix> delta_;
   std::vector<detail::GemmPlan<Scalar>> plans_;
   bool training_ = true;
   bool has_cache_ = false;

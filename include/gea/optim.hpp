@@ -1,5 +1,5 @@
-// gea/optim.hpp: AdamW, learning-rate schedules and gradient clipping over a
-// flat parameter buffer.
+// gea/optim.hpp: AdamW, learning-rate schedules and gradient clipping over
+// flat parameter buffers.
 //
 // GEA trains the action tokenizer with AdamW, cosine decay to 0 after a linear
 // warmup over the first 10% of updates, and the RL stage with AdamW without a
@@ -12,6 +12,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
+#include <initializer_list>
 #include <vector>
 
 #include "gea/error.hpp"
@@ -213,20 +214,50 @@ struct CosineWarmupSchedule {
   }
 };
 
-/// torch.nn.utils.clip_grad_norm_ over one flat buffer: scales the gradients by
-/// max_norm / (norm + 1e-6) when that is below 1, returns the norm before.
+namespace detail {
+
+// clip_grad_norm_ over the buffers that for_each(f) hands to f one by one.
+template <class Scalar, class ForEach>
+double clip_grad_norm_over(ForEach for_each, double max_norm, bool error_if_nonfinite) {
+  static constexpr const char* where = "gea::clip_grad_norm()";
+  if (!(max_norm >= 0.0))
+    detail::fail<value_error>(where, ": max_norm must be >= 0, got ", max_norm);
+  double sq = 0.0;
+  for_each([&](auto& g) { sq += double(g.squaredNorm()); });
+  const double norm = std::sqrt(sq);
+  if (error_if_nonfinite && !std::isfinite(norm))
+    detail::fail<value_error>(where, ": the gradient norm is ", norm);
+  const double coef = max_norm / (norm + 1e-6);
+  if (coef < 1.0) for_each([&](auto& g) { g *= Scalar(coef); });
+  return norm;
+}
+
+}  // namespace detail
+
+/// torch.nn.utils.clip_grad_norm_ over a parameter list: the gradients of
+/// several buffers clipped by their joint L2 norm, sqrt of the sum of the
+/// buffers' squared norms (summed in double). Scales every buffer by
+/// max_norm / (norm + 1e-6) when that is below 1 and returns the norm before.
 /// A non-finite norm is a value_error when error_if_nonfinite (torch's flag).
+///   gea::clip_grad_norm({&policy.gradients(), &value.gradients()}, 0.5);
+template <class Scalar>
+double clip_grad_norm(std::initializer_list<Vector<Scalar>*> buffers, double max_norm,
+                      bool error_if_nonfinite = false) {
+  for (const Vector<Scalar>* g : buffers)
+    if (g == nullptr) detail::fail<value_error>("gea::clip_grad_norm(): a gradient buffer is null");
+  return detail::clip_grad_norm_over<Scalar>(
+      [&](auto f) {
+        for (Vector<Scalar>* g : buffers) f(*g);
+      },
+      max_norm, error_if_nonfinite);
+}
+
+/// clip_grad_norm() over one flat buffer (or a segment of one).
 template <class Scalar>
 double clip_grad_norm(Eigen::Ref<Vector<Scalar>> grads, double max_norm,
                       bool error_if_nonfinite = false) {
-  if (!(max_norm >= 0.0))
-    detail::fail<value_error>("gea::clip_grad_norm(): max_norm must be >= 0, got ", max_norm);
-  const double norm = static_cast<double>(grads.norm());
-  if (error_if_nonfinite && !std::isfinite(norm))
-    detail::fail<value_error>("gea::clip_grad_norm(): the gradient norm is ", norm);
-  const double coef = max_norm / (norm + 1e-6);
-  if (coef < 1.0) grads *= Scalar(coef);
-  return norm;
+  return detail::clip_grad_norm_over<Scalar>([&](auto f) { f(grads); }, max_norm,
+                                             error_if_nonfinite);
 }
 
 }  // namespace gea

@@ -96,6 +96,30 @@ TEST_CASE("clip_grad_norm follows torch.nn.utils.clip_grad_norm_", "[optim]") {
   REQUIRE_THROWS_AS(gea::clip_grad_norm<float>(g, -1.0), gea::value_error);
 }
 
+TEST_CASE("clip_grad_norm over several buffers clips by their joint norm", "[optim]") {
+  // torch.nn.utils.clip_grad_norm_([a, b], 1.0): the norm of (3, 4) and (12) is 13.
+  gea::Vector<float> a(2), b(1);
+  a << 3.0f, 4.0f;
+  b << 12.0f;
+  REQUIRE(gea::clip_grad_norm<float>({&a, &b}, 1.0) == Approx(13.0));
+  const double coef = 1.0 / (13.0 + 1e-6);
+  REQUIRE(a(0) == Approx(3.0 * coef));
+  REQUIRE(a(1) == Approx(4.0 * coef));
+  REQUIRE(b(0) == Approx(12.0 * coef));
+  // Within the bound nothing changes; each buffer alone would be within it too.
+  gea::Vector<float> c(1), d(1);
+  c << 0.6f;
+  d << 0.8f;
+  REQUIRE(gea::clip_grad_norm<float>({&c, &d}, 1.5) == Approx(1.0));
+  REQUIRE(c(0) == 0.6f);
+  REQUIRE(d(0) == 0.8f);
+  // An infinite bound only measures.
+  REQUIRE(gea::clip_grad_norm<float>({&a, &b}, std::numeric_limits<double>::infinity()) == Approx(1.0).epsilon(1e-5));
+  REQUIRE_THROWS_AS(gea::clip_grad_norm<float>({&a, nullptr}, 1.0), gea::value_error);
+  d << std::numeric_limits<float>::quiet_NaN();
+  REQUIRE_THROWS_AS(gea::clip_grad_norm<float>({&c, &d}, 1.0, true), gea::value_error);
+}
+
 TEST_CASE("AdamW weight-decay groups can overlap and split", "[optim]") {
   gea::AdamW opt(10, {1e-3, 0.9, 0.999, 1e-8, 0.1});
   opt.set_weight_decay(2, 4, 0.0);  // [2, 6)

@@ -1,0 +1,103 @@
+// gea/rvq/options.hpp: the residual quantiser's options, without the
+// quantiser: what a tokenizer config needs to name its codebooks.
+//
+// GEA: 2 codebooks of 512 codes of dim 1024, commitment weight 1.0
+// (gea_facts.md, "Action tokenizer"). The paper does not say how codebooks are
+// initialised or learnt, nor what happens to unused codes: those fields are
+// gea's choices (docs/rvq.md).
+#pragma once
+
+#include <cmath>
+#include <cstdint>
+#include <limits>
+#include <string_view>
+
+#include "gea/detail/enum_names.hpp"
+#include "gea/error.hpp"
+#include "gea/matrix.hpp"
+
+namespace gea {
+
+/// How codebooks learn: exponential moving averages of the assigned residuals
+/// (VQ-VAE-2 style), or the VQ-VAE codebook loss through an optimiser.
+enum class CodebookUpdate { ema, gradient };
+
+namespace detail {
+inline constexpr EnumName<CodebookUpdate> codebook_update_names[] = {
+    {CodebookUpdate::ema, "ema"}, {CodebookUpdate::gradient, "gradient"}
+};
+}  // namespace detail
+
+inline const char* to_string(CodebookUpdate v) { return detail::enum_to_string(v, detail::codebook_update_names); }
+
+inline CodebookUpdate codebook_update_from_string(std::string_view s) {
+  return detail::enum_from_string(s, detail::codebook_update_names, "gea::codebook_update_from_string()", "update");
+}
+
+/// How codebooks start: k-means on the first batch's residuals, or random.
+enum class CodebookInit { kmeans, random };
+
+namespace detail {
+inline constexpr EnumName<CodebookInit> codebook_init_names[] = {
+    {CodebookInit::kmeans, "kmeans"}, {CodebookInit::random, "random"}
+};
+}  // namespace detail
+
+inline const char* to_string(CodebookInit v) { return detail::enum_to_string(v, detail::codebook_init_names); }
+
+inline CodebookInit codebook_init_from_string(std::string_view s) {
+  return detail::enum_from_string(s, detail::codebook_init_names, "gea::codebook_init_from_string()", "init");
+}
+
+struct RvqOptions {
+  Index levels = 2;           // Q (GEA: 2)
+  Index codebook_size = 512;  // K (GEA: 512)
+  Index dim = 1024;           // D (GEA: 1024)
+  double beta = 1.0;          // commitment weight (GEA: 1.0)
+  CodebookUpdate update = CodebookUpdate::ema;
+  double ema_decay = 0.99;
+  double ema_eps = 1e-5;             // Laplace smoothing of the EMA counts (detail::laplace_smoothed)
+  double dead_code_threshold = 0.0;  // EMA count below which a code restarts; 0 disables
+  CodebookInit init = CodebookInit::kmeans;
+  Index kmeans_iters = 10;
+
+  /// Throws value_error naming `where` unless every field is usable.
+  void validate(const char* where) const {
+    auto bad = [&](const char* name, double v, const char* range) {
+      detail::fail<value_error>(where, ": ", name, " must be ", range, ", got ", v);
+    };
+    if (levels < 1) bad("levels", double(levels), ">= 1");
+    if (codebook_size < 1 || codebook_size > std::numeric_limits<std::int32_t>::max())
+      bad("codebook_size", double(codebook_size), "in [1, 2^31)");
+    if (dim < 1) bad("dim", double(dim), ">= 1");
+    if (!(beta >= 0.0) || !std::isfinite(beta)) bad("beta", beta, "finite and >= 0");
+    if (!(ema_decay >= 0.0 && ema_decay < 1.0)) bad("ema_decay", ema_decay, "in [0, 1)");
+    if (!(ema_eps > 0.0) || !std::isfinite(ema_eps)) bad("ema_eps", ema_eps, "finite and > 0");
+    if (!(dead_code_threshold >= 0.0) || !std::isfinite(dead_code_threshold))
+      bad("dead_code_threshold", dead_code_threshold, "finite and >= 0");
+    if (kmeans_iters < 0) bad("kmeans_iters", double(kmeans_iters), ">= 0");
+    if (update != CodebookUpdate::ema && update != CodebookUpdate::gradient)
+      bad("update", double(int(update)), "ema or gradient");
+    if (init != CodebookInit::kmeans && init != CodebookInit::random)
+      bad("init", double(int(init)), "kmeans or random");
+  }
+};
+
+/// A level's code use in one batch.
+struct RvqLevelStats {
+  double perplexity;  ///< exp(entropy) of the level's code histogram in the batch
+  double usage;       ///< fraction of the K codes used in the batch
+};
+
+namespace detail {
+
+/// The Laplace-smoothed EMA count of one code (VQ-VAE-2, Sonnet's
+/// VectorQuantizerEMA): (N_k + eps) / (sum N + K eps) * sum N, so that no code
+/// divides by 0 and the counts still sum to sum N.
+inline double laplace_smoothed(double count, double total, double codes, double eps) {
+  return (count + eps) / (total + codes * eps) * total;
+}
+
+}  // namespace detail
+
+}  // namespace gea

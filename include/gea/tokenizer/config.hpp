@@ -1,0 +1,77 @@
+// gea/tokenizer/config.hpp: TokenizerConfig, everything that fixes the action
+// tokenizer's shape and behaviour, without JSON (gea/tokenizer/io.hpp reads
+// and writes it).
+//
+// TokenizerConfig{} is GEA's tokenizer (gea_facts.md, "Action tokenizer"):
+// actions zero-padded to 21 dims, MLP encoder {21, 4096, 4096, 4096, 1024},
+// 2 codebooks x 512 codes of dim 1024, commitment weight 1.0, token ids from
+// 30000, MLP decoder {1024, 4096, 4096, 4096, 21}. The activation (relu), the
+// normalisers and the codebook learning are gea's choices.
+#pragma once
+
+#include <cstdint>
+#include <string>
+#include <vector>
+
+#include "gea/error.hpp"
+#include "gea/matrix.hpp"
+#include "gea/mlp.hpp"
+#include "gea/rvq/options.hpp"
+#include "gea/tokenizer/action.hpp"
+#include "gea/tokenizer/tokens.hpp"
+
+namespace gea {
+
+/// Everything that fixes the tokenizer's shape and behaviour. The defaults are
+/// GEA's sizes; the activation is not given in the paper (relu here).
+struct TokenizerConfig {
+  Index padded_dim = kGeaPaddedDim;
+  Index hidden = 4096;
+  Index layers = 4;  ///< Linear layers in each of the encoder and decoder
+  Index latent = 1024;
+  Activation activation = Activation::relu;
+  RvqOptions rvq;  ///< rvq.dim is kept equal to latent
+  std::int32_t token_offset = 30000;
+  TokenLayout token_layout = TokenLayout::shared;
+  /// Reconstruction MSE over all padded dims instead of each sample's own.
+  bool mse_includes_padding = false;
+  EmbodimentRegistry embodiments;
+
+  std::vector<Index> encoder_widths() const {
+    std::vector<Index> w{padded_dim};
+    for (Index i = 0; i + 1 < layers; ++i) w.push_back(hidden);
+    w.push_back(latent);
+    return w;
+  }
+  std::vector<Index> decoder_widths() const {
+    std::vector<Index> w{latent};
+    for (Index i = 0; i + 1 < layers; ++i) w.push_back(hidden);
+    w.push_back(padded_dim);
+    return w;
+  }
+  TokenMap token_map() const {
+    return TokenMap{token_offset, std::int32_t(rvq.codebook_size), std::int32_t(rvq.levels), token_layout};
+  }
+
+  void validate(const char* where) const {
+    auto positive = [&](const char* name, Index v) {
+      if (v < 1) detail::fail<value_error>(where, ": ", name, " must be >= 1, got ", v);
+    };
+    positive("padded_dim", padded_dim);
+    positive("hidden", hidden);
+    positive("layers", layers);
+    positive("latent", latent);
+    if (rvq.dim != latent)
+      detail::fail<value_error>(where, ": rvq.dim (", rvq.dim, ") must equal latent (", latent, ")");
+    rvq.validate(where);
+    if (rvq.codebook_size > INT32_MAX || rvq.levels > INT32_MAX)
+      detail::fail<value_error>(where, ": codebook too large for int32 token ids");
+    token_map().validate(where);
+    for (const auto& name : embodiments.names())
+      if (embodiments.get(name).dim > padded_dim)
+        detail::fail<value_error>(where, ": embodiment '", name, "' has dim ", embodiments.get(name).dim,
+                                  ", more than padded_dim ", padded_dim);
+  }
+};
+
+}  // namespace gea

@@ -1,0 +1,290 @@
+// gea/tokenizer/training.hpp: ActionTokenizerT, the action tokenizer with
+// its training: reconstruction MSE + commitment loss (weight 1.0), AdamW with
+// cosine decay to 0 after a linear warmup over the first 10% of updates
+// (gea_facts.md, "Action tokenizer"), EMA or gradient codebooks, k-means init.
+//
+// ActionTokenizerT derives from TokenizerModelT (gea/tokenizer/model.hpp), so
+// every inference call is the model's; it adds the gradient buffers, the
+// optimiser and EMA state, and the training calls. No JSON here.
+#pragma once
+
+#include <Eigen/Core>
+#include <cmath>
+#include <cstdint>
+#include <limits>
+#include <map>
+#include <string>
+#include <utility>
+#include <vector>
+
+#include "gea/error.hpp"
+#include "gea/matrix.hpp"
+#include "gea/mlp.hpp"
+#include "gea/optim.hpp"
+#include "gea/rvq/quantizer.hpp"
+#include "gea/tokenizer/model.hpp"
+
+namespace gea {
+
+/// How train_step() optimises. The paper gives AdamW, cosine decay to 0 with
+/// warmup over the first 10% of updates, 15k updates; not the peak rate.
+struct TrainOptions {
+  double peak_lr = 1e-3;
+  std::int64_t total_steps = 15000;
+  double warmup_fraction = 0.1;
+  AdamWOptions adamw{};  ///< lr is taken from the schedule
+  bool decay_biases = false;
+  double max_grad_norm = 0.0;  ///< global L2 clip over all trained parameters; 0 = off
+};
+
+/// A training or validation batch: actions of one or more embodiments.
+template <class Scalar>
+class ActionBatchT {
+ public:
+  /// Adds raw (unnormalised) actions, N x the embodiment's dim.
+  void add(std::string embodiment, const Eigen::Ref<const RowMatrix<Scalar>>& actions) {
+    parts_.push_back({std::move(embodiment), RowMatrix<Scalar>(actions)});
+  }
+  struct Part {
+    std::string embodiment;
+    RowMatrix<Scalar> actions;
+  };
+  const std::vector<Part>& parts() const { return parts_; }
+  Index rows() const {
+    Index n = 0;
+    for (const auto& p : parts_) n += p.actions.rows();
+    return n;
+  }
+  void clear() { parts_.clear(); }
+
+ private:
+  std::vector<Part> parts_;
+};
+
+using ActionBatch = ActionBatchT<float>;
+
+/// What one train_step() did.
+struct TrainStats {
+  std::int64_t step = 0;
+  double lr = 0;
+  double loss = 0;  ///< reconstruction + commitment (+ codebook loss in gradient mode)
+  double reconstruction_mse = 0;
+  double commitment_loss = 0;
+  double codebook_loss = 0;
+  double grad_norm = 0;  ///< before clipping
+  std::vector<RvqLevelStats> levels;
+  Index distinct_tuples = 0;
+  Index restarted_codes = 0;
+};
+
+/// GEA's action tokenizer with training: a TokenizerModelT plus what training needs.
+template <class Scalar>
+class ActionTokenizerT : public TokenizerModelT<Scalar> {
+  using Base = TokenizerModelT<Scalar>;
+
+ public:
+  using Matrix = RowMatrix<Scalar>;
+
+  explicit ActionTokenizerT(TokenizerConfig config, std::uint64_t seed = 0)
+      : Base(std::move(config), seed), seed_(seed) {
+    set_train_options(TrainOptions{});
+  }
+
+  /// Reads a checkpoint to train on (or for inference; TokenizerModel::load
+  /// holds less memory). Needs gea/tokenizer/io.hpp.
+  template <class Io = detail::TokenizerIo>
+  static ActionTokenizerT load(const std::string& path) {
+    return Io::template load<ActionTokenizerT>(path, "gea::ActionTokenizer::load()");
+  }
+
+  // ---- training -------------------------------------------------------------
+
+  /// Sets the optimiser and schedule, and resets the optimiser state.
+  void set_train_options(TrainOptions options) {
+    static constexpr const char* where = "gea::ActionTokenizer::set_train_options()";
+    if (!(options.peak_lr >= 0) || !std::isfinite(options.peak_lr))
+      detail::fail<value_error>(where, ": peak_lr must be finite and >= 0, got ", options.peak_lr);
+    if (options.total_steps < 1)
+      detail::fail<value_error>(where, ": total_steps must be >= 1, got ", options.total_steps);
+    if (!(options.warmup_fraction >= 0 && options.warmup_fraction <= 1))
+      detail::fail<value_error>(where, ": warmup_fraction must be in [0, 1], got ", options.warmup_fraction);
+    if (!(options.max_grad_norm >= 0))
+      detail::fail<value_error>(where, ": max_grad_norm must be >= 0, got ", options.max_grad_norm);
+    options.adamw.lr = options.peak_lr;
+    options.adamw.validate(where);
+    train_ = options;
+    schedule_ = CosineWarmupSchedule{options.peak_lr,
+                                     std::int64_t(std::floor(options.warmup_fraction * double(options.total_steps))),
+                                     options.total_steps};
+    optimizers_ready_ = false;  // built at the first train_step(), so inference pays no optimiser memory
+    step_ = 0;
+  }
+  const TrainOptions& train_options() const { return train_; }
+  const CosineWarmupSchedule& schedule() const { return schedule_; }
+  std::int64_t steps_done() const { return step_; }
+
+  /// k-means initialisation of the codebooks on the encoder outputs of `batch`
+  /// (at least K actions). train_step() calls it on its own batch when the
+  /// codebooks are not initialised and the batch is large enough.
+  void init_codebooks(const ActionBatchT<Scalar>& batch) {
+    static constexpr const char* where = "gea::ActionTokenizer::init_codebooks()";
+    assemble(batch, where);
+    if (config_.rvq.init == CodebookInit::random) {
+      rvq_.init_random(seed_ * 7 + 11);
+      return;
+    }
+    if (x_.rows() < config_.rvq.codebook_size)
+      detail::fail<value_error>(where, ": k-means needs at least ", config_.rvq.codebook_size,
+                                " actions, got ", x_.rows());
+    rvq_.init_kmeans(encoder_.forward(x_), seed_ * 7 + 13);
+    this->clear_detokenizer();
+  }
+
+  /// One update: forward, reconstruction + commitment loss, backward, AdamW on
+  /// the MLPs (and the codebooks in gradient mode) at the scheduled rate, then
+  /// the EMA codebook update with this step's assignments.
+  TrainStats train_step(const ActionBatchT<Scalar>& batch) {
+    static constexpr const char* where = "gea::ActionTokenizer::train_step()";
+    if (!rvq_.initialized()) {
+      if (config_.rvq.init == CodebookInit::kmeans && batch.rows() < config_.rvq.codebook_size)
+        detail::fail<value_error>(where, ": the codebooks are not initialised and k-means needs at least ",
+                                  config_.rvq.codebook_size, " actions; call init_codebooks() with more data first");
+      init_codebooks(batch);
+    }
+    assemble(batch, where);
+    this->clear_detokenizer();
+    TrainStats stats;
+    stats.step = step_;
+    stats.lr = schedule_.lr(step_);
+
+    encoder_.set_training(true);
+    decoder_.set_training(true);
+    encoder_.zero_grad();
+    decoder_.zero_grad();
+    rvq_.zero_grad();
+    const Matrix& z = encoder_.forward(x_);
+    const Matrix& zq = rvq_.forward_train(z);
+    const Matrix& xhat = decoder_.forward(zq);
+    stats.reconstruction_mse = reconstruction(xhat, &grad_out_);
+    stats.commitment_loss = rvq_.commitment_loss();
+    stats.codebook_loss = config_.rvq.update == CodebookUpdate::gradient ? rvq_.codebook_loss() : 0.0;
+    stats.loss = stats.reconstruction_mse + stats.commitment_loss + stats.codebook_loss;
+    if (!std::isfinite(stats.loss))
+      detail::fail<value_error>(where, ": the loss is ", stats.loss, " at step ", step_, "; lower the learning rate");
+
+    const Matrix& d_zq = decoder_.backward(grad_out_);
+    encoder_.backward(rvq_.backward(d_zq, 1.0, 1.0));
+
+    const bool grad_codebooks = config_.rvq.update == CodebookUpdate::gradient;
+    // torch's clip_grad_norm_ over every trained parameter; an infinite bound only measures.
+    const double bound = train_.max_grad_norm > 0 ? train_.max_grad_norm : std::numeric_limits<double>::infinity();
+    stats.grad_norm = grad_codebooks ? clip_grad_norm<Scalar>({&encoder_.gradients(), &decoder_.gradients(),
+                                                               &rvq_.codebook_gradients()}, bound)
+                                     : clip_grad_norm<Scalar>({&encoder_.gradients(), &decoder_.gradients()}, bound);
+    if (!optimizers_ready_) {
+      opt_encoder_ = make_optimizer(encoder_);
+      opt_decoder_ = make_optimizer(decoder_);
+      opt_codebooks_ = AdamWT<Scalar>(grad_codebooks ? rvq_.codebooks().size() : 0, train_.adamw);
+      opt_codebooks_.set_weight_decay(0, opt_codebooks_.size(), 0.0);  // codes are not weights to shrink
+      optimizers_ready_ = true;
+    }
+    opt_encoder_.step(encoder_.parameters(), encoder_.gradients(), stats.lr);
+    opt_decoder_.step(decoder_.parameters(), decoder_.gradients(), stats.lr);
+    if (grad_codebooks) opt_codebooks_.step(rvq_.codebooks(), rvq_.codebook_gradients(), stats.lr);
+
+    stats.levels = rvq_.level_stats();
+    stats.distinct_tuples = rvq_.distinct_tuples();
+    if (config_.rvq.update == CodebookUpdate::ema)
+      stats.restarted_codes = rvq_.update_codebooks(seed_ * 1000003 + std::uint64_t(step_));
+    ++step_;
+    return stats;
+  }
+
+  /// Reconstruction MSE (normalised units, each sample over its own dims) of
+  /// encode -> decode, per embodiment in `batch`.
+  std::map<std::string, double> validation_mse(const ActionBatchT<Scalar>& batch) const {
+    static constexpr const char* where = "gea::ActionTokenizer::validation_mse()";
+    this->require_ready(where);
+    std::map<std::string, double> sum;
+    std::map<std::string, Index> count;
+    for (const auto& part : batch.parts()) {
+      const Embodiment& e = config_.embodiments.get(part.embodiment);
+      this->check_actions(part.actions, e, where);
+      if (part.actions.rows() == 0) continue;
+      const Matrix x = e.normalizer.normalize(part.actions);
+      const Matrix xhat = this->decode_padded(this->encode_codes(part.actions, part.embodiment));
+      sum[e.name] += double((xhat.leftCols(e.dim) - x).squaredNorm()) / double(e.dim);
+      count[e.name] += part.actions.rows();
+    }
+    std::map<std::string, double> out;
+    for (const auto& kv : sum) out[kv.first] = kv.second / double(count[kv.first]);
+    return out;
+  }
+
+ private:
+  AdamWT<Scalar> make_optimizer(const MlpT<Scalar>& mlp) const {
+    AdamWT<Scalar> opt(mlp.num_parameters(), train_.adamw);
+    if (!train_.decay_biases)
+      for (Index l = 0; l < mlp.num_layers(); ++l) opt.set_weight_decay(mlp.bias_offset(l), mlp.widths()[l + 1], 0.0);
+    return opt;
+  }
+
+  // Normalised, padded rows of `batch` into x_, each row's native dim into dims_.
+  void assemble(const ActionBatchT<Scalar>& batch, const char* where) {
+    const Index n = batch.rows();
+    if (n == 0) detail::fail<value_error>(where, ": the batch is empty");
+    x_.setZero(n, config_.padded_dim);
+    dims_.resize(std::size_t(n));
+    Index row = 0;
+    for (const auto& part : batch.parts()) {
+      const Embodiment& e = config_.embodiments.get(part.embodiment);
+      this->check_actions(part.actions, e, where);
+      x_.block(row, 0, part.actions.rows(), e.dim) = e.normalizer.normalize(part.actions);
+      for (Index i = 0; i < part.actions.rows(); ++i) dims_[std::size_t(row + i)] = e.dim;
+      row += part.actions.rows();
+    }
+  }
+
+  // MSE of xhat against x_ (each sample over its own dims unless
+  // mse_includes_padding), and its gradient into *grad.
+  double reconstruction(const Matrix& xhat, Matrix* grad) const {
+    const Index n = x_.rows(), p = config_.padded_dim;
+    grad->setZero(n, p);
+    double total = 0;
+    for (Index i = 0; i < n; ++i) {
+      const Index d = config_.mse_includes_padding ? p : dims_[std::size_t(i)];
+      double row = 0;
+      for (Index j = 0; j < d; ++j) {
+        const double diff = double(xhat(i, j)) - double(x_(i, j));
+        row += diff * diff;
+        (*grad)(i, j) = Scalar(2.0 * diff / (double(n) * double(d)));
+      }
+      total += row / double(d);
+    }
+    return total / double(n);
+  }
+
+  friend struct detail::TokenizerIo;
+
+  ActionTokenizerT(TokenizerConfig config, detail::TokenizerZeroInit zero) : Base(std::move(config), zero) {
+    set_train_options(TrainOptions{});
+  }
+
+  using Base::config_;
+  using Base::decoder_;
+  using Base::encoder_;
+  using Base::rvq_;
+
+  std::uint64_t seed_ = 0;
+  TrainOptions train_;
+  CosineWarmupSchedule schedule_;
+  AdamWT<Scalar> opt_encoder_, opt_decoder_, opt_codebooks_;
+  std::int64_t step_ = 0;
+  Matrix x_, grad_out_;
+  std::vector<Index> dims_;
+  bool optimizers_ready_ = false;
+};
+
+using ActionTokenizer = ActionTokenizerT<float>;
+
+}  // namespace gea
