@@ -265,7 +265,7 @@ struct TokenizerIo {
       counts = f.tensor<S>("rvq.ema_counts");
       sums = f.tensor<S>("rvq.ema_sums");
     }
-    for (const std::vector<S>* v : {&codebooks, &counts, &sums})
+    for (const std::vector<S>* v : std::initializer_list<const std::vector<S>*>{&codebooks, &counts, &sums})
       for (S x : *v)
         if (!std::isfinite(x)) detail::fail<format_error>(where, ": the rvq tensors hold a non-finite value");
     for (S c : counts)
