@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Builds and runs every test: the Release suite (examples included), the same
-# suite under AddressSanitizer + UndefinedBehaviorSanitizer, and the two kinds
-# of consumer project (find_package after install, and add_subdirectory).
+# suite under AddressSanitizer + UndefinedBehaviorSanitizer, the shared-model
+# test under ThreadSanitizer, and the two kinds of consumer project
+# (find_package after install, and add_subdirectory).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 tools/deps.sh --peers
@@ -19,6 +20,12 @@ cmake -S . -B build/sanitize -DCMAKE_BUILD_TYPE=Debug -DCMAKE_CXX_FLAGS="$san" \
 cmake --build build/sanitize -j "$jobs"
 ASAN_OPTIONS=detect_leaks=1 UBSAN_OPTIONS=print_stacktrace=1 \
   ctest --test-dir build/sanitize --output-on-failure
+
+echo "== ThreadSanitizer: one const tokenizer shared by several threads"
+cmake -S . -B build/tsan -DCMAKE_BUILD_TYPE=Debug -DCMAKE_CXX_FLAGS="-fsanitize=thread -O1 -g" \
+      -DGEA_BUILD_EXAMPLES=OFF -DGEA_BUILD_BENCHMARKS=OFF
+cmake --build build/tsan -j "$jobs" --target test_concurrency
+TSAN_OPTIONS=halt_on_error=1 build/tsan/tests/test_concurrency
 
 echo "== Consumers"
 rm -rf build/prefix build/consumer-*
