@@ -177,3 +177,38 @@ TEST_CASE("GEA encoder shape runs forward and backward", "[mlp][large]") {
   REQUIRE(enc.gradients().allFinite());
   REQUIRE(enc.bias_grad(3).isApproxToConstant(8.0f));
 }
+
+TEST_CASE("the const forward with a workspace equals the training forward", "[mlp]") {
+  gea::Mlp mlp({21, 40, 30, 7}, gea::Activation::gelu, 3);
+  const gea::Mlp& shared = mlp;
+  gea::Mlp::Workspace ws;
+  for (gea::Index rows : {1, 5, 64, 2}) {
+    INFO(rows << " rows");
+    const gea::RowMatrix<float> x = gea::RowMatrix<float>::Random(rows, 21);
+    const gea::RowMatrix<float> y = mlp.forward(x);
+    REQUIRE(shared.forward(x, ws) == y);
+    // A block of a wider buffer (row stride 30) gives the same rows.
+    gea::RowMatrix<float> wide = gea::RowMatrix<float>::Random(rows, 30);
+    wide.leftCols(21) = x;
+    REQUIRE(shared.forward(wide.leftCols(21), ws) == y);
+  }
+  GEA_REQUIRE_THROWS(shared.forward(gea::RowMatrix<float>::Zero(2, 20), ws), gea::shape_error,
+                     Catch::Contains("gea::Mlp::forward()") && Catch::Contains("21 columns"));
+}
+
+TEST_CASE("gradients are allocated when training first needs them", "[mlp]") {
+  const gea::Mlp z = gea::Mlp::zeros({21, 8, 4}, gea::Activation::tanh);
+  const gea::Mlp r({21, 8, 4}, gea::Activation::tanh, 0);
+  REQUIRE(z.num_parameters() == r.num_parameters());
+  REQUIRE(z.parameters().isZero(0));
+  REQUIRE(z.gradients().size() == 0);
+  REQUIRE(r.gradients().size() == 0);
+  gea::Mlp m = r;
+  m.forward(gea::RowMatrix<float>::Ones(2, 21));
+  REQUIRE(static_cast<const gea::Mlp&>(m).gradients().size() == 0);  // inference needs none
+  m.backward(gea::RowMatrix<float>::Ones(2, 4));
+  REQUIRE(static_cast<const gea::Mlp&>(m).gradients().size() == m.num_parameters());
+  m.gradients().resize(3);
+  GEA_REQUIRE_THROWS(m.backward(gea::RowMatrix<float>::Ones(2, 4)), gea::shape_error,
+                     Catch::Contains("gradient buffer"));
+}

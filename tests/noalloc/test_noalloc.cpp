@@ -6,6 +6,7 @@
 #include <catch2/catch.hpp>
 
 #include <gea/mlp.hpp>
+#include <gea/tokenizer.hpp>
 
 using gea_test::without_malloc;
 
@@ -28,5 +29,53 @@ TEST_CASE("Mlp forward and backward allocate nothing after the first call", "[no
         mlp.backward(dy);
       }
     }));
+  }
+}
+
+TEST_CASE("Mlp's const forward with a workspace allocates nothing after the first call", "[noalloc]") {
+  const gea::Mlp mlp({21, 96, 80, 16}, gea::Activation::relu, 2);
+  gea::Mlp::Workspace ws;
+  for (gea::Index batch : {1, 7, 64}) {
+    INFO("batch " << batch);
+    const gea::RowMatrix<float> x = gea::RowMatrix<float>::Random(batch, 21);
+    mlp.forward(x, ws);
+    REQUIRE_NOTHROW(without_malloc([&] {
+      for (int i = 0; i < 3; ++i) mlp.forward(x, ws);
+    }));
+  }
+}
+
+TEST_CASE("TokenizerModel encode and decode with a workspace allocate nothing after the first call",
+          "[noalloc][tokenizer]") {
+  gea::TokenizerConfig c;
+  c.hidden = 48;
+  c.latent = 16;
+  c.rvq.codebook_size = 16;
+  c.rvq.init = gea::CodebookInit::random;
+  gea::Vector<double> lo = gea::Vector<double>::Constant(7, -1), hi = gea::Vector<double>::Constant(7, 1);
+  c.embodiments.add({"arm7", 7, gea::Normalizer::min_max(lo, hi)});
+  gea::ActionTokenizer tok(c, 3);
+  gea::ActionBatch b;
+  b.add("arm7", gea::RowMatrix<float>::Random(16, 7));
+  tok.init_codebooks(b);
+  const std::string arm7 = "arm7";
+  for (bool table : {false, true}) {
+    if (table) tok.compile_detokenizer();
+    const gea::TokenizerModel& model = tok;
+    for (gea::Index batch : {1, 12}) {
+      INFO((table ? "table" : "MLP") << ", batch " << batch);
+      const gea::RowMatrix<float> a = gea::RowMatrix<float>::Random(batch, 7);
+      gea::IndexMatrix ids(batch, 2);
+      gea::RowMatrix<float> back(batch, 7);
+      gea::TokenizerWorkspace ws;
+      model.encode(a, arm7, ids, ws);
+      model.decode(ids, arm7, back, ws);
+      REQUIRE_NOTHROW(without_malloc([&] {
+        for (int i = 0; i < 3; ++i) {
+          model.encode(a, arm7, ids, ws);
+          model.decode(ids, arm7, back, ws);
+        }
+      }));
+    }
   }
 }

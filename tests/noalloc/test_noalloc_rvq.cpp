@@ -49,6 +49,25 @@ TEST_CASE("ResidualVQ encode_into and decode_into allocate nothing after the fir
   }
 }
 
+TEST_CASE("ResidualVQ's const encode_into with a workspace allocates nothing after the first call",
+          "[noalloc][rvq]") {
+  gea::ResidualVQ rvq(small_options(), 9);
+  gea::Rng rng(11);
+  rvq.init_kmeans(normal(200, 16, rng), 1);
+  const gea::ResidualVQ& shared = rvq;
+  gea::ResidualVQ::Workspace ws;
+  for (Index n : {3, 40}) {
+    for (Index beam : {1, 4}) {
+      INFO("batch " << n << ", beam " << beam);
+      const Matrix z = normal(n, 16, rng);
+      gea::IndexMatrix codes(n, 2);
+      shared.encode_into(z, codes, ws, beam);
+      REQUIRE_NOTHROW(without_malloc([&] { shared.encode_into(z, codes, ws, beam); }));
+      REQUIRE(codes == shared.encode(z, beam));
+    }
+  }
+}
+
 TEST_CASE("ResidualVQ training calls allocate nothing after the first batch", "[noalloc][rvq]") {
   for (auto update : {gea::CodebookUpdate::ema, gea::CodebookUpdate::gradient}) {
     for (Index n : {4, 40}) {
