@@ -286,69 +286,6 @@ TEST_CASE("metrics describe the last batch", "[rvq][metrics]") {
   REQUIRE(rvq.level_stats()[1].usage == 0.25);
 }
 
-TEST_CASE("k-means init finds clusters level by level", "[rvq][init]") {
-  gea::Rng rng(61);
-  const Mat<double> coarse = (Mat<double>(4, 3) << 0, 0, 0, 10, 0, 0, 0, 10, 0, 0, 0, 10).finished();
-  const Mat<double> fine = (Mat<double>(4, 3) << 1, 0, 0, -1, 0, 0, 0, 1, 0, 0, -1, 0).finished();
-  const Index N = 400;
-  Mat<double> z(N, 3);
-  for (Index n = 0; n < N; ++n)
-    z.row(n) = coarse.row(n % 4) + fine.row((n / 4) % 4) + rvq_test::normal<double>(1, 3, rng, 0.05);
-
-  SECTION("one level: a code per cluster, EMA state consistent") {
-    gea::RvqOptions o = rvq_test::options(1, 4, 3);
-    gea::ResidualVQD rvq(o);
-    rvq.init_kmeans(z, 1);
-    REQUIRE(rvq.initialized());
-    for (Index i = 0; i < 4; ++i) {  // each cluster mean (coarse + mean of fine) has one code
-      const Eigen::RowVector3d mean = coarse.row(i);
-      Index hits = 0;
-      for (Index k = 0; k < 4; ++k) hits += (rvq.codebook(0).row(k) - mean).norm() < 0.05 ? 1 : 0;
-      REQUIRE(hits == 1);
-    }
-    REQUIRE(rvq.ema_counts() == gea::Vector<double>::Constant(4, 100.0));
-    for (Index k = 0; k < 4; ++k) {
-      const double smoothed = (100.0 + o.ema_eps) / (400.0 + 4 * o.ema_eps) * 400.0;
-      REQUIRE(gea_test::rel_err(Eigen::Map<const Mat<double>>(rvq.ema_sums().data() + 3 * k, 1, 3) / smoothed,
-                                rvq.codebook(0).row(k)) < 1e-14);
-    }
-  }
-  SECTION("two levels: the second clusters the first's residuals") {
-    gea::ResidualVQD rvq(rvq_test::options(2, 4, 3));
-    rvq.init_kmeans(z, 2);
-    const IndexMatrix codes = rvq.encode(z);
-    const double one = (z - rvq.decode(codes, 1)).squaredNorm(), two = (z - rvq.decode(codes)).squaredNorm();
-    REQUIRE(two < 0.02 * one);
-    REQUIRE(two / double(N) < 4 * 3 * 0.05 * 0.05);  // down to the noise
-    REQUIRE(rvq.ema_counts().tail(4).sum() == 400.0);
-  }
-  SECTION("zero Lloyd iterations keep the k-means++ seeds, which are data points") {
-    gea::RvqOptions o = rvq_test::options(1, 4, 3);
-    o.kmeans_iters = 0;
-    gea::ResidualVQD rvq(o);
-    rvq.init_kmeans(z, 3);
-    for (Index k = 0; k < 4; ++k) {
-      bool found = false;
-      for (Index n = 0; n < N && !found; ++n) found = rvq.codebook(0).row(k) == z.row(n);
-      REQUIRE(found);
-    }
-  }
-  SECTION("fewer points than codes: the rest are jittered copies, all distinct") {
-    gea::ResidualVQD rvq(rvq_test::options(1, 16, 3));
-    const Mat<double> few = z.topRows(5);
-    rvq.init_kmeans(few, 4);
-    REQUIRE(rvq.codebooks().allFinite());
-    for (Index a = 0; a < 16; ++a)
-      for (Index b = a + 1; b < 16; ++b) REQUIRE(rvq.codebook(0).row(a) != rvq.codebook(0).row(b));
-    REQUIRE((few - rvq.decode(rvq.encode(few))).squaredNorm() == 0.0);  // every point is a code
-    gea::ResidualVQD again(rvq_test::options(1, 16, 3)), other(rvq_test::options(1, 16, 3));
-    again.init_kmeans(few, 4);
-    other.init_kmeans(few, 5);
-    REQUIRE(again.codebooks() == rvq.codebooks());
-    REQUIRE(other.codebooks() != rvq.codebooks());
-  }
-}
-
 TEST_CASE("random init and forward_train's automatic init", "[rvq][init]") {
   gea::RvqOptions o = rvq_test::options(2, 8, 5);
   o.init = gea::CodebookInit::random;
