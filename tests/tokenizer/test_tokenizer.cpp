@@ -294,7 +294,7 @@ TEST_CASE("loading rejects bad checkpoints and builds nothing", "[tokenizer][err
            copy_all_but(w, f, "");
            c["rvq"]["levels"] = "two";
          }),
-         "/rvq/levels must be an integer");
+         "/rvq/levels: expected an integer");
   expect(write_modified(t, "activation.st", [](gea::SafetensorsWriter& w, nlohmann::json& c, const gea::SafetensorsFile& f) {
            copy_all_but(w, f, "");
            c["activation"] = "swish";
@@ -305,6 +305,26 @@ TEST_CASE("loading rejects bad checkpoints and builds nothing", "[tokenizer][err
            c["embodiments"][0]["dim"] = 30;
          }),
          "/embodiments/0");
+  expect(write_modified(t, "unknown.st", [](gea::SafetensorsWriter& w, nlohmann::json& c, const gea::SafetensorsFile& f) {
+           copy_all_but(w, f, "");
+           c["rvq"]["ema_decy"] = 0.9;  // a misspelt key is an error, not a default
+         }),
+         "/rvq/ema_decy: unknown key (expected one of: levels, codebook_size");
+  expect(write_modified(t, "unknown_norm.st", [](gea::SafetensorsWriter& w, nlohmann::json& c, const gea::SafetensorsFile& f) {
+           copy_all_but(w, f, "");
+           c["embodiments"][0]["normalizer"]["mean"] = {0.0};  // not a min_max field
+         }),
+         "/embodiments/0/normalizer/mean: unknown key");
+  expect(write_modified(t, "offset.st", [](gea::SafetensorsWriter& w, nlohmann::json& c, const gea::SafetensorsFile& f) {
+           copy_all_but(w, f, "");
+           c["tokens"]["offset"] = -1;
+         }),
+         "/tokens/offset: expected an integer in [0, 2147483647], got -1");
+  expect(write_modified(t, "pass.st", [](gea::SafetensorsWriter& w, nlohmann::json& c, const gea::SafetensorsFile& f) {
+           copy_all_but(w, f, "");
+           c["embodiments"][0]["normalizer"]["passthrough"] = {0, 9};
+         }),
+         "/embodiments/0/normalizer/passthrough/1: expected an integer in [0, 3], got 9");
   expect(write_modified(t, "nan.st", [](gea::SafetensorsWriter& w, nlohmann::json&, const gea::SafetensorsFile& f) {
            for (const auto& n : f.names()) {
              auto v = f.tensor<float>(n);

@@ -32,13 +32,17 @@ class GemmPlan {
 
   /// C[m x n] = alpha * op(A)[m x k] * op(B)[k x n] + beta * C, all row-major;
   /// lda, ldb, ldc are row strides of the stored (untransposed) buffers.
-  void run(bool trans_a, bool trans_b, Index m, Index n, Index k, Scalar alpha, const Scalar* a,
-           Index lda, const Scalar* b, Index ldb, Scalar beta, Scalar* c, Index ldc) {
+  /// The transposes are template arguments so that a translation unit
+  /// instantiates Eigen's product kernel only for the forms it uses (each
+  /// costs compile time); run(trans_a, trans_b, ...) chooses at run time.
+  template <bool TransA, bool TransB>
+  void run(Index m, Index n, Index k, Scalar alpha, const Scalar* a, Index lda, const Scalar* b,
+           Index ldb, Scalar beta, Scalar* c, Index ldc) {
     if (m == 0 || n == 0) return;
 #ifdef GEA_USE_CBLAS
     if constexpr (std::is_same_v<Scalar, float> || std::is_same_v<Scalar, double>) {
-      const auto ta = trans_a ? CblasTrans : CblasNoTrans;
-      const auto tb = trans_b ? CblasTrans : CblasNoTrans;
+      const auto ta = TransA ? CblasTrans : CblasNoTrans;
+      const auto tb = TransB ? CblasTrans : CblasNoTrans;
       if constexpr (std::is_same_v<Scalar, float>)
         cblas_sgemm(CblasRowMajor, ta, tb, int(m), int(n), int(k), alpha, a, int(lda), b, int(ldb),
                     beta, c, int(ldc));
@@ -54,9 +58,9 @@ class GemmPlan {
       // One row: a matrix-vector product, which needs no packing of op(B).
       using VecMap = Eigen::Map<const Eigen::Matrix<Scalar, Eigen::Dynamic, 1>, 0, Eigen::InnerStride<>>;
       using OutMap = Eigen::Map<Eigen::Matrix<Scalar, Eigen::Dynamic, 1>>;
-      const VecMap x(a, k, Eigen::InnerStride<>(trans_a ? lda : 1));
+      const VecMap x(a, k, Eigen::InnerStride<>(TransA ? lda : 1));
       OutMap y(c, n);
-      if (trans_b) {
+      if constexpr (TransB) {
         Eigen::Map<const RowMatrix<Scalar>, 0, Eigen::OuterStride<>> bt(b, n, k, Eigen::OuterStride<>(ldb));
         y.noalias() += alpha * (bt * x);
       } else {
@@ -66,16 +70,22 @@ class GemmPlan {
       return;
     }
     prepare(m, n, k);
-    constexpr int R = Eigen::RowMajor, C = Eigen::ColMajor;
     // op(A) of a row-major buffer is row-major; its transpose is column-major.
+    constexpr int R = Eigen::RowMajor, C = Eigen::ColMajor;
+    product<TransA ? C : R, TransB ? C : R>(m, n, k, a, lda, b, ldb, c, ldc, alpha);
+  }
+
+  /// run<TransA, TransB>() with the transposes chosen at run time.
+  void run(bool trans_a, bool trans_b, Index m, Index n, Index k, Scalar alpha, const Scalar* a,
+           Index lda, const Scalar* b, Index ldb, Scalar beta, Scalar* c, Index ldc) {
     if (!trans_a && !trans_b)
-      product<R, R>(m, n, k, a, lda, b, ldb, c, ldc, alpha);
+      run<false, false>(m, n, k, alpha, a, lda, b, ldb, beta, c, ldc);
     else if (!trans_a && trans_b)
-      product<R, C>(m, n, k, a, lda, b, ldb, c, ldc, alpha);
+      run<false, true>(m, n, k, alpha, a, lda, b, ldb, beta, c, ldc);
     else if (trans_a && !trans_b)
-      product<C, R>(m, n, k, a, lda, b, ldb, c, ldc, alpha);
+      run<true, false>(m, n, k, alpha, a, lda, b, ldb, beta, c, ldc);
     else
-      product<C, C>(m, n, k, a, lda, b, ldb, c, ldc, alpha);
+      run<true, true>(m, n, k, alpha, a, lda, b, ldb, beta, c, ldc);
   }
 
  private:

@@ -41,7 +41,7 @@ void rvq_partial_distances(const Eigen::Map<const RowMatrix<Scalar>>& book, Inde
     }
   } else {
     norms.noalias() = book.rowwise().squaredNorm();
-    plan.run(false, true, rows, K, D, Scalar(-2), r, D, book.data(), D, Scalar(0), dist_out, K);
+    plan.template run<false, true>(rows, K, D, Scalar(-2), r, D, book.data(), D, Scalar(0), dist_out, K);
     dist.rowwise() += norms.transpose();
   }
   for (Index k = 0; k < K; ++k)

@@ -12,11 +12,13 @@
 #include <cmath>
 #include <cstdint>
 #include <initializer_list>
+#include <limits>
 #include <nlohmann/json.hpp>
 #include <string>
 #include <utility>
 #include <vector>
 
+#include "gea/detail/json_reader.hpp"
 #include "gea/error.hpp"
 #include "gea/matrix.hpp"
 #include "gea/mlp.hpp"
@@ -25,68 +27,6 @@
 #include "gea/tokenizer/model.hpp"
 
 namespace gea {
-
-namespace detail {
-
-// Reads config fields with errors that give the JSON path.
-class TokenizerJsonReader {
- public:
-  TokenizerJsonReader(std::string where) : where_(std::move(where)) {}
-
-  const nlohmann::json& at(const nlohmann::json& obj, const std::string& key, const std::string& path) const {
-    if (!obj.is_object()) fail(path, "must be an object");
-    auto it = obj.find(key);
-    if (it == obj.end()) fail(path + "/" + key, "is missing");
-    return *it;
-  }
-  Index integer(const nlohmann::json& obj, const std::string& key, const std::string& path) const {
-    const auto& v = at(obj, key, path);
-    if (!v.is_number_integer()) fail(path + "/" + key, "must be an integer");
-    return v.get<Index>();
-  }
-  double number(const nlohmann::json& obj, const std::string& key, const std::string& path) const {
-    const auto& v = at(obj, key, path);
-    if (!v.is_number()) fail(path + "/" + key, "must be a number");
-    return v.get<double>();
-  }
-  bool boolean(const nlohmann::json& obj, const std::string& key, const std::string& path) const {
-    const auto& v = at(obj, key, path);
-    if (!v.is_boolean()) fail(path + "/" + key, "must be true or false");
-    return v.get<bool>();
-  }
-  std::string string(const nlohmann::json& obj, const std::string& key, const std::string& path) const {
-    const auto& v = at(obj, key, path);
-    if (!v.is_string()) fail(path + "/" + key, "must be a string");
-    return v.get<std::string>();
-  }
-  Vector<double> numbers(const nlohmann::json& obj, const std::string& key, const std::string& path) const {
-    const auto& v = at(obj, key, path);
-    if (!v.is_array()) fail(path + "/" + key, "must be an array of numbers");
-    Vector<double> out(Index(v.size()));
-    for (std::size_t i = 0; i < v.size(); ++i) {
-      if (!v[i].is_number()) fail(path + "/" + key + "/" + std::to_string(i), "must be a number");
-      out(Index(i)) = v[i].get<double>();
-    }
-    return out;
-  }
-  /// Runs `parse` and turns a gea::value_error from it into a format_error at `path`.
-  template <class F>
-  auto convert(const std::string& path, F parse) const {
-    try {
-      return parse();
-    } catch (const value_error& e) {
-      fail(path, e.what());
-    }
-  }
-  [[noreturn]] void fail(const std::string& path, const std::string& what) const {
-    detail::fail<format_error>(where_, ": ", path.empty() ? "/" : path, " ", what);
-  }
-
- private:
-  std::string where_;
-};
-
-}  // namespace detail
 
 inline nlohmann::json to_json(const Normalizer& n) {
   nlohmann::json j = {{"kind", to_string(n.kind())}};
@@ -131,58 +71,71 @@ inline nlohmann::json to_json(const TokenizerConfig& c) {
           {"embodiments", emb}};
 }
 
-/// Parses and validates a config; errors are format_errors naming `where` and the JSON path.
-inline TokenizerConfig tokenizer_config_from_json(const nlohmann::json& j, const std::string& where) {
-  const detail::TokenizerJsonReader r(where);
+/// Parses and validates a config strictly (an unknown key is an error, as
+/// for every JSON gea reads): errors are format_errors naming `where`, the
+/// document `source` and the JSON pointer of the value.
+inline TokenizerConfig tokenizer_config_from_json(const nlohmann::json& j, const std::string& where,
+                                                  const std::string& source = "") {
+  const detail::JsonReader r(where, source);
+  using detail::json_child;
+  r.only_keys(j, "", {"padded_dim", "hidden", "layers", "latent", "activation", "rvq", "tokens",
+                      "mse_includes_padding", "embodiments"});
+  constexpr std::int64_t index_max = std::numeric_limits<std::int32_t>::max();
   TokenizerConfig c;
-  c.padded_dim = r.integer(j, "padded_dim", "");
-  c.hidden = r.integer(j, "hidden", "");
-  c.layers = r.integer(j, "layers", "");
-  c.latent = r.integer(j, "latent", "");
-  c.activation = r.convert("/activation", [&] { return activation_from_string(r.string(j, "activation", "")); });
-  const auto& q = r.at(j, "rvq", "");
-  c.rvq.levels = r.integer(q, "levels", "/rvq");
-  c.rvq.codebook_size = r.integer(q, "codebook_size", "/rvq");
+  c.padded_dim = Index(r.integer(j, "", "padded_dim", 1, index_max));
+  c.hidden = Index(r.integer(j, "", "hidden", 1, index_max));
+  c.layers = Index(r.integer(j, "", "layers", 1, index_max));
+  c.latent = Index(r.integer(j, "", "latent", 1, index_max));
+  c.activation = r.convert("/activation", [&] { return activation_from_string(r.string(j, "", "activation")); });
+  const auto& q = r.member(j, "", "rvq");
+  r.only_keys(q, "/rvq", {"levels", "codebook_size", "beta", "update", "ema_decay", "ema_eps",
+                          "dead_code_threshold", "init", "kmeans_iters"});
+  c.rvq.levels = Index(r.integer(q, "/rvq", "levels", 1, index_max));
+  c.rvq.codebook_size = Index(r.integer(q, "/rvq", "codebook_size", 1, index_max));
   c.rvq.dim = c.latent;
-  c.rvq.beta = r.number(q, "beta", "/rvq");
-  c.rvq.update = r.convert("/rvq/update", [&] { return codebook_update_from_string(r.string(q, "update", "/rvq")); });
-  c.rvq.ema_decay = r.number(q, "ema_decay", "/rvq");
-  c.rvq.ema_eps = r.number(q, "ema_eps", "/rvq");
-  c.rvq.dead_code_threshold = r.number(q, "dead_code_threshold", "/rvq");
-  c.rvq.init = r.convert("/rvq/init", [&] { return codebook_init_from_string(r.string(q, "init", "/rvq")); });
-  c.rvq.kmeans_iters = r.integer(q, "kmeans_iters", "/rvq");
-  const auto& t = r.at(j, "tokens", "");
-  const Index offset = r.integer(t, "offset", "/tokens");
-  if (offset < 0 || offset > INT32_MAX) r.fail("/tokens/offset", "must be in [0, 2^31)");
-  c.token_offset = std::int32_t(offset);
-  c.token_layout = r.convert("/tokens/layout", [&] { return token_layout_from_string(r.string(t, "layout", "/tokens")); });
-  c.mse_includes_padding = r.boolean(j, "mse_includes_padding", "");
-  const auto& emb = r.at(j, "embodiments", "");
-  if (!emb.is_array()) r.fail("/embodiments", "must be an array");
+  c.rvq.beta = r.number(q, "/rvq", "beta");
+  c.rvq.update = r.convert("/rvq/update", [&] { return codebook_update_from_string(r.string(q, "/rvq", "update")); });
+  c.rvq.ema_decay = r.number(q, "/rvq", "ema_decay");
+  c.rvq.ema_eps = r.number(q, "/rvq", "ema_eps");
+  c.rvq.dead_code_threshold = r.number(q, "/rvq", "dead_code_threshold");
+  c.rvq.init = r.convert("/rvq/init", [&] { return codebook_init_from_string(r.string(q, "/rvq", "init")); });
+  c.rvq.kmeans_iters = Index(r.integer(q, "/rvq", "kmeans_iters", 0, index_max));
+  const auto& t = r.member(j, "", "tokens");
+  r.only_keys(t, "/tokens", {"offset", "layout"});
+  c.token_offset = std::int32_t(r.integer(t, "/tokens", "offset", 0, index_max));
+  c.token_layout = r.convert("/tokens/layout", [&] { return token_layout_from_string(r.string(t, "/tokens", "layout")); });
+  c.mse_includes_padding = r.boolean(j, "", "mse_includes_padding");
+  const auto& emb = r.member(j, "", "embodiments");
+  if (!emb.is_array()) r.fail("/embodiments", "expected an array, got ", detail::describe_json(emb));
   for (std::size_t i = 0; i < emb.size(); ++i) {
-    const std::string p = "/embodiments/" + std::to_string(i);
+    const std::string p = json_child("/embodiments", i);
     const auto& e = emb[i];
-    const std::string name = r.string(e, "name", p);
-    const Index dim = r.integer(e, "dim", p);
-    const auto& nj = r.at(e, "normalizer", p);
-    const std::string np = p + "/normalizer";
+    r.only_keys(e, p, {"name", "dim", "normalizer"});
+    const std::string name = r.string(e, p, "name");
+    const Index dim = Index(r.integer(e, p, "dim", 1, index_max));
+    const auto& nj = r.member(e, p, "normalizer");
+    const std::string np = json_child(p, "normalizer");
+    const NormKind kind = r.convert(json_child(np, "kind"), [&] { return norm_kind_from_string(r.string(nj, np, "kind")); });
+    if (kind == NormKind::min_max)
+      r.only_keys(nj, np, {"kind", "low", "high", "out_of_range", "passthrough"});
+    else if (kind == NormKind::mean_std)
+      r.only_keys(nj, np, {"kind", "mean", "std", "passthrough"});
+    else
+      r.only_keys(nj, np, {"kind", "passthrough"});
     Normalizer norm = r.convert(np, [&] {
-      const NormKind kind = norm_kind_from_string(r.string(nj, "kind", np));
       if (kind == NormKind::min_max)
-        return Normalizer::min_max(r.numbers(nj, "low", np), r.numbers(nj, "high", np),
-                                   out_of_range_from_string(r.string(nj, "out_of_range", np)));
-      if (kind == NormKind::mean_std) return Normalizer::mean_std(r.numbers(nj, "mean", np), r.numbers(nj, "std", np));
+        return Normalizer::min_max(r.numbers(nj, np, "low"), r.numbers(nj, np, "high"),
+                                   out_of_range_from_string(r.string(nj, np, "out_of_range")));
+      if (kind == NormKind::mean_std) return Normalizer::mean_std(r.numbers(nj, np, "mean"), r.numbers(nj, np, "std"));
       return Normalizer::none(dim);
     });
-    if (norm.dim() != dim) r.fail(np, "has " + std::to_string(norm.dim()) + " dims, expected " + std::to_string(dim));
-    const auto& pass = r.at(nj, "passthrough", np);
-    if (!pass.is_array()) r.fail(np + "/passthrough", "must be an array of dims");
-    for (const auto& d : pass) {
-      if (!d.is_number_integer() || d.get<Index>() < 0 || d.get<Index>() >= dim)
-        r.fail(np + "/passthrough", "holds an entry that is not a dim in [0, " + std::to_string(dim) + ")");
-      norm.set_passthrough(d.get<Index>());
-    }
-    if (c.embodiments.contains(name)) r.fail(p + "/name", "'" + name + "' appears twice");
+    if (norm.dim() != dim) r.fail(np, "has ", norm.dim(), " dims, expected ", dim);
+    const auto& pass = r.member(nj, np, "passthrough");
+    const std::string pp = json_child(np, "passthrough");
+    if (!pass.is_array()) r.fail(pp, "expected an array of dims, got ", detail::describe_json(pass));
+    for (std::size_t k = 0; k < pass.size(); ++k)
+      norm.set_passthrough(Index(r.integer_value(pass[k], json_child(pp, k), 0, std::int64_t(dim) - 1)));
+    if (c.embodiments.contains(name)) r.fail(json_child(p, "name"), "'", name, "' appears twice");
     r.convert(p, [&] {
       c.embodiments.add(Embodiment{name, dim, norm}, c.padded_dim);
       return 0;
@@ -227,13 +180,8 @@ struct TokenizerIo {
     auto meta = f.metadata().find("gea.config");
     if (meta == f.metadata().end())
       detail::fail<format_error>(where, ": metadata has no 'gea.config'");
-    nlohmann::json j;
-    try {
-      j = nlohmann::json::parse(meta->second);
-    } catch (const nlohmann::json::exception& e) {
-      detail::fail<format_error>(where, ": gea.config is not valid JSON: ", e.what());
-    }
-    TokenizerConfig config = tokenizer_config_from_json(j, where + ": gea.config");
+    const std::string source = "'" + path + "' gea.config";
+    TokenizerConfig config = tokenizer_config_from_json(detail::parse_json(meta->second, entry, source), entry, source);
 
     // Read every tensor first; build the model only when all are good.
     auto read_mlp = [&](const std::string& prefix, const std::vector<Index>& widths) {
