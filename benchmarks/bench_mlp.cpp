@@ -33,6 +33,17 @@ void BM_gea_mlp_forward(benchmark::State& state) {
 }
 BENCHMARK(BM_gea_mlp_forward)->Arg(1)->Arg(32)->Arg(256)->Unit(benchmark::kMillisecond)->UseRealTime();
 
+// The const forward of a shared MLP with the caller's workspace (no input copy).
+void BM_gea_mlp_forward_workspace(benchmark::State& state) {
+  const gea::Index batch = state.range(0);
+  const gea::Mlp& mlp = encoder();
+  gea::Mlp::Workspace ws;
+  const auto x = gea_bench::normal(batch, kEncoder.front(), 1);
+  for (auto _ : state) benchmark::DoNotOptimize(mlp.forward(x, ws).data());
+  gea_bench::set_counters(state, batch, flops_per_sample(kEncoder));
+}
+BENCHMARK(BM_gea_mlp_forward_workspace)->Arg(1)->Arg(32)->Arg(256)->Unit(benchmark::kMillisecond)->UseRealTime();
+
 void BM_gea_mlp_train_step(benchmark::State& state) {
   const gea::Index batch = state.range(0);
   gea::Mlp& mlp = encoder();

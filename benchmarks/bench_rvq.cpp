@@ -59,10 +59,11 @@ constexpr double kEncodeFlops = 2.0 * kLevels * kCodes * kDim;
 void gea_encode(benchmark::State& state, Index beam) {
   const Fixture& f = Fixture::get();
   const Index n = state.range(0);
-  gea::ResidualVQ rvq = f.rvq;
+  const gea::ResidualVQ& rvq = f.rvq;  // shared and const: the scratch is the caller's
+  gea::ResidualVQ::Workspace ws;
   gea::IndexMatrix codes(n, kLevels);
   for (auto _ : state) {
-    rvq.encode_into(f.pool.topRows(n), codes, beam);
+    rvq.encode_into(f.pool.topRows(n), codes, ws, beam);
     benchmark::DoNotOptimize(codes.data());
     benchmark::ClobberMemory();
   }

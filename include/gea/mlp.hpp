@@ -272,14 +272,14 @@ class MlpT {
       const Matrix& in = l == 0 ? input_ : own_.act[l - 1];
       const Index out_w = widths_[l + 1], in_w = widths_[l];
       // dW += g^T in, db += column sums of g
-      plans_[2 * l].template run<true, false>(out_w, in_w, n, Scalar(1), g.data(), out_w, in.data(),
-                            in_w, Scalar(1), weight_grad(l).data(), in_w);
+      plans_[2 * l].template run<true, false>(out_w, in_w, n, Scalar(1), g.data(), out_w, in.data(), in_w,
+                                              Scalar(1), weight_grad(l).data(), in_w);
       bias_grad(l).transpose() += g.colwise().sum();
       // dIn = g W
       Matrix& d_in = l == 0 ? grad_input_ : delta_[l - 1];
       d_in.resize(n, in_w);
       plans_[2 * l + 1].template run<false, false>(n, in_w, out_w, Scalar(1), g.data(), out_w,
-                            weight(l).data(), in_w, Scalar(0), d_in.data(), in_w);
+                                                   weight(l).data(), in_w, Scalar(0), d_in.data(), in_w);
       if (l > 0)
         detail::activate_backward(activation_, own_.pre[l - 1].data(), own_.act[l - 1].data(),
                                   d_in.data(), d_in.size());
@@ -317,9 +317,9 @@ class MlpT {
       pre.resize(n, widths_[l + 1]);
       // pre = in * W^T + b: one GEMM on contiguous row-major buffers.
       pre.rowwise() = bias(l).transpose();
-      ws.plans[std::size_t(l)].template run<false, true>(n, widths_[l + 1], widths_[l], Scalar(1), in, ld,
-                                   weight(l).data(), widths_[l], Scalar(1), pre.data(),
-                                   widths_[l + 1]);
+      ws.plans[std::size_t(l)].template run<false, true>(n, widths_[l + 1], widths_[l], Scalar(1), in,
+                                                         ld, weight(l).data(), widths_[l], Scalar(1),
+                                                         pre.data(), widths_[l + 1]);
       if (l + 1 == L) break;
       Matrix& act = ws.act[std::size_t(l)];
       act.resize(n, widths_[l + 1]);

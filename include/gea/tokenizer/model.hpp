@@ -121,16 +121,14 @@ class TokenizerModelT {
   void decode_padded(const Eigen::Ref<const IndexMatrix>& codes, Eigen::Ref<Matrix> out, Workspace& ws) const {
     static constexpr const char* where = "gea::TokenizerModel::decode()";
     require_ready(where);
+    detail::require_cols(codes, config_.rvq.levels, where, "codes");
+    detail::require_shape(out, codes.rows(), config_.padded_dim, where, "output");
     if (!table_.size()) {
-      detail::require_cols(codes, config_.rvq.levels, where, "codes");
-      detail::require_shape(out, codes.rows(), config_.padded_dim, where, "output");
       ws.code_sum.resize(codes.rows(), config_.latent);
       rvq_.decode_into(codes, ws.code_sum);
       out = decoder_.forward(ws.code_sum, ws.decoder);
       return;
     }
-    detail::require_cols(codes, config_.rvq.levels, where, "codes");
-    detail::require_shape(out, codes.rows(), config_.padded_dim, where, "output");
     for (Index i = 0; i < codes.rows(); ++i) out.row(i) = table_.row(table_index(codes.row(i), where));
   }
   /// Codes -> the decoder's padded output in normalised units (N x padded_dim).
