@@ -595,7 +595,8 @@ void train_ppo(TokenPolicy& policy, gea::Mlp& value, gea::PopArt& popart, gea::A
   adam.eps = 1e-5;
   gea::AdamW policy_opt(policy.net().num_parameters(), adam), value_opt(value.num_parameters(), adam);
   gea::PpoOptions ppo;  // clip 0.2 (GEA)
-  gea::MinibatchSampler sampler(T, E, {2, 6, gea::MinibatchOver::samples, o.seed * 13 + 1});  // GEA: 2 epochs x 6
+  const gea::MinibatchSampler sampler(T, E, {2, 6, gea::MinibatchOver::samples});  // GEA: 2 epochs x 6
+  gea::Rng shuffle_rng(o.seed * 13 + 1);
   gea::SftLoss sft(policy.head().first_id());
   gea::Rng rng(o.seed * 17 + 9);
 
@@ -653,7 +654,7 @@ void train_ppo(TokenPolicy& policy, gea::Mlp& value, gea::PopArt& popart, gea::A
     double pl = 0, vl = 0, sl = 0, ent = 0, kl = 0, cf = 0;
     int count = 0;
     for (int epoch = 0; epoch < 2; ++epoch)
-      for (const auto& idx : sampler.next_epoch()) {
+      for (const auto& idx : sampler.next_epoch(shuffle_rng)) {
         const Index b = Index(idx.size());
         const Matrix x = obs(idx, Eigen::all);
         const gea::IndexMatrix a = ids(idx, Eigen::all);
