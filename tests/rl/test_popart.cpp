@@ -41,3 +41,52 @@ TEST_CASE("PopArt keeps unnormalised predictions when its statistics move", "[pp
   REQUIRE_THROWS_AS(gea::PopArt({2.0}), gea::value_error);
   REQUIRE_THROWS_AS(gea::PopArt({0.0, 0.0}), gea::value_error);
 }
+
+TEST_CASE("PopArt reads a T x E matrix in t * E + e order and takes it in update()", "[ppo][popart]") {
+  gea::PopArtT<double> popart;
+  popart.update_statistics(gea::Vector<double>::LinSpaced(4, 1.0, 4.0));  // mean 2.5
+  M<double> returns(2, 3);  // T = 2, E = 3
+  returns << 1, 2, 3, 4, 5, 6;
+  const gea::Vector<double> n = popart.normalize(returns);
+  const gea::Vector<double> d = popart.denormalize(returns);
+  for (gea::Index t = 0; t < 2; ++t)
+    for (gea::Index e = 0; e < 3; ++e) {
+      REQUIRE(n(t * 3 + e) == Approx((returns(t, e) - popart.mean()) / popart.stddev()));
+      REQUIRE(d(t * 3 + e) == Approx(returns(t, e) * popart.stddev() + popart.mean()));
+    }
+  // The matrix counts all of its entries, as the same numbers in a vector.
+  gea::PopArtT<double> a, b;
+  a.update_statistics(returns);
+  b.update_statistics(Eigen::Map<const gea::Vector<double>>(returns.data(), 6));
+  REQUIRE(a.count() == 6);
+  REQUIRE(a.mean() == b.mean());
+  REQUIRE(a.stddev() == b.stddev());
+  gea::MlpT<double> value({3, 8, 1}, gea::Activation::tanh, 2);
+  M<double> x = M<double>::Random(5, 3);
+  const gea::Vector<double> before = a.denormalize(value.forward(x));
+  a.update(returns * 3.0, value);
+  REQUIRE(a.count() == 12);
+  REQUIRE(gea_test::rel_err(a.denormalize(value.forward(x)), before) < 1e-12);
+  M<double> bad = returns;
+  bad(1, 2) = INFINITY;
+  REQUIRE_THROWS_WITH(a.update_statistics(bad), Catch::Contains("flat index 5"));
+  REQUIRE_THROWS_AS(a.normalize(bad), gea::value_error);
+  REQUIRE_THROWS_AS(a.denormalize(bad), gea::value_error);
+}
+
+TEST_CASE("PopArt converts old values normalised before an update into the current units", "[ppo][popart]") {
+  gea::MlpT<double> value({3, 8, 1}, gea::Activation::tanh, 5);
+  gea::PopArtT<double> popart;
+  popart.update_statistics(gea::Vector<double>::LinSpaced(5, -2.0, 7.0));
+  M<double> x = M<double>::Random(6, 3);
+  const gea::RowMatrix<double> old_values = value.forward(x);  // recorded at rollout
+  gea::Vector<double> returns(6);
+  returns << 30, -10, 12, 50, 8, 0;
+  popart.update(returns, value);
+  const gea::RowMatrix<double> now = value.forward(x);  // the rescaled head on the same inputs
+  const gea::Vector<double> carried = popart.renormalize_previous(old_values);
+  REQUIRE(gea_test::rel_err(carried, gea::Vector<double>(now.col(0))) < 1e-12);
+  // Without the conversion the old values are in other units.
+  REQUIRE(gea_test::rel_err(gea::Vector<double>(old_values.col(0)), gea::Vector<double>(now.col(0))) > 0.1);
+  REQUIRE(popart.previous_stddev() != popart.stddev());
+}

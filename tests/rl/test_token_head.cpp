@@ -3,12 +3,42 @@
 #include <gea/rl/token_head.hpp>
 #include <gea/random.hpp>
 
+#include <type_traits>
+#include <utility>
+
 #include "gea_test.hpp"
 
 namespace {
 
 template <class S>
 using M = gea::RowMatrix<S>;
+
+// Whether head.evaluate / sample / greedy accept an AllowedTokens of the given
+// value category (A = AllowedTokens for an rvalue, AllowedTokens& for an lvalue).
+template <class A, class = void>
+struct can_evaluate : std::false_type {};
+template <class A>
+struct can_evaluate<A, std::void_t<decltype(std::declval<gea::TokenPolicyHead&>().evaluate(
+                           std::declval<const M<float>&>(), std::declval<A>(), gea::RowSets(0),
+                           std::declval<const gea::IdVector&>()))>> : std::true_type {};
+template <class A, class = void>
+struct can_sample : std::false_type {};
+template <class A>
+struct can_sample<A, std::void_t<decltype(std::declval<gea::TokenPolicyHead&>().sample(
+                         std::declval<const M<float>&>(), std::declval<A>(), gea::RowSets(0),
+                         std::declval<gea::Rng&>()))>> : std::true_type {};
+template <class A, class = void>
+struct can_greedy : std::false_type {};
+template <class A>
+struct can_greedy<A, std::void_t<decltype(std::declval<gea::TokenPolicyHead&>().greedy(
+                         std::declval<const M<float>&>(), std::declval<A>(), gea::RowSets(0)))>>
+    : std::true_type {};
+
+// The head keeps a pointer to its AllowedTokens: a temporary must not compile.
+static_assert(can_evaluate<gea::AllowedTokens&>::value && can_evaluate<const gea::AllowedTokens&>::value);
+static_assert(!can_evaluate<gea::AllowedTokens>::value, "evaluate() must reject a temporary AllowedTokens");
+static_assert(can_sample<gea::AllowedTokens&>::value && !can_sample<gea::AllowedTokens>::value);
+static_assert(can_greedy<gea::AllowedTokens&>::value && !can_greedy<gea::AllowedTokens>::value);
 
 }  // namespace
 

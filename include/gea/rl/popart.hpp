@@ -50,22 +50,85 @@ class PopArtT {
   double stddev() const { return sigma_; }
   std::int64_t count() const { return count_; }
 
+  /// The statistics before the last update (equal to the current ones before any).
+  double previous_mean() const { return mu_prev_; }
+  double previous_stddev() const { return sigma_prev_; }
+
+  /// (G - mu) / sigma of every entry. A matrix (e.g. T x E returns) is read
+  /// row by row, so entry t * E + e of the result is (t, e), the flat order of
+  /// every RL header.
   template <class Derived>
   Vector<Scalar> normalize(const Eigen::MatrixBase<Derived>& g) const {
-    return ((g.derived().reshaped().template cast<double>().array() - mu_) / sigma_).matrix().template cast<Scalar>();
+    const Eigen::ArrayXd x = flat(g, "gea::PopArt::normalize()", "returns");
+    return ((x - mu_) / sigma_).matrix().template cast<Scalar>();
   }
+  /// sigma v + mu of every entry, in the same row-by-row order.
   template <class Derived>
   Vector<Scalar> denormalize(const Eigen::MatrixBase<Derived>& v) const {
-    return (v.derived().reshaped().template cast<double>().array() * sigma_ + mu_).matrix().template cast<Scalar>();
+    const Eigen::ArrayXd x = flat(v, "gea::PopArt::denormalize()", "values");
+    return (x * sigma_ + mu_).matrix().template cast<Scalar>();
+  }
+  /// Values normalised with the statistics before the last update, expressed in
+  /// the current ones: (sigma_prev v + mu_prev - mu) / sigma. A rollout's old
+  /// value predictions, recorded before update(), need this before they enter a
+  /// clipped value loss next to predictions of the rescaled head; the rescaled
+  /// head gives exactly these numbers for the rollout's inputs.
+  template <class Derived>
+  Vector<Scalar> renormalize_previous(const Eigen::MatrixBase<Derived>& old_values) const {
+    const Eigen::ArrayXd x = flat(old_values, "gea::PopArt::renormalize_previous()", "old_values");
+    return ((x * sigma_prev_ + mu_prev_ - mu_) / sigma_).matrix().template cast<Scalar>();
   }
 
   /// Folds a batch of (unnormalised) returns into the statistics, without
-  /// touching any layer (ART alone).
-  void update_statistics(const Eigen::Ref<const Vector<Scalar>>& returns) {
+  /// touching any layer (ART alone). A matrix (T x E) counts every entry.
+  template <class Derived>
+  void update_statistics(const Eigen::MatrixBase<Derived>& returns) {
+    static constexpr const char* where = "gea::PopArt::update_statistics()";
+    fold(flat(returns, where, "returns"), where);
+  }
+
+  /// Updates the statistics and rescales the output layer (weight [K x in], bias [K]).
+  template <class Derived>
+  void update(const Eigen::MatrixBase<Derived>& returns, Eigen::Ref<RowMatrix<Scalar>> weight,
+              Eigen::Ref<Vector<Scalar>> bias) {
     static constexpr const char* where = "gea::PopArt::update()";
-    if (returns.size() == 0) detail::fail<shape_error>(where, ": no returns");
-    detail::require_finite(returns, where, "returns");
-    const Eigen::ArrayXd g = returns.template cast<double>().array();
+    if (bias.size() != weight.rows())
+      detail::fail<shape_error>(where, ": bias has ", bias.size(), " entries for a weight of ", weight.rows(),
+                                " rows");
+    fold(flat(returns, where, "returns"), where);
+    weight *= Scalar(sigma_prev_ / sigma_);
+    for (Index k = 0; k < bias.size(); ++k)
+      bias(k) = Scalar((sigma_prev_ * double(bias(k)) + mu_prev_ - mu_) / sigma_);
+  }
+
+  /// The same on an MLP's last layer.
+  template <class Derived>
+  void update(const Eigen::MatrixBase<Derived>& returns, MlpT<Scalar>& value_head) {
+    const Index last = value_head.num_layers() - 1;
+    update(returns, value_head.weight(last), value_head.bias(last));
+  }
+
+ private:
+  // Every entry in row-major order (Eigen's reshaped() would go column by
+  // column), in double, each checked finite.
+  template <class Derived>
+  static Eigen::ArrayXd flat(const Eigen::MatrixBase<Derived>& m, const char* where, const char* what) {
+    const auto& d = m.derived();
+    Eigen::ArrayXd x(d.size());
+    for (Index r = 0, k = 0; r < d.rows(); ++r)
+      for (Index c = 0; c < d.cols(); ++c, ++k) {
+        x(k) = double(d(r, c));
+        if (!std::isfinite(x(k)))
+          detail::fail<value_error>(where, ": ", what, " has a non-finite value (", x(k), ") at flat index ", k,
+                                    " (row ", r, ", column ", c, ")");
+      }
+    return x;
+  }
+
+  void fold(const Eigen::ArrayXd& g, const char* where) {
+    if (g.size() == 0) detail::fail<shape_error>(where, ": no returns");
+    mu_prev_ = mu_;
+    sigma_prev_ = sigma_;
     const double m1 = g.mean(), m2 = g.square().mean();
     const double w = options_.beta > 0.0 ? options_.beta : double(g.size()) / double(count_ + g.size());
     mu_ += w * (m1 - mu_);
@@ -74,28 +137,9 @@ class PopArtT {
     sigma_ = std::clamp(std::sqrt(std::max(nu_ - mu_ * mu_, 0.0)), options_.min_std, options_.max_std);
   }
 
-  /// Updates the statistics and rescales the output layer (weight [K x in], bias [K]).
-  void update(const Eigen::Ref<const Vector<Scalar>>& returns, Eigen::Ref<RowMatrix<Scalar>> weight,
-              Eigen::Ref<Vector<Scalar>> bias) {
-    if (bias.size() != weight.rows())
-      detail::fail<shape_error>("gea::PopArt::update(): bias has ", bias.size(), " entries for a weight of ",
-                                weight.rows(), " rows");
-    const double mu_old = mu_, sigma_old = sigma_;
-    update_statistics(returns);
-    weight *= Scalar(sigma_old / sigma_);
-    for (Index k = 0; k < bias.size(); ++k)
-      bias(k) = Scalar((sigma_old * double(bias(k)) + mu_old - mu_) / sigma_);
-  }
-
-  /// The same on an MLP's last layer.
-  void update(const Eigen::Ref<const Vector<Scalar>>& returns, MlpT<Scalar>& value_head) {
-    const Index last = value_head.num_layers() - 1;
-    update(returns, value_head.weight(last), value_head.bias(last));
-  }
-
- private:
   PopArtOptions options_;
   double mu_ = 0.0, nu_ = 1.0, sigma_ = 1.0;
+  double mu_prev_ = 0.0, sigma_prev_ = 1.0;
   std::int64_t count_ = 0;
 };
 

@@ -34,7 +34,9 @@ namespace gea {
 /// action tokens). Buffers are kept, so repeated calls at one size allocate
 /// nothing. An allowed logit may be -inf (probability 0); NaN or +inf is a
 /// value_error. The head refers to the AllowedTokens of the last call until
-/// the next one: keep it alive while taking gradients.
+/// the next one: keep it alive while taking gradients. A temporary
+/// AllowedTokens does not compile (the rvalue overloads are deleted), so the
+/// reference cannot dangle by construction.
 template <class Scalar>
 class TokenPolicyHeadT {
  public:
@@ -88,6 +90,12 @@ class TokenPolicyHeadT {
     }
     return taken_;
   }
+
+  // The head keeps a pointer to `allowed` for add_gradient(): a temporary would dangle.
+  void evaluate(const Eigen::Ref<const Matrix>&, AllowedTokens&&, const RowSets&,
+                const Eigen::Ref<const IdVector>&) = delete;
+  const IdVector& sample(const Eigen::Ref<const Matrix>&, AllowedTokens&&, const RowSets&, Rng&) = delete;
+  const IdVector& greedy(const Eigen::Ref<const Matrix>&, AllowedTokens&&, const RowSets&) = delete;
 
   Index rows() const { return logp_.rows(); }
   /// N x V masked log-softmax (-inf outside each row's allowed set).
