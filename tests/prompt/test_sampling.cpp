@@ -165,3 +165,58 @@ TEST_CASE("MixtureSampler's accessors reject a dataset index it does not hold", 
   REQUIRE_THROWS_AS(m.weight(99), gea::value_error);
   REQUIRE_THROWS_AS(m.spans(13), gea::value_error);
 }
+
+TEST_CASE("SpanSampler end_steps: every step is a span's last step with probability 1 / L", "[sampling]") {
+  // Context 3; a trajectory shorter than the context (2), equal to it (3) and longer (7).
+  const gea::SpanSampler s({2, 3, 7}, 3, gea::SpanDraw::end_steps);
+  REQUIRE(s.draw() == gea::SpanDraw::end_steps);
+  gea::Rng rng(21);
+  const int n = 300000;
+  std::vector<std::vector<int>> last(3);
+  for (std::size_t t = 0; t < 3; ++t) last[t].assign(s.lengths()[t], 0);
+  for (int i = 0; i < n; ++i) {
+    const gea::Span sp = s.sample(rng);
+    const std::size_t len = s.lengths()[sp.trajectory];
+    const std::size_t end = sp.begin + sp.length - 1;
+    REQUIRE(end < len);
+    // The window is clipped at the start only: as long as the context allows.
+    REQUIRE(sp.length == std::min<std::size_t>(3, end + 1));
+    ++last[sp.trajectory][end];
+  }
+  for (std::size_t t = 0; t < 3; ++t) {
+    const double each = double(n) / 3 / double(last[t].size());
+    for (int k : last[t]) CHECK(std::abs(k - each) < 5 * std::sqrt(each));
+  }
+  // Full windows never end before step c - 1, so steps 0 and 1 of the long
+  // trajectory, and all but the last of the short ones, are never a last step.
+  const gea::SpanSampler w({2, 3, 7}, 3);
+  std::vector<int> w_last(7, 0);
+  int short_ends = 0;
+  for (int i = 0; i < 30000; ++i) {
+    const gea::Span sp = w.sample(rng);
+    if (sp.trajectory == 2) ++w_last[sp.begin + sp.length - 1];
+    if (sp.trajectory == 1 && sp.begin + sp.length - 1 < 2) ++short_ends;
+  }
+  CHECK(w_last[0] == 0);
+  CHECK(w_last[1] == 0);
+  CHECK(short_ends == 0);
+  // The mixture passes the draw on to each dataset.
+  const gea::MixtureSampler m({{"a", 1.0, {4}}, {"b", 1.0, {1}}}, 3, gea::SpanDraw::end_steps);
+  REQUIRE(m.spans(0).draw() == gea::SpanDraw::end_steps);
+  REQUIRE(gea::span_draw_from_string("end_steps") == gea::SpanDraw::end_steps);
+  REQUIRE(std::string(gea::to_string(gea::SpanDraw::windows)) == "windows");
+}
+
+TEST_CASE("gea_mixture_weight: a family's name exactly or followed by '/'", "[sampling]") {
+  CHECK(gea::gea_mixture_weight("vqa") == 3.0);
+  CHECK(gea::gea_mixture_weight("vqa/textvqa") == 3.0);
+  CHECK(gea::gea_mixture_weight("openx") == 2.0);
+  CHECK(gea::gea_mixture_weight("openx/fractal") == 2.0);
+  CHECK(gea::gea_mixture_weight("procgen/coinrun") == 2.0);
+  CHECK(gea::gea_mixture_weight("vqa_like") == 1.0);
+  CHECK(gea::gea_mixture_weight("vqav2") == 1.0);
+  CHECK(gea::gea_mixture_weight("VQA") == 1.0);
+  CHECK(gea::gea_mixture_weight("openxx") == 1.0);
+  CHECK(gea::gea_mixture_weight("") == 1.0);
+  CHECK(gea::gea_mixture_weight("babyai") == 1.0);
+}

@@ -369,3 +369,8 @@ TEST_CASE("Sequence enums have string forms", "[sequence]") {
   GEA_REQUIRE_THROWS(gea::loss_on_from_string("first_step"), gea::value_error,
                      Catch::Contains("gea::loss_on_from_string(): unknown loss rule 'first_step'"));
 }
+
+TEST_CASE("span_draw_for: a last-step loss draws end steps so every step is trained", "[sequence][sampling]") {
+  CHECK(gea::span_draw_for(gea::LossOn::last_step) == gea::SpanDraw::end_steps);
+  CHECK(gea::span_draw_for(gea::LossOn::all_steps) == gea::SpanDraw::windows);
+}

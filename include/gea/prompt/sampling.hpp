@@ -16,6 +16,7 @@
 #include <utility>
 #include <vector>
 
+#include "gea/detail/enum_names.hpp"
 #include "gea/detail/inverse_cdf.hpp"
 #include "gea/error.hpp"
 #include "gea/random.hpp"
@@ -33,16 +34,39 @@ struct Span {
   bool operator!=(const Span& o) const { return !(*this == o); }
 };
 
-/// A trajectory uniformly at random, then a span of `context` steps starting
-/// uniformly among its L - context + 1 valid starts. A trajectory shorter than
-/// the context gives its whole length (begin 0, length L), so a sequence is
-/// never padded with steps that do not exist.
+/// How a span is placed in its trajectory.
+///  - windows: a full window of `context` steps, its start uniform among the
+///    L - context + 1 valid starts (GEA's "random span of the context length").
+///    Every step is inside some window, but a step before c - 1 is never the
+///    last step of one.
+///  - end_steps: the span's last step uniform among all L steps, the window
+///    clipped at the trajectory's start (begin = max(0, end + 1 - context)).
+///    Every step is the last one with probability 1 / L: what a loss on the
+///    last step only (LossOn::last_step) needs to train every step. gea's
+///    choice, the paper does not say how it samples for such a loss.
+enum class SpanDraw { windows, end_steps };
+
+namespace detail {
+inline constexpr EnumName<SpanDraw> span_draw_names[] = {{SpanDraw::windows, "windows"},
+                                                         {SpanDraw::end_steps, "end_steps"}};
+}  // namespace detail
+
+inline const char* to_string(SpanDraw v) { return detail::enum_to_string(v, detail::span_draw_names); }
+
+inline SpanDraw span_draw_from_string(std::string_view s) {
+  return detail::enum_from_string(s, detail::span_draw_names, "gea::span_draw_from_string()", "span draw");
+}
+
+/// A trajectory uniformly at random, then a span in it (SpanDraw). With
+/// windows, a trajectory shorter than the context gives its whole length
+/// (begin 0, length L), so a sequence is never padded with steps that do not
+/// exist.
 class SpanSampler {
  public:
   /// `lengths[i]` is the number of steps of trajectory i. No trajectories, a
   /// trajectory of length 0 or a context of 0 is a value_error.
-  SpanSampler(std::vector<std::size_t> lengths, std::size_t context)
-      : lengths_(std::move(lengths)), context_(context) {
+  SpanSampler(std::vector<std::size_t> lengths, std::size_t context, SpanDraw draw = SpanDraw::windows)
+      : lengths_(std::move(lengths)), context_(context), draw_(draw) {
     static constexpr const char* where = "gea::SpanSampler";
     if (context_ == 0) detail::fail<value_error>(where, ": the context length must be positive, got 0");
     if (lengths_.empty()) detail::fail<value_error>(where, ": the dataset has no trajectories");
@@ -54,6 +78,12 @@ class SpanSampler {
     Span s;
     s.trajectory = std::size_t(rng.below(lengths_.size()));
     const std::size_t len = lengths_[s.trajectory];
+    if (draw_ == SpanDraw::end_steps) {
+      const std::size_t end = std::size_t(rng.below(len));  // the span's last step
+      s.begin = end + 1 > context_ ? end + 1 - context_ : 0;
+      s.length = end + 1 - s.begin;
+      return s;
+    }
     if (len <= context_) {
       s.length = len;
       return s;
@@ -64,12 +94,14 @@ class SpanSampler {
   }
 
   std::size_t context() const { return context_; }
+  SpanDraw draw() const { return draw_; }
   std::size_t trajectories() const { return lengths_.size(); }
   const std::vector<std::size_t>& lengths() const { return lengths_; }
 
  private:
   std::vector<std::size_t> lengths_;
   std::size_t context_;
+  SpanDraw draw_;
 };
 
 /// One dataset of a mixture: its name, weight and trajectory lengths.
@@ -79,12 +111,20 @@ struct MixtureDataset {
   std::vector<std::size_t> trajectory_lengths;
 };
 
-/// GEA's weight of a dataset: 2 for "openx" and "procgen", 3 for "vqa", 1 for
-/// any other. The weights are per dataset: pool OpenX's subsets (and Procgen's
-/// games) into one dataset rather than weighting each of them.
+/// GEA's weight of a dataset: 2 for OpenX and Procgen, 3 for VQA, 1 for any
+/// other. gea's rule for names (the paper names no datasets by string): a name
+/// belongs to a family when it is the family's name exactly or starts with the
+/// family's name and '/', so "vqa" and "vqa/textvqa" get 3, "openx/fractal" 2,
+/// while "vqa_like", "VQA" or "openxx" get 1. The match is case-sensitive.
+/// The weights are per dataset: pool OpenX's subsets (and Procgen's games) into
+/// one dataset rather than weighting each of them.
 inline double gea_mixture_weight(std::string_view dataset) {
-  if (dataset == "openx" || dataset == "procgen") return 2.0;
-  if (dataset == "vqa") return 3.0;
+  auto in_family = [&](std::string_view family) {
+    return dataset.substr(0, family.size()) == family &&
+           (dataset.size() == family.size() || dataset[family.size()] == '/');
+  };
+  if (in_family("openx") || in_family("procgen")) return 2.0;
+  if (in_family("vqa")) return 3.0;
   return 1.0;
 }
 
@@ -106,7 +146,7 @@ class MixtureSampler {
  public:
   /// No datasets, a weight that is not a positive finite number, or a dataset
   /// with no trajectories is a value_error naming the dataset.
-  MixtureSampler(std::vector<MixtureDataset> datasets, std::size_t context) {
+  MixtureSampler(std::vector<MixtureDataset> datasets, std::size_t context, SpanDraw draw = SpanDraw::windows) {
     static constexpr const char* where = "gea::MixtureSampler";
     if (datasets.empty()) detail::fail<value_error>(where, ": no datasets");
     if (context == 0) detail::fail<value_error>(where, ": the context length must be positive, got 0");
@@ -119,7 +159,7 @@ class MixtureSampler {
       if (d.trajectory_lengths.empty())
         detail::fail<value_error>(where, ": dataset ", i, " ('", d.name, "') is empty");
       try {
-        spans_.emplace_back(std::move(d.trajectory_lengths), context);
+        spans_.emplace_back(std::move(d.trajectory_lengths), context, draw);
       } catch (const value_error& e) {
         detail::fail<value_error>(where, ": dataset ", i, " ('", d.name, "'): ", e.what());
       }

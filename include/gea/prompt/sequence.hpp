@@ -24,6 +24,7 @@
 #include "gea/detail/enum_names.hpp"
 #include "gea/error.hpp"
 #include "gea/prompt/prompt.hpp"
+#include "gea/prompt/sampling.hpp"
 #include "gea/tokens.hpp"
 
 namespace gea {
@@ -67,6 +68,15 @@ inline const char* to_string(LossOn v) { return detail::enum_to_string(v, detail
 
 inline LossOn loss_on_from_string(std::string_view s) {
   return detail::enum_from_string(s, detail::loss_on_names, "gea::loss_on_from_string()", "loss rule");
+}
+
+/// The span draw that trains every step under a loss rule: full windows when
+/// every step of a span is trained, end steps (the window clipped at the
+/// trajectory's start) when only the last one is, since full windows would
+/// never make the first c - 1 steps of a trajectory a target. Pass it to
+/// SpanSampler / MixtureSampler.
+inline SpanDraw span_draw_for(LossOn loss) {
+  return loss == LossOn::last_step ? SpanDraw::end_steps : SpanDraw::windows;
 }
 
 /// What to do when a text token id falls in the action-token range.
