@@ -60,7 +60,7 @@ Episode read_episode(const std::string& path) {
     gea::detail::fail<gea::format_error>("'", path, "' has ", actions.size(), " actions but ",
                                          widths.size(), " widths and ", heights.size(), " heights");
   for (std::size_t i = 0; i < actions.size(); ++i) {
-    const gea::TapGrid screen = gea::TapGrid::screen(widths[i].get<std::int32_t>(), heights[i].get<std::int32_t>());
+    const gea::TapGrid screen = gea::screen_from_android_control(j, i);
     const nlohmann::json& a = actions[i];
     ep.screens.push_back(screen);
     ep.actions.push_back(a.is_string() ? gea::parse_android_control_action(a.get<std::string>(), screen)

@@ -129,3 +129,48 @@ TEST_CASE("malformed Android Control actions are format errors", "[gui]") {
   REQUIRE(gea::parse_android_control_action(R"({"action_type": "wait", "x": 3, "element_id": 7})", grid) ==
           UiAction::wait());
 }
+
+TEST_CASE("Android Control JSON: numbers outside int range are errors, never a conversion", "[gui][json][errors]") {
+  const TapGrid g = TapGrid::screen(1080, 2400);
+  // Coordinates: huge, negative huge, beyond double (the parser), NaN and Inf in memory.
+  for (const char* x : {"1e300", "-1e300", "18446744073709551615", "-9223372036854775808"})
+    GEA_REQUIRE_THROWS(gea::parse_android_control_action(std::string(R"({"action_type":"click","x":)") + x +
+                                                             R"(,"y":5})", g),
+                       gea::value_error, Contains("outside the screen"));
+  REQUIRE(gea::parse_android_control_action(R"({"action_type":"click","x":1e300,"y":-1e300})", g,
+                                            OutOfScreen::clamp) == UiAction::click({49, 0}));
+  GEA_REQUIRE_THROWS(gea::parse_android_control_action(R"({"action_type":"click","x":1e400,"y":5})", g),
+                     gea::format_error, Contains("gea::parse_android_control_action()"));
+  for (double bad : {double(NAN), double(INFINITY), -double(INFINITY)}) {
+    const nlohmann::json j = {{"action_type", "click"}, {"x", bad}, {"y", 5}};
+    GEA_REQUIRE_THROWS(gea::action_from_android_control(j, g, OutOfScreen::clamp), gea::value_error,
+                       Contains("is not finite"));
+  }
+  // Screen sizes from an episode: integers in [1, 2^31 - 1] only.
+  const auto episode = [](const char* w, const char* h) {
+    return nlohmann::json::parse(std::string(R"({"screenshot_widths":[1080, )") + w +
+                                 R"(], "screenshot_heights":[2400, )" + h + "]}");
+  };
+  const TapGrid s = gea::screen_from_android_control(episode("720", "1280"), 1);
+  REQUIRE(s.width == 720);
+  REQUIRE(s.height == 1280);
+  REQUIRE(s.cols == 50);
+  REQUIRE(gea::screen_from_android_control(episode("720", "1280"), 0).width == 1080);
+  for (const char* w : {"1e300", "4294967297", "2147483648", "0", "-1", "1080.5", "\"1080\"", "null"})
+    GEA_REQUIRE_THROWS(gea::screen_from_android_control(episode(w, "1280"), 1), gea::format_error,
+                       Contains("/screenshot_widths/1"));
+  GEA_REQUIRE_THROWS(gea::screen_from_android_control(episode("720", "-9223372036854775808"), 1),
+                     gea::format_error, Contains("/screenshot_heights/1: expected an integer in [1, 2147483647]"));
+  GEA_REQUIRE_THROWS(gea::screen_from_android_control(episode("720", "1280"), 2), gea::format_error,
+                     Contains("has 2 entries, no step 2"));
+  GEA_REQUIRE_THROWS(gea::screen_from_android_control(nlohmann::json::parse(R"({"screenshot_widths":7})"), 0),
+                     gea::format_error, Contains("/screenshot_widths: expected an array"));
+  GEA_REQUIRE_THROWS(gea::screen_from_android_control(nlohmann::json::parse(R"({"screenshot_widths":[1]})"), 0),
+                     gea::format_error, Contains("screenshot_heights"));
+  // A grid far finer than the screen, and the screen at int's limit, stay exact.
+  TapGrid big;
+  big.cols = big.rows = std::numeric_limits<std::int32_t>::max();
+  big.width = big.height = std::numeric_limits<std::int32_t>::max();
+  REQUIRE(big.patch(1e300, 0.0, OutOfScreen::clamp) == gea::Patch{big.cols - 1, 0});
+  REQUIRE(big.patch(double(big.width), double(big.height)) == gea::Patch{big.cols - 1, big.rows - 1});
+}

@@ -10,6 +10,9 @@
 #pragma once
 
 #include <cmath>
+#include <cstddef>
+#include <cstdint>
+#include <limits>
 #include <nlohmann/json.hpp>
 #include <string>
 #include <string_view>
@@ -73,6 +76,28 @@ inline UiAction action_from_android_control(const nlohmann::json& j, const TapGr
     case ActionType::wait: return UiAction::wait();
   }
   detail::fail<logic_error>(where, ": unhandled action type ", name);
+}
+
+/// The TapGrid (GEA's 50 x 50) of step `step` of an Android Control episode
+/// object, from its "screenshot_widths" and "screenshot_heights" arrays. A
+/// missing array, a step past its end, or a size that is not an integer in
+/// [1, 2^31 - 1] (1e300, 1080.5, -1, a string) is a format_error naming the
+/// JSON pointer: sizes never reach an int conversion unchecked.
+inline TapGrid screen_from_android_control(const nlohmann::json& episode, std::size_t step) {
+  static constexpr const char* where = "gea::screen_from_android_control()";
+  const detail::JsonReader r(where, "");
+  r.object(episode, "");
+  auto size = [&](const char* key) {
+    const nlohmann::json& a = r.member(episode, "", key);
+    const std::string path = detail::json_child("", key);
+    if (!a.is_array()) r.fail(path, "expected an array, got ", detail::describe_json(a));
+    if (step >= a.size()) r.fail(path, "has ", a.size(), " entries, no step ", step);
+    return std::int32_t(r.integer_value(a[step], path + "/" + std::to_string(step), 1,
+                                        std::numeric_limits<std::int32_t>::max()));
+  };
+  const std::int32_t width = size("screenshot_widths");
+  const std::int32_t height = size("screenshot_heights");
+  return TapGrid::screen(width, height);
 }
 
 /// action_from_android_control() on the JSON text of one action (as the
