@@ -17,8 +17,11 @@ SOURCE = ROOT / "data" / "domains.json"
 TARGET = ROOT / "include" / "gea" / "prompt" / "builtin_domains.hpp"
 
 HEAD = """\
-// gea/prompt/builtin_domains.hpp: GEA's domain table (data/domains.json) compiled in,
-// for programs that should need no file at run time. Generated from
+// gea/prompt/builtin_domains.hpp: gea's default domain table for GEA's domains
+// (data/domains.json) compiled in, for programs that should need no file at run
+// time. The prompt strings (agent, actions, simulator, camera) are gea's
+// defaults written from the paper's facts, not GEA's text (the paper does not
+// print them). Generated from
 // data/domains.json by tools/gen_builtin_domains.py: edit the JSON and rerun
 // the script rather than editing this file.
 #pragma once
@@ -55,7 +58,7 @@ inline Domain builtin_domain(const char* name, const char* agent, const char* ac
 
 }  // namespace detail
 
-/// GEA's domains, the table of data/domains.json; built on first use.
+/// gea's default table of GEA's domains (data/domains.json); built on first use.
 inline const DomainTable& builtin_domains() {
   static const DomainTable table(std::vector<Domain>{
 """

@@ -6,6 +6,7 @@
 #include <gea/random.hpp>
 #include <gea_test.hpp>
 #include <string>
+#include <utility>
 #include <vector>
 
 using gea::ActionType;
@@ -126,7 +127,8 @@ TEST_CASE("parse_ui_action reads patch indices against the grid size", "[gui]") 
 
 TEST_CASE("parse_ui_action is strict about meaning", "[gui]") {
   const std::string verbs =
-      "(expected click, long_press, scroll, open_app, input_text, navigate_home, navigate_back or wait)";
+      "(expected click, long_press, scroll, open_app, input_text, navigate_home, navigate_back or wait in the "
+      "android_control wording)";
   // Unknown verbs.
   REQUIRE_THAT(parse_error("tap 3 4"), Contains("unknown verb 'tap' " + verbs));
   REQUIRE_THAT(parse_error("waiting"), Contains("unknown verb 'waiting'"));
@@ -225,4 +227,36 @@ TEST_CASE("format_ui_action rejects an action type outside the enum", "[gui]") {
   bad.type = static_cast<gea::ActionType>(42);
   GEA_REQUIRE_THROWS(gea::format_ui_action(bad), gea::value_error,
                      Catch::Contains("gea::format_ui_action(): action type 42"));
+}
+
+TEST_CASE("The paper's wording: tap, long press, input text, ...", "[gui]") {
+  using gea::UiActionWording;
+  const UiActionWording paper = UiActionWording::paper;
+  const std::vector<std::pair<UiAction, std::string>> cases = {
+      {UiAction::click({46, 46}), "tap 46 46"},
+      {UiAction::long_press({3, 4}), "long press 3 4"},
+      {UiAction::scroll(gea::ScrollDirection::up), "scroll up"},
+      {UiAction::open_app("Google Maps"), "open app \"Google Maps\""},
+      {UiAction::input_text("hello"), "input text \"hello\""},
+      {UiAction::navigate_home(), "navigate home"},
+      {UiAction::navigate_back(), "navigate back"},
+      {UiAction::wait(), "wait"}};
+  for (const auto& [action, text] : cases) {
+    CHECK(gea::format_ui_action(action, 50, 50, paper) == text);
+    CHECK(gea::parse_ui_action(text, 50, 50, paper) == action);
+  }
+  // The paper's example: the action type's name, then the arguments.
+  CHECK(gea::parse_ui_action("Tap 46 46", 50, 50, paper) == UiAction::click({46, 46}));
+  // The click's word is the wording's; the others read in either spelling.
+  CHECK(gea::parse_ui_action("long_press 1 2", 50, 50, paper) == UiAction::long_press({1, 2}));
+  GEA_REQUIRE_THROWS(gea::parse_ui_action("click 1 2", 50, 50, paper), gea::value_error,
+                     Contains("unknown verb 'click' (expected tap, long press, scroll, open app, input text, "
+                              "navigate home, navigate back or wait in the paper wording)"));
+  GEA_REQUIRE_THROWS(gea::parse_ui_action("tap 46 46"), gea::value_error, Contains("unknown verb 'tap'"));
+  CHECK(gea::format_ui_action(UiAction::click({46, 46})) == "click 46 46");  // the default: android_control
+  CHECK(std::string(gea::ui_action_verb(gea::ActionType::input_text, paper)) == "input text");
+  CHECK(std::string(gea::ui_action_verb(gea::ActionType::input_text, UiActionWording::android_control)) ==
+        "input_text");
+  CHECK(gea::ui_action_wording_from_string("paper") == paper);
+  GEA_REQUIRE_THROWS(gea::ui_action_wording_from_string("tap"), gea::value_error, Contains("action wording"));
 }

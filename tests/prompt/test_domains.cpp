@@ -2,6 +2,7 @@
 
 #include <cstdio>
 #include <fstream>
+#include <iterator>
 #include <gea/prompt/builtin_domains.hpp>
 #include <gea/prompt/domains_json.hpp>
 #include <string>
@@ -123,4 +124,23 @@ TEST_CASE("load_domains reports files it cannot read", "[domains][errors]") {
   GEA_REQUIRE_THROWS(gea::load_domains(path), gea::format_error,
                      Contains("gea::load_domains(): " + path + ": /domains/x: expected an object"));
   std::remove(path.c_str());
+}
+
+TEST_CASE("A domain's description labels where its strings come from", "[domains]") {
+  // A string description is documentation; anything else is a format_error.
+  REQUIRE(gea::parse_domains(doc(R"({"kind": "discrete", "words": ["left"]})", R"("description": "gea's", )"))
+              .at("babyai")
+              .agent == "a");
+  GEA_REQUIRE_THROWS(gea::parse_domains(doc(R"({"kind": "discrete", "words": ["left"]})", R"("description": 3, )")),
+                     gea::format_error, Contains("/domains/babyai/description: expected a string"));
+  // The shipped table says its strings are gea's defaults, and labels the
+  // entries that are gea's own (the Bridge subset, the Android wording).
+  std::ifstream in(domains_json);
+  const std::string text((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  const nlohmann::json j = nlohmann::json::parse(text);
+  REQUIRE_THAT(j.at("description").get<std::string>(), Contains("is gea's default"));
+  REQUIRE_THAT(j.at("domains").at("openx/bridge").at("description").get<std::string>(),
+               Contains("not one of the 16 OpenX subsets the paper lists"));
+  REQUIRE_THAT(j.at("domains").at("android_control").at("description").get<std::string>(),
+               Contains("UiActionWording::android_control"));
 }

@@ -5,11 +5,17 @@
 // input_text, navigate_home, navigate_back and wait (gea_facts.md, "Android
 // Control").
 //
-// Text grammar (format_ui_action writes it, parse_ui_action reads it back):
-//   click C R | long_press C R | scroll up|down|left|right |
-//   open_app "NAME" | input_text "TEXT" | navigate_home | navigate_back | wait
-// The verbs are the dataset's action types: the words of the android_control
-// domain's "Actions:" line and of its constrained decoding (<gea/prompt/prompt.hpp>,
+// Text grammar (format_ui_action writes it, parse_ui_action reads it back), in
+// one of two wordings (UiActionWording):
+//   android_control (the default): the dataset's action types,
+//     click C R | long_press C R | scroll up|down|left|right |
+//     open_app "NAME" | input_text "TEXT" | navigate_home | navigate_back | wait
+//   paper: the paper's words ("the action type's name, like \"tap\",
+//     \"scroll\", or \"input text\"", then the arguments),
+//     tap C R | long press C R | scroll ... | open app "NAME" | input text "TEXT" |
+//     navigate home | navigate back | wait
+// The android_control wording is the words of the built-in android_control
+// domain's "Actions:" line and of its constrained decoding (data/domains.json,
 // <gea/prompt/sequence.hpp>). C and R are patch indices in [0, cols) and [0, rows).
 // Inside quotes \" stands for ", \\ for \, and \n, \r, \t for a newline,
 // carriage return and tab.
@@ -53,6 +59,42 @@ inline const char* to_string(ActionType v) { return detail::enum_to_string(v, de
 /// The type named `name` (Android Control's action_type); value_error otherwise.
 inline ActionType action_type_from_string(std::string_view s) {
   return detail::enum_from_string(s, detail::action_type_names, "gea::action_type_from_string()", "action type");
+}
+
+/// How an action's type is written. android_control: the dataset's
+/// action_type names (click, long_press, ..., with underscores). paper: the
+/// paper's words, "tap" for a click and spaces between words (long press, open
+/// app, input text, navigate home, navigate back); the paper names tap,
+/// scroll and input text, the others follow its spelling of the dataset's
+/// names (gea's reading). The built-in android_control domain uses android_control.
+enum class UiActionWording { android_control, paper };
+
+namespace detail {
+inline constexpr EnumName<UiActionWording> ui_action_wording_names[] = {
+    {UiActionWording::android_control, "android_control"}, {UiActionWording::paper, "paper"}};
+}  // namespace detail
+
+inline const char* to_string(UiActionWording v) { return detail::enum_to_string(v, detail::ui_action_wording_names); }
+
+inline UiActionWording ui_action_wording_from_string(std::string_view s) {
+  return detail::enum_from_string(s, detail::ui_action_wording_names, "gea::ui_action_wording_from_string()",
+                                  "action wording");
+}
+
+/// The word(s) that name `type` in `wording`: "click" or "tap", "long_press" or "long press", ...
+inline const char* ui_action_verb(ActionType type, UiActionWording wording) {
+  if (wording == UiActionWording::android_control) return to_string(type);
+  switch (type) {
+    case ActionType::click: return "tap";
+    case ActionType::long_press: return "long press";
+    case ActionType::scroll: return "scroll";
+    case ActionType::open_app: return "open app";
+    case ActionType::input_text: return "input text";
+    case ActionType::navigate_home: return "navigate home";
+    case ActionType::navigate_back: return "navigate back";
+    case ActionType::wait: return "wait";
+  }
+  detail::fail<value_error>("gea::ui_action_verb(): action type ", int(type), " is not one of the 8 action types");
 }
 
 enum class ScrollDirection { up, down, left, right };
@@ -149,14 +191,14 @@ inline std::string lowered(std::string_view s) {
 /// Reads one action in the text grammar; every failure names the whole text.
 class UiActionScanner {
  public:
-  UiActionScanner(std::string_view text, std::int32_t cols, std::int32_t rows)
-      : text_(text), cols_(cols), rows_(rows) {}
+  UiActionScanner(std::string_view text, std::int32_t cols, std::int32_t rows, UiActionWording wording)
+      : text_(text), cols_(cols), rows_(rows), wording_(wording) {}
 
   UiAction action() {
     while (pos_ < text_.size() && is_space(text_[pos_])) ++pos_;
     if (pos_ == text_.size()) fail("no action");
     const std::string verb = word();
-    if (verb == "click") return UiAction::click(patch());
+    if (verb == (wording_ == UiActionWording::paper ? "tap" : "click")) return UiAction::click(patch());
     if (compound(verb, "long", "press")) return UiAction::long_press(patch());
     if (verb == "scroll") {
       const std::string dir = word();
@@ -194,9 +236,12 @@ class UiActionScanner {
   }
 
   [[noreturn]] void unknown_verb(const std::string& verb) const {
-    fail((verb.empty() ? std::string("no verb") : "unknown verb '" + verb + "'") +
-         " (expected click, long_press, scroll, open_app, input_text, navigate_home, "
-         "navigate_back or wait)");
+    std::string expected;
+    for (ActionType t : action_types)
+      expected += std::string(expected.empty() ? "" : t == ActionType::wait ? " or " : ", ") +
+                  ui_action_verb(t, wording_);
+    fail((verb.empty() ? std::string("no verb") : "unknown verb '" + verb + "'") + " (expected " + expected +
+         " in the " + to_string(wording_) + " wording)");
   }
 
   void skip_blanks() {
@@ -298,6 +343,7 @@ class UiActionScanner {
 
   std::string_view text_;
   std::int32_t cols_, rows_;
+  UiActionWording wording_;
   std::size_t pos_ = 0;
 };
 
@@ -310,14 +356,15 @@ inline void require_grid_size(std::int32_t cols, std::int32_t rows, const char* 
 }  // namespace detail
 
 /// The text the model emits for `action`, e.g. `click 12 31` or
-/// `input_text "hello world"`. A patch outside the cols x rows grid or an open
-/// app without a name is a value_error.
-inline std::string format_ui_action(const UiAction& action, std::int32_t cols = 50,
-                                    std::int32_t rows = 50) {
+/// `input_text "hello world"` (in the paper's wording `tap 12 31`, `input text
+/// "hello world"`). A patch outside the cols x rows grid or an open app
+/// without a name is a value_error.
+inline std::string format_ui_action(const UiAction& action, std::int32_t cols = 50, std::int32_t rows = 50,
+                                    UiActionWording wording = UiActionWording::android_control) {
   static constexpr const char* where = "gea::format_ui_action()";
   detail::ui::require_grid_size(cols, rows, where);
   const auto quoted = [](const std::string& s) { return detail::quote_escaped(s, detail::OtherControls::keep); };
-  const std::string verb = to_string(action.type);
+  const std::string verb = ui_action_verb(action.type, wording);
   if (action.has_patch()) {
     const Patch p = action.patch;
     if (p.col < 0 || p.col >= cols || p.row < 0 || p.row >= rows)
@@ -339,7 +386,9 @@ inline std::string format_ui_action(const UiAction& action, std::int32_t cols = 
   detail::fail<value_error>(where, ": action type ", int(action.type), " is not one of the 8 action types");
 }
 
-/// Reads the model's text back into an action. Tolerant in form: any case,
+/// Reads the model's text back into an action, in `wording`'s verbs: the
+/// click is "click" (android_control) or "tap" (paper), and every other verb
+/// reads in either spelling. Tolerant in form: any case,
 /// a space for the underscore of a verb (`long press`, `navigate home`), any
 /// run of spaces or tabs between words, leading white space, and anything
 /// after a complete action (an end-of-turn token, a second line) is ignored;
@@ -347,10 +396,10 @@ inline std::string format_ui_action(const UiAction& action, std::int32_t cols = 
 /// line. Strict in meaning: an unknown verb, a missing argument, a patch index
 /// outside the cols x rows grid, an unknown scroll direction or an
 /// unterminated quote is a value_error quoting the text.
-inline UiAction parse_ui_action(std::string_view text, std::int32_t cols = 50,
-                                std::int32_t rows = 50) {
+inline UiAction parse_ui_action(std::string_view text, std::int32_t cols = 50, std::int32_t rows = 50,
+                                UiActionWording wording = UiActionWording::android_control) {
   detail::ui::require_grid_size(cols, rows, "gea::parse_ui_action()");
-  return detail::ui::UiActionScanner(text, cols, rows).action();
+  return detail::ui::UiActionScanner(text, cols, rows, wording).action();
 }
 
 }  // namespace gea

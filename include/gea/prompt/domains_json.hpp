@@ -64,7 +64,11 @@ class DomainsReader {
   }
 
   Domain domain(const std::string& name, const json& j, const std::string& path) const {
-    r_.only_keys(j, path, {"agent", "actions", "simulator", "camera", "action", "observation", "fields"});
+    r_.only_keys(j, path,
+                 {"agent", "actions", "simulator", "camera", "action", "observation", "fields", "description"});
+    // "description" documents the entry (e.g. where its strings come from); a
+    // string when given, not part of the Domain.
+    if (r_.optional(j, path, "description")) r_.string(j, path, "description");
     Domain d;
     d.name = name;
     d.agent = r_.string(j, path, "agent");
