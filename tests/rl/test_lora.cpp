@@ -1,6 +1,7 @@
 #include <catch2/catch.hpp>
 
 #include <gea/rl/lora.hpp>
+#include <gea/safetensors.hpp>
 
 #include <cstring>
 
@@ -234,4 +235,39 @@ TEST_CASE("LoRA rejects bad options, shapes and misuse", "[lora][errors]") {
   REQUIRE_THROWS_AS(layer.backward(M<float>::Zero(2, 3)), gea::logic_error);
   gea::LoraLinear empty;
   REQUIRE_THROWS_AS(empty.forward(M<float>::Zero(1, 1)), gea::logic_error);
+}
+
+TEST_CASE("LoRA forward, backward and merge match PyTorch autograd (dropout off)", "[lora][golden]") {
+  const auto f = gea::SafetensorsFile::load(gea_test::data("lora.safetensors"));
+  const gea::Index rank = std::stoi(f.metadata().at("rank"));
+  const double alpha = std::stod(f.metadata().at("alpha"));
+  const M<double> w = f.matrix<double>("weight");
+  gea::LoraLinearT<double> layer(w.cols(), w.rows(), {rank, alpha, 0.0}, 1);
+  layer.weight() = w;
+  layer.bias() = f.vector<double>("bias");
+  layer.lora_a() = f.matrix<double>("lora_a");
+  layer.lora_b() = f.matrix<double>("lora_b");
+  layer.zero_grad();
+  const M<double> x = f.matrix<double>("x");
+  CHECK(gea_test::rel_err(layer.forward(x), f.matrix<double>("y")) < 1e-13);
+  const M<double> dx = layer.backward(f.matrix<double>("dy"));
+  CHECK(gea_test::rel_err(dx, f.matrix<double>("d_x")) < 1e-13);
+  CHECK(gea_test::rel_err(M<double>(layer.lora_a_grad()), f.matrix<double>("d_lora_a")) < 1e-13);
+  CHECK(gea_test::rel_err(M<double>(layer.lora_b_grad()), f.matrix<double>("d_lora_b")) < 1e-13);
+  layer.set_training(false);
+  layer.merge();
+  CHECK(gea_test::rel_err(M<double>(layer.weight()), f.matrix<double>("merged_weight")) < 1e-14);
+  CHECK(gea_test::rel_err(layer.forward(x), f.matrix<double>("y")) < 1e-13);
+  layer.unmerge();
+  CHECK(M<double>(layer.weight()) == w);
+  // Float against the same fixture.
+  gea::LoraLinearT<float> lf(w.cols(), w.rows(), {rank, alpha, 0.0}, 1);
+  lf.weight() = w.cast<float>();
+  lf.bias() = f.vector<float>("bias");
+  lf.lora_a() = f.matrix<float>("lora_a");
+  lf.lora_b() = f.matrix<float>("lora_b");
+  lf.zero_grad();
+  CHECK(gea_test::rel_err(lf.forward(x.cast<float>()), f.matrix<double>("y")) < 2e-6);
+  CHECK(gea_test::rel_err(lf.backward(f.matrix<float>("dy")), f.matrix<double>("d_x")) < 2e-6);
+  CHECK(gea_test::rel_err(M<float>(lf.lora_b_grad()), f.matrix<double>("d_lora_b")) < 2e-6);
 }

@@ -2,6 +2,9 @@
 
 #include <gea/mlp.hpp>
 #include <gea/rl/popart.hpp>
+#include <gea/safetensors.hpp>
+
+#include <string>
 
 #include "gea_test.hpp"
 
@@ -89,4 +92,34 @@ TEST_CASE("PopArt converts old values normalised before an update into the curre
   // Without the conversion the old values are in other units.
   REQUIRE(gea_test::rel_err(gea::Vector<double>(old_values.col(0)), gea::Vector<double>(now.col(0))) > 0.1);
   REQUIRE(popart.previous_stddev() != popart.stddev());
+}
+
+TEST_CASE("PopArt statistics, rescaled layer and preserved outputs match a PyTorch PopArt", "[ppo][popart][golden]") {
+  const auto f = gea::SafetensorsFile::load(gea_test::data("popart.safetensors"));
+  const M<double> h = f.matrix<double>("hidden");
+  for (const auto& [tag, beta] : {std::pair<std::string, double>{"exact", 0.0}, {"ema", 0.3}}) {
+    INFO("case " << tag);
+    gea::PopArtT<double> popart({beta});
+    M<double> w = f.matrix<double>("weight");
+    gea::Vector<double> b = f.vector<double>("bias");
+    auto unnormalised = [&] {
+      M<double> y = h * w.transpose();
+      y.rowwise() += b.transpose();
+      return popart.denormalize(y);
+    };
+    CHECK(gea_test::rel_err(unnormalised(), f.vector<double>(tag + ".out0")) < 1e-14);
+    for (int k = 1; k <= 2; ++k) {
+      const std::string s = std::to_string(k);
+      const M<double> returns = f.matrix<double>("returns" + s);  // T x E
+      popart.update(returns, w, b);
+      const auto stats = f.vector<double>(tag + ".stats" + s);
+      CHECK(popart.mean() == Approx(stats(0)).epsilon(1e-13));
+      CHECK(popart.stddev() == Approx(stats(1)).epsilon(1e-13));
+      CHECK(gea_test::rel_err(w, f.matrix<double>(tag + ".weight" + s)) < 1e-13);
+      CHECK(gea_test::rel_err(b, f.vector<double>(tag + ".bias" + s)) < 1e-13);
+      CHECK(gea_test::rel_err(unnormalised(), f.vector<double>(tag + ".out" + s)) < 1e-13);
+      CHECK(gea_test::rel_err(unnormalised(), f.vector<double>(tag + ".out0")) < 1e-13);  // preserved
+      CHECK(gea_test::rel_err(popart.normalize(returns), f.vector<double>(tag + ".targets" + s)) < 1e-13);
+    }
+  }
 }

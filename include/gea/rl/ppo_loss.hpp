@@ -36,12 +36,34 @@ inline ValueLoss value_loss_from_string(std::string_view s) {
   return detail::enum_from_string(s, detail::value_loss_names, "gea::value_loss_from_string()", "value loss");
 }
 
+/// How the entropy bonus weighs each step's entropy. none: mean(H). max_entropy:
+/// mean(H / H_max) with H_max the step's maximum entropy in its environment
+/// (PpoBatchT::max_entropies, e.g. Q log K for Q tokens over K allowed ids),
+/// so that 1 means uniform in every environment whatever the size of its
+/// action space. The paper applies its entropy coefficient "on an entropy
+/// normalised per environment"; max_entropy is gea's reading of that.
+enum class EntropyNormalization { none, max_entropy };
+
+namespace detail {
+inline constexpr EnumName<EntropyNormalization> entropy_normalization_names[] = {
+    {EntropyNormalization::none, "none"}, {EntropyNormalization::max_entropy, "max_entropy"}};
+}  // namespace detail
+
+inline const char* to_string(EntropyNormalization v) {
+  return detail::enum_to_string(v, detail::entropy_normalization_names);
+}
+inline EntropyNormalization entropy_normalization_from_string(std::string_view s) {
+  return detail::enum_from_string(s, detail::entropy_normalization_names,
+                                  "gea::entropy_normalization_from_string()", "entropy normalisation");
+}
+
 struct PpoOptions {
   double clip = 0.2;  // GEA
   ValueLoss value_loss = ValueLoss::mse;
   double value_clip = 0.2;  // for the clipped value losses
   double value_coef = 0.5;
-  double entropy_coef = 0.0;  // not given for GEA
+  double entropy_coef = 0.0;  // gea's default; GEA's 1e-4 is in RlPreset::gea() (gea/rl/preset.hpp)
+  EntropyNormalization entropy_normalization = EntropyNormalization::none;
   bool normalize_advantages = true;
 
   void validate(const char* where) const {
@@ -58,7 +80,7 @@ struct PpoOptions {
 
 /// One minibatch of S steps. returns and values may be empty with
 /// ValueLoss::none, old_values unless the value loss is clipped, entropies
-/// when entropy_coef is 0.
+/// when entropy_coef is 0, max_entropies unless the entropy is normalised.
 template <class Scalar>
 struct PpoBatchT {
   Vector<Scalar> log_probs;      // log pi_new(a | s): a step's summed token log-probs
@@ -68,6 +90,7 @@ struct PpoBatchT {
   Vector<Scalar> values;         // current value predictions
   Vector<Scalar> old_values;     // value predictions at rollout
   Vector<Scalar> entropies;      // a step's summed token entropies
+  Vector<Scalar> max_entropies;  // a step's maximum entropy (EntropyNormalization::max_entropy only), > 0
 };
 using PpoBatch = PpoBatchT<float>;
 
@@ -76,7 +99,7 @@ struct PpoResultT {
   double loss = 0;          // policy_loss + value_coef * value_loss - entropy_coef * entropy
   double policy_loss = 0;   // mean of max(-A r, -A clamp(r, 1 - clip, 1 + clip))
   double value_loss = 0;    // with its 0.5, before value_coef
-  double entropy = 0;       // mean step entropy (0 when none was given)
+  double entropy = 0;       // mean step entropy, mean(H / H_max) when normalised (0 when none was given)
   double approx_kl_k1 = 0;  // mean(-log r)
   double approx_kl_k3 = 0;  // mean(r - 1 - log r)
   double clip_fraction = 0; // fraction of steps with |r - 1| > clip
@@ -129,6 +152,13 @@ PpoResultT<Scalar> ppo_loss(const PpoBatchT<Scalar>& b, const PpoOptions& o = {}
   const bool has_values = check(b.values, "values", value);
   check(b.old_values, "old_values", clipped);
   const bool has_entropy = check(b.entropies, "entropies", o.entropy_coef != 0.0);
+  const bool per_max = has_entropy && o.entropy_normalization == EntropyNormalization::max_entropy;
+  if (per_max) {
+    check(b.max_entropies, "max_entropies", true);
+    for (Index i = 0; i < n; ++i)
+      if (!(b.max_entropies(i) > 0))
+        detail::fail<value_error>(where, ": max_entropies must be > 0, got ", b.max_entropies(i), " at step ", i);
+  }
 
   Eigen::ArrayXd adv = b.advantages.template cast<double>().array();
   if (o.normalize_advantages) {
@@ -195,7 +225,11 @@ PpoResultT<Scalar> ppo_loss(const PpoBatchT<Scalar>& b, const PpoOptions& o = {}
     }
     r.value_loss = 0.5 * vl * inv_n;
   }
-  if (has_entropy) {
+  if (has_entropy && per_max) {
+    const Eigen::ArrayXd h_max = b.max_entropies.template cast<double>().array();
+    r.entropy = (b.entropies.template cast<double>().array() / h_max).mean();
+    r.d_entropies = (-o.entropy_coef * inv_n / h_max).matrix().template cast<Scalar>();
+  } else if (has_entropy) {
     r.entropy = b.entropies.template cast<double>().mean();
     r.d_entropies = Vector<Scalar>::Constant(n, Scalar(-o.entropy_coef * inv_n));
   }

@@ -54,7 +54,12 @@ struct ValueHeadInput {
     detail::require_shape(llm_activation, n, llm_dim, where, "LLM activation");
     if (state_dim > 0 || task_state.size() > 0) detail::require_shape(task_state, n, state_dim, where, "task state");
     RowMatrix<Scalar> x(n, features());
-    detail::mean_pool_rows(visual_tokens, tokens_per_observation, x.leftCols(visual_dim));
+    // Pooled into its own n x visual_dim matrix, as mean_pool_tokens() does, then
+    // copied: Eigen vectorises a sum into a block that starts unaligned in each
+    // row differently, and the last bits would differ from mean_pool_tokens().
+    RowMatrix<Scalar> pooled(n, visual_dim);
+    detail::mean_pool_rows(visual_tokens, tokens_per_observation, pooled);
+    x.leftCols(visual_dim) = pooled;
     for (Index i = 0; i < n; ++i) {
       x.row(i).segment(visual_dim, llm_dim) = llm_activation.row(i);
       if (state_dim > 0) x.row(i).tail(state_dim) = task_state.row(i);
