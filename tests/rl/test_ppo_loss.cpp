@@ -199,4 +199,11 @@ TEST_CASE("Explained variance", "[ppo]") {
   REQUIRE(gea::explained_variance(p, y) == Approx(0.0).margin(1e-15));
   REQUIRE(std::isnan(gea::explained_variance(p, gea::Vector<double>::Ones(4))));
   REQUIRE_THROWS_AS(gea::explained_variance(p, gea::Vector<double>::Ones(3)), gea::shape_error);
+  // A NaN input is an error, not a NaN that reads as "constant target".
+  gea::Vector<double> bad = y;
+  bad(2) = NAN;
+  GEA_REQUIRE_THROWS(gea::explained_variance(bad, y), gea::value_error,
+                     Catch::Contains("gea::explained_variance(): prediction has a non-finite value") &&
+                         Catch::Contains("row 2"));
+  GEA_REQUIRE_THROWS(gea::explained_variance(y, bad), gea::value_error, Catch::Contains("target has a non-finite"));
 }

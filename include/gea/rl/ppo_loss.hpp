@@ -111,12 +111,16 @@ struct PpoResultT {
 using PpoResult = PpoResultT<float>;
 
 /// 1 - Var(target - prediction) / Var(target), NaN when Var(target) is 0
-/// (numpy's and Stable-Baselines3's convention).
+/// (numpy's and Stable-Baselines3's convention); a NaN or Inf input is a
+/// value_error naming its row and column.
 template <class DA, class DB>
 double explained_variance(const Eigen::MatrixBase<DA>& prediction, const Eigen::MatrixBase<DB>& target) {
   if (prediction.size() != target.size() || target.size() == 0)
     detail::fail<shape_error>("gea::explained_variance(): need two non-empty inputs of one size, got ",
                               prediction.size(), " and ", target.size());
+  // NaN is the answer for a constant target only: a NaN or Inf input is an error.
+  detail::require_finite(prediction.derived(), "gea::explained_variance()", "prediction");
+  detail::require_finite(target.derived(), "gea::explained_variance()", "target");
   const Eigen::ArrayXd y = target.derived().reshaped().template cast<double>().array();
   const Eigen::ArrayXd r = y - prediction.derived().reshaped().template cast<double>().array();
   const double var_y = (y - y.mean()).square().mean();
