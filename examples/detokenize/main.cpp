@@ -5,7 +5,8 @@
 //
 // Ids come Q per action (Q = the checkpoint's codebook count, 2 for GEA), level
 // by level; whitespace or commas separate them. One action is printed per line.
-#include <gea/tokenizer.hpp>
+#include <gea/tokenizer/io.hpp>
+#include <gea/tokenizer/model.hpp>
 
 #include "args.hpp"
 
@@ -24,7 +25,7 @@ int main(int argc, char** argv) try {
       .positional("EMBODIMENT", embodiment, "the embodiment whose actions the ids encode")
       .rest("ID", id_args, "token ids, Q per action, level by level");
   args.parse(argc, argv);
-  auto tok = gea::ActionTokenizer::load(checkpoint);
+  const auto tok = gea::TokenizerModel::load(checkpoint);  // inference only: no gradients, no optimiser
   std::vector<std::int32_t> ids;
   auto parse = [&](const std::string& word) {
     char* end = nullptr;

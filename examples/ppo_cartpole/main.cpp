@@ -112,17 +112,6 @@ struct RunResult {
   std::vector<CurvePoint> curve;
 };
 
-// The two networks' gradients clipped by their joint norm, as torch's
-// clip_grad_norm_ over all of an agent's parameters.
-void clip_joint(gea::Vector<float>& a, gea::Vector<float>& b, double max_norm) {
-  const double norm = std::sqrt(double(a.squaredNorm()) + double(b.squaredNorm()));
-  const double coef = max_norm / (norm + 1e-6);
-  if (coef < 1.0) {
-    a *= float(coef);
-    b *= float(coef);
-  }
-}
-
 RunResult train(std::uint64_t seed, const Config& cfg) {
   const auto start = std::chrono::steady_clock::now();
   auto seconds = [&] { return std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count(); };
@@ -224,7 +213,7 @@ RunResult train(std::uint64_t seed, const Config& cfg) {
         policy.backward(d_logits);
         value.zero_grad();
         value.backward(last.d_values);
-        clip_joint(policy.gradients(), value.gradients(), kMaxGradNorm);
+        gea::clip_grad_norm({&policy.gradients(), &value.gradients()}, kMaxGradNorm);  // joint, as torch over all parameters
         policy_opt.step(policy.parameters(), policy.gradients(), lr);
         value_opt.step(value.parameters(), value.gradients(), lr);
       }

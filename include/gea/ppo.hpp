@@ -19,6 +19,7 @@
 #include "gea/rl/minibatch.hpp"
 #include "gea/rl/popart.hpp"
 #include "gea/rl/ppo_loss.hpp"
+#include "gea/rl/preset.hpp"
 #include "gea/rl/sft_loss.hpp"
 #include "gea/rl/step_tokens.hpp"
 #include "gea/rl/token_head.hpp"

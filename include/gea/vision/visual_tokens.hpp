@@ -3,8 +3,9 @@
 // GEA turns each image into 196 visual tokens as LLaVA-OneVision's "video"
 // encoding does: SigLIP (384 px, patch 14) gives a 27 x 27 grid of tokens,
 // resized bilinearly to 14 x 14 with align_corners false after the projector.
-// GEA's LangR RL keeps 32 tokens per observation, an explicit 4 x 8 grid since
-// no integer stride of 27 x 27 gives 32 (gea_facts.md, "Observations"). The RL
+// GEA's LangR RL keeps 32 tokens per observation (the paper gives only the
+// count); since no integer stride of 27 x 27 gives 32 the target grid must be
+// an explicit h x w, and 4 x 8 is gea's choice (gea_facts.md, "Observations"). The RL
 // value head takes the mean of an observation's visual tokens ("RL stage").
 //
 // Tokens are a (H*W) x C row-major matrix, one token per row in raster order
