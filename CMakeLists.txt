@@ -43,6 +43,31 @@ if(OpenCV_FOUND)
   target_include_directories(gea_vision INTERFACE ${OpenCV_INCLUDE_DIRS})
 endif()
 
+# ---- Optional data-format targets (include/gea/data/) ----------------------
+# gea::hdf5 adds HDF5's C API for <gea/data/hdf5.hpp>; gea::tfrecord adds zlib
+# for the TFRecord headers (<gea/data/tfrecord.hpp> and the RLDS / Android
+# Control readers on top of it), which read GZIP-compressed files as well.
+# Each is defined only when its package is found; the core never includes them.
+# HDF5 is found by its header and library rather than FindHDF5, which needs the
+# C language enabled in gea's project and in every consumer's.
+find_path(GEA_HDF5_INCLUDE_DIR hdf5.h PATH_SUFFIXES hdf5/serial hdf5)
+find_library(GEA_HDF5_LIBRARY NAMES hdf5_serial hdf5 PATH_SUFFIXES hdf5/serial)
+if(GEA_HDF5_INCLUDE_DIR AND GEA_HDF5_LIBRARY)
+  add_library(gea_hdf5 INTERFACE)
+  add_library(gea::hdf5 ALIAS gea_hdf5)
+  set_target_properties(gea_hdf5 PROPERTIES EXPORT_NAME hdf5)
+  target_link_libraries(gea_hdf5 INTERFACE gea ${GEA_HDF5_LIBRARY})
+  target_include_directories(gea_hdf5 INTERFACE ${GEA_HDF5_INCLUDE_DIR})
+endif()
+find_package(ZLIB QUIET)
+if(ZLIB_FOUND)
+  add_library(gea_tfrecord INTERFACE)
+  add_library(gea::tfrecord ALIAS gea_tfrecord)
+  set_target_properties(gea_tfrecord PROPERTIES EXPORT_NAME tfrecord)
+  target_link_libraries(gea_tfrecord INTERFACE gea ZLIB::ZLIB)
+endif()
+# ---- end of the optional data-format targets --------------------------------
+
 if(GEA_BUILD_TESTS)
   enable_testing()
   add_subdirectory(tests)
@@ -62,6 +87,11 @@ if(GEA_INSTALL)
   if(TARGET gea_vision)
     list(APPEND gea_targets gea_vision)
   endif()
+  foreach(optional IN ITEMS gea_hdf5 gea_tfrecord)
+    if(TARGET ${optional})
+      list(APPEND gea_targets ${optional})
+    endif()
+  endforeach()
   install(TARGETS ${gea_targets} EXPORT geaTargets)
   set(GEA_CMAKE_DIR ${CMAKE_INSTALL_DATADIR}/cmake/gea)
   install(EXPORT geaTargets NAMESPACE gea:: DESTINATION ${GEA_CMAKE_DIR})

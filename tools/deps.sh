@@ -2,14 +2,14 @@
 # Installs the Debian 12 packages gea needs that are not installed yet.
 #   tools/deps.sh          build, test and example dependencies
 #   tools/deps.sh --peers  also the benchmark peers (libtorch, FAISS)
-#   tools/deps.sh --golden also PyTorch for regenerating tests/data
+#   tools/deps.sh --golden also PyTorch, h5py and protobuf for regenerating tests/data
 set -euo pipefail
 packages=(g++ cmake make libeigen3-dev nlohmann-json3-dev catch2 libbenchmark-dev
-          libopenblas-dev libopencv-dev)
+          libopenblas-dev libopencv-dev libhdf5-dev zlib1g-dev)
 for arg in "$@"; do
   case "$arg" in
     --peers) packages+=(libtorch-dev libfaiss-dev) ;;
-    --golden) packages+=(python3-torch python3-numpy) ;;
+    --golden) packages+=(python3-torch python3-numpy python3-h5py python3-protobuf) ;;
     *) echo "tools/deps.sh: unknown option $arg" >&2; exit 2 ;;
   esac
 done

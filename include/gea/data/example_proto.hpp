@@ -1,0 +1,385 @@
+// gea/data/example_proto.hpp: tf.train.Example and tf.train.SequenceExample.
+//
+// The records of RLDS and Android Control files are serialised protocol
+// buffers of TensorFlow's example.proto:
+//   Example         { Features features = 1; }
+//   SequenceExample { Features context = 1; FeatureLists feature_lists = 2; }
+//   Features        { map<string, Feature> feature = 1; }
+//   FeatureLists    { map<string, FeatureList> feature_list = 1; }
+//   FeatureList     { repeated Feature feature = 1; }
+//   Feature         { oneof kind { BytesList bytes_list = 1; FloatList float_list = 2;
+//                                  Int64List int64_list = 3; } }
+//   BytesList { repeated bytes value = 1; }  FloatList { repeated float value = 1 [packed]; }
+//   Int64List { repeated int64 value = 1 [packed]; }
+// gea decodes this wire format itself instead of depending on libprotobuf:
+// the messages are six, fixed and tiny, a generated parser would need protoc
+// at build time and libprotobuf at link time for every user, and a decoder
+// written for these messages alone can bound everything: every length is
+// checked against the bytes that remain, varints stop at 10 bytes, nesting
+// is fixed by the schema (no recursion), and each value is allocated only
+// after its bytes were found in the record. Packed and unpacked repeated
+// scalars are both accepted, unknown fields are skipped (as protobuf does) and
+// a repeated map key keeps its last value (protobuf's rule). Anything else
+// malformed is a format_error naming the caller's context and the byte offset.
+#pragma once
+
+#include <cstdint>
+#include <cstring>
+#include <map>
+#include <string>
+#include <string_view>
+#include <vector>
+
+#include "gea/detail/bytes.hpp"
+#include "gea/error.hpp"
+
+namespace gea {
+
+/// One tf.train.Feature: a list of bytes, floats or int64s.
+struct Feature {
+  enum class Kind { none, bytes, floats, int64s };
+  Kind kind = Kind::none;  ///< none: the oneof was not set
+  std::vector<std::string> bytes;
+  std::vector<float> floats;
+  std::vector<std::int64_t> int64s;
+
+  std::size_t size() const {
+    return kind == Kind::bytes ? bytes.size() : kind == Kind::floats ? floats.size() : int64s.size();
+  }
+};
+
+inline const char* to_string(Feature::Kind k) {
+  switch (k) {
+    case Feature::Kind::bytes: return "bytes_list";
+    case Feature::Kind::floats: return "float_list";
+    case Feature::Kind::int64s: return "int64_list";
+    default: return "no list";
+  }
+}
+
+/// tf.train.Features: features by name, with typed look-ups whose errors
+/// name `context` (e.g. "'shard.tfrecord' record 3").
+class Features {
+ public:
+  std::map<std::string, Feature> by_name;
+
+  bool contains(const std::string& name) const { return by_name.count(name) != 0; }
+
+  /// The feature `name`, which must exist and hold `kind`.
+  const Feature& get(const std::string& name, Feature::Kind kind, const std::string& context) const {
+    const auto it = by_name.find(name);
+    if (it == by_name.end()) {
+      std::string known;
+      for (const auto& kv : by_name) known += (known.empty() ? "" : ", ") + kv.first;
+      detail::fail<format_error>(context, ": no feature '", name, "' (features: ", known.empty() ? "none" : known, ")");
+    }
+    if (it->second.kind != kind && !(it->second.kind == Feature::Kind::none))
+      detail::fail<format_error>(context, ": feature '", name, "' is a ", to_string(it->second.kind), ", expected a ",
+                                 to_string(kind));
+    return it->second;
+  }
+  const std::vector<std::string>& bytes(const std::string& name, const std::string& context) const {
+    return get(name, Feature::Kind::bytes, context).bytes;
+  }
+  const std::vector<float>& floats(const std::string& name, const std::string& context) const {
+    return get(name, Feature::Kind::floats, context).floats;
+  }
+  const std::vector<std::int64_t>& int64s(const std::string& name, const std::string& context) const {
+    return get(name, Feature::Kind::int64s, context).int64s;
+  }
+  /// A feature that must hold exactly one value.
+  std::int64_t int64(const std::string& name, const std::string& context) const {
+    const auto& v = int64s(name, context);
+    if (v.size() != 1) detail::fail<format_error>(context, ": feature '", name, "' holds ", v.size(), " int64s, expected 1");
+    return v[0];
+  }
+  const std::string& string(const std::string& name, const std::string& context) const {
+    const auto& v = bytes(name, context);
+    if (v.size() != 1) detail::fail<format_error>(context, ": feature '", name, "' holds ", v.size(), " strings, expected 1");
+    return v[0];
+  }
+};
+
+/// tf.train.SequenceExample: context features and feature lists by name.
+struct SequenceExample {
+  Features context;
+  std::map<std::string, std::vector<Feature>> feature_lists;
+};
+
+namespace detail {
+
+// A bounded reader of protobuf wire format over one message's bytes.
+class ProtoReader {
+ public:
+  ProtoReader(std::string_view bytes, std::size_t base, const std::string& context)
+      : p_(bytes), base_(base), context_(context) {}
+
+  bool done() const { return pos_ >= p_.size(); }
+
+  std::uint64_t varint() {
+    std::uint64_t v = 0;
+    for (int shift = 0; shift < 70; shift += 7) {
+      if (pos_ >= p_.size()) bad("a varint runs past the end of its message");
+      const auto b = static_cast<unsigned char>(p_[pos_++]);
+      if (shift == 63 && (b & 0x7e)) bad("a varint overflows 64 bits");
+      v |= std::uint64_t(b & 0x7f) << shift;
+      if (!(b & 0x80)) return v;
+    }
+    bad("a varint is longer than 10 bytes");
+  }
+
+  /// (field number, wire type) of the next field.
+  std::pair<std::uint32_t, int> tag() {
+    const std::size_t at = pos_;
+    const std::uint64_t t = varint();
+    const std::uint64_t field = t >> 3;
+    if (field == 0 || field > 0x1fffffff) bad_at(at, "a field number is ", field, ", outside [1, 2^29)");
+    return {std::uint32_t(field), int(t & 7)};
+  }
+
+  /// A length-delimited field's bytes, and the offset they start at.
+  std::string_view delimited(std::size_t& start) {
+    const std::size_t at = pos_;
+    const std::uint64_t n = varint();
+    if (n > p_.size() - pos_)
+      bad_at(at, "a field claims ", n, " bytes but only ", p_.size() - pos_, " remain");
+    start = base_ + pos_;
+    const std::string_view out = p_.substr(pos_, std::size_t(n));
+    pos_ += std::size_t(n);
+    return out;
+  }
+
+  std::uint32_t fixed32() {
+    if (p_.size() - pos_ < 4) bad("a fixed32 runs past the end of its message");
+    const auto v = std::uint32_t(load_le(reinterpret_cast<const unsigned char*>(p_.data() + pos_), 4));
+    pos_ += 4;
+    return v;
+  }
+
+  void skip(int wire_type) {
+    std::size_t start = 0;
+    switch (wire_type) {
+      case 0: varint(); return;
+      case 1:
+        if (p_.size() - pos_ < 8) bad("a fixed64 runs past the end of its message");
+        pos_ += 8;
+        return;
+      case 2: delimited(start); return;
+      case 5: fixed32(); return;
+      default: bad("wire type ", wire_type, " is not valid here");
+    }
+  }
+
+  void expect(int wire_type, int want, const char* field) {
+    if (wire_type != want) bad(field, " has wire type ", wire_type, ", expected ", want);
+  }
+
+  template <class... Args>
+  [[noreturn]] void bad(Args&&... args) const { bad_at(pos_, std::forward<Args>(args)...); }
+  template <class... Args>
+  [[noreturn]] void bad_at(std::size_t at, Args&&... args) const {
+    fail<format_error>(context_, ": malformed protocol buffer at byte ", base_ + at, ": ", std::forward<Args>(args)...);
+  }
+
+  const std::string& context() const { return context_; }
+
+ private:
+  std::string_view p_;
+  std::size_t pos_ = 0;
+  std::size_t base_;
+  const std::string& context_;
+};
+
+inline float float_from_bits(std::uint32_t bits) {
+  float f;
+  std::memcpy(&f, &bits, 4);
+  return f;
+}
+
+inline void parse_float_list(ProtoReader r, Feature& f) {
+  while (!r.done()) {
+    const auto [field, wt] = r.tag();
+    if (field != 1) {
+      r.skip(wt);
+      continue;
+    }
+    if (wt == 5) {
+      f.floats.push_back(float_from_bits(r.fixed32()));
+    } else if (wt == 2) {  // packed
+      std::size_t start = 0;
+      const std::string_view packed = r.delimited(start);
+      if (packed.size() % 4 != 0) r.bad_at(start, "a packed float list has ", packed.size(), " bytes, not a multiple of 4");
+      for (std::size_t i = 0; i < packed.size(); i += 4)
+        f.floats.push_back(float_from_bits(std::uint32_t(load_le(reinterpret_cast<const unsigned char*>(packed.data() + i), 4))));
+    } else {
+      r.bad("a float list value has wire type ", wt);
+    }
+  }
+}
+
+inline void parse_int64_list(ProtoReader r, Feature& f) {
+  while (!r.done()) {
+    const auto [field, wt] = r.tag();
+    if (field != 1) {
+      r.skip(wt);
+      continue;
+    }
+    if (wt == 0) {
+      f.int64s.push_back(std::int64_t(r.varint()));
+    } else if (wt == 2) {  // packed
+      std::size_t start = 0;
+      ProtoReader packed(r.delimited(start), start, r.context());
+      while (!packed.done()) f.int64s.push_back(std::int64_t(packed.varint()));
+    } else {
+      r.bad("an int64 list value has wire type ", wt);
+    }
+  }
+}
+
+inline void parse_bytes_list(ProtoReader r, Feature& f) {
+  while (!r.done()) {
+    const auto [field, wt] = r.tag();
+    if (field != 1) {
+      r.skip(wt);
+      continue;
+    }
+    r.expect(wt, 2, "a bytes list value");
+    std::size_t start = 0;
+    f.bytes.emplace_back(r.delimited(start));
+  }
+}
+
+inline Feature parse_feature(ProtoReader r) {
+  Feature f;
+  while (!r.done()) {
+    const auto [field, wt] = r.tag();
+    if (field < 1 || field > 3) {
+      r.skip(wt);
+      continue;
+    }
+    r.expect(wt, 2, "a Feature's list");
+    std::size_t start = 0;
+    ProtoReader list(r.delimited(start), start, r.context());
+    // oneof: a later member replaces an earlier one.
+    f = Feature{};
+    if (field == 1) {
+      f.kind = Feature::Kind::bytes;
+      parse_bytes_list(list, f);
+    } else if (field == 2) {
+      f.kind = Feature::Kind::floats;
+      parse_float_list(list, f);
+    } else {
+      f.kind = Feature::Kind::int64s;
+      parse_int64_list(list, f);
+    }
+  }
+  return f;
+}
+
+// One map entry { string key = 1; V value = 2; }; value_of parses the value's bytes.
+template <class V, class ParseValue>
+void parse_map_entry(ProtoReader r, std::map<std::string, V>& out, ParseValue value_of) {
+  std::string key;
+  V value{};
+  while (!r.done()) {
+    const auto [field, wt] = r.tag();
+    std::size_t start = 0;
+    if (field == 1) {
+      r.expect(wt, 2, "a map key");
+      key = std::string(r.delimited(start));
+    } else if (field == 2) {
+      r.expect(wt, 2, "a map value");
+      value = value_of(ProtoReader(r.delimited(start), start, r.context()));
+    } else {
+      r.skip(wt);
+    }
+  }
+  out[key] = std::move(value);
+}
+
+inline Features parse_features(ProtoReader r) {
+  Features out;
+  while (!r.done()) {
+    const auto [field, wt] = r.tag();
+    if (field != 1) {
+      r.skip(wt);
+      continue;
+    }
+    r.expect(wt, 2, "a Features entry");
+    std::size_t start = 0;
+    parse_map_entry(ProtoReader(r.delimited(start), start, r.context()), out.by_name,
+                    [](ProtoReader v) { return parse_feature(v); });
+  }
+  return out;
+}
+
+inline std::vector<Feature> parse_feature_list(ProtoReader r) {
+  std::vector<Feature> out;
+  while (!r.done()) {
+    const auto [field, wt] = r.tag();
+    if (field != 1) {
+      r.skip(wt);
+      continue;
+    }
+    r.expect(wt, 2, "a FeatureList entry");
+    std::size_t start = 0;
+    out.push_back(parse_feature(ProtoReader(r.delimited(start), start, r.context())));
+  }
+  return out;
+}
+
+}  // namespace detail
+
+/// Decodes a serialised tf.train.Example; `context` starts every error message.
+inline Features parse_example(std::string_view record, const std::string& context = "gea::parse_example()") {
+  detail::ProtoReader r(record, 0, context);
+  Features out;
+  while (!r.done()) {
+    const auto [field, wt] = r.tag();
+    if (field != 1) {
+      r.skip(wt);
+      continue;
+    }
+    r.expect(wt, 2, "Example.features");
+    std::size_t start = 0;
+    // A message field given twice merges (protobuf's rule): later entries win per key.
+    Features part = detail::parse_features(detail::ProtoReader(r.delimited(start), start, context));
+    for (auto& kv : part.by_name) out.by_name[kv.first] = std::move(kv.second);
+  }
+  return out;
+}
+
+/// Decodes a serialised tf.train.SequenceExample.
+inline SequenceExample parse_sequence_example(std::string_view record,
+                                              const std::string& context = "gea::parse_sequence_example()") {
+  detail::ProtoReader r(record, 0, context);
+  SequenceExample out;
+  while (!r.done()) {
+    const auto [field, wt] = r.tag();
+    std::size_t start = 0;
+    if (field == 1) {
+      r.expect(wt, 2, "SequenceExample.context");
+      Features part = detail::parse_features(detail::ProtoReader(r.delimited(start), start, context));
+      for (auto& kv : part.by_name) out.context.by_name[kv.first] = std::move(kv.second);
+    } else if (field == 2) {
+      r.expect(wt, 2, "SequenceExample.feature_lists");
+      detail::ProtoReader lists(r.delimited(start), start, context);
+      while (!lists.done()) {
+        const auto [f2, wt2] = lists.tag();
+        if (f2 != 1) {
+          lists.skip(wt2);
+          continue;
+        }
+        lists.expect(wt2, 2, "a FeatureLists entry");
+        std::size_t s2 = 0;
+        detail::parse_map_entry(detail::ProtoReader(lists.delimited(s2), s2, context), out.feature_lists,
+                                [](detail::ProtoReader v) { return detail::parse_feature_list(v); });
+      }
+    } else {
+      r.skip(wt);
+    }
+  }
+  return out;
+}
+
+}  // namespace gea

@@ -1,0 +1,229 @@
+// gea/data/norm_stats.hpp: per-embodiment action statistics as OpenVLA and
+// LeRobot store them, and the gea::Normalizer they give.
+//
+// OpenVLA's dataset_statistics.json holds, per dataset name,
+//   {"action": {"mean", "std", "min", "max", "q01", "q99": [d numbers],
+//               "mask": [d bools]}, "num_transitions": N, "num_trajectories": M, ...}
+// (OpenVLA normalises with q01 / q99 to [-1, 1] and clips; mask false leaves
+// a dim, the gripper, as it is). LeRobot's meta/stats.json holds
+//   {"action": {"mean", "std", "min", "max" (and in newer versions "q01", "q99",
+//               "count")}, "observation.state": {...}, ...}
+// for one dataset. load_action_statistics() reads either; save writes
+// OpenVLA's layout, which LeRobot's "action" entry is a subset of. Statistics
+// computed by gea use numpy's conventions: the population std and linearly
+// interpolated quantiles (the same as Normalizer::fit_min_max).
+#pragma once
+
+#include <Eigen/Core>
+#include <cstdint>
+#include <fstream>
+#include <map>
+#include <nlohmann/json.hpp>
+#include <string>
+#include <vector>
+
+#include "gea/action.hpp"
+#include "gea/error.hpp"
+#include "gea/matrix.hpp"
+
+namespace gea {
+
+/// Which statistics a Normalizer is built from.
+enum class StatisticsNorm {
+  q01_q99,   ///< min_max on [q01, q99] (OpenVLA's "bounds_q99")
+  min_max,   ///< min_max on [min, max]
+  mean_std   ///< (x - mean) / std
+};
+
+/// One embodiment's action statistics; a field not in the file is empty.
+struct ActionStatistics {
+  Vector<double> mean, std, min, max, q01, q99;
+  std::vector<bool> mask;  ///< OpenVLA: false = leave the dim as it is; empty = normalise every dim
+  std::int64_t num_transitions = -1;   ///< -1: unknown
+  std::int64_t num_trajectories = -1;  ///< -1: unknown
+
+  Index dim() const {
+    for (const Vector<double>* v : {&mean, &std, &min, &max, &q01, &q99})
+      if (v->size() > 0) return v->size();
+    return Index(mask.size());
+  }
+
+  /// Every statistic of `actions` (N x d): mean, population std, min, max,
+  /// 1st and 99th percentiles; num_transitions = N.
+  template <class Derived>
+  static ActionStatistics compute(const Eigen::MatrixBase<Derived>& actions, std::int64_t trajectories = -1) {
+    ActionStatistics s;
+    const Normalizer q = Normalizer::fit_min_max(actions, 1.0, 99.0);  // checks the data too
+    const Normalizer m = Normalizer::fit_mean_std(actions);
+    const Eigen::MatrixXd x = actions.template cast<double>();
+    s.q01 = q.first();
+    s.q99 = q.second();
+    s.mean = m.first();
+    s.std = m.second();
+    s.min = x.colwise().minCoeff().transpose();
+    s.max = x.colwise().maxCoeff().transpose();
+    s.num_transitions = std::int64_t(actions.rows());
+    s.num_trajectories = trajectories;
+    return s;
+  }
+
+  /// The normaliser these statistics give; dims whose mask is false pass through.
+  Normalizer normalizer(StatisticsNorm how = StatisticsNorm::q01_q99, OutOfRange policy = OutOfRange::clip) const {
+    static constexpr const char* where = "gea::ActionStatistics::normalizer()";
+    const auto need = [&](const Vector<double>& v, const char* name) {
+      if (v.size() == 0) detail::fail<value_error>(where, ": the statistics have no '", name, "'");
+    };
+    Normalizer n;
+    switch (how) {
+      case StatisticsNorm::q01_q99:
+        need(q01, "q01");
+        need(q99, "q99");
+        n = Normalizer::min_max(q01, q99, policy);
+        break;
+      case StatisticsNorm::min_max:
+        need(min, "min");
+        need(max, "max");
+        n = Normalizer::min_max(min, max, policy);
+        break;
+      case StatisticsNorm::mean_std:
+        need(mean, "mean");
+        need(std, "std");
+        n = Normalizer::mean_std(mean, std);
+        break;
+    }
+    if (!mask.empty() && Index(mask.size()) != n.dim())
+      detail::fail<shape_error>(where, ": the mask has ", mask.size(), " dims, the statistics ", n.dim());
+    for (std::size_t j = 0; j < mask.size(); ++j)
+      if (!mask[j]) n.set_passthrough(Index(j));
+    return n;
+  }
+};
+
+namespace detail {
+
+inline ActionStatistics statistics_from_json(const nlohmann::json& j, const std::string& where, const std::string& at) {
+  const auto bad = [&](const std::string& path, const std::string& what) {
+    fail<format_error>(where, ": ", path, " ", what);
+  };
+  if (!j.is_object()) bad(at, "must be an object of statistics");
+  ActionStatistics s;
+  Index dim = -1;
+  const auto numbers = [&](const char* key, Vector<double>& out) {
+    if (!j.contains(key)) return;
+    const nlohmann::json& v = j[key];
+    const std::string path = at + "/" + key;
+    if (!v.is_array()) bad(path, "must be an array of numbers");
+    out.resize(Index(v.size()));
+    for (std::size_t i = 0; i < v.size(); ++i) {
+      if (!v[i].is_number()) bad(path + "/" + std::to_string(i), "must be a number, got " + v[i].dump());
+      out(Index(i)) = v[i].get<double>();
+      if (!std::isfinite(out(Index(i)))) bad(path + "/" + std::to_string(i), "must be finite");
+    }
+    if (dim >= 0 && out.size() != dim)
+      bad(path, "has " + std::to_string(out.size()) + " dims, the other statistics " + std::to_string(dim));
+    dim = out.size();
+  };
+  numbers("mean", s.mean);
+  numbers("std", s.std);
+  numbers("min", s.min);
+  numbers("max", s.max);
+  numbers("q01", s.q01);
+  numbers("q99", s.q99);
+  if (dim < 0) bad(at, "has none of mean, std, min, max, q01, q99");
+  if (j.contains("mask")) {
+    const nlohmann::json& m = j["mask"];
+    if (!m.is_array() || Index(m.size()) != dim) bad(at + "/mask", "must be an array of " + std::to_string(dim) + " booleans");
+    for (std::size_t i = 0; i < m.size(); ++i) {
+      if (!m[i].is_boolean()) bad(at + "/mask/" + std::to_string(i), "must be true or false");
+      s.mask.push_back(m[i].get<bool>());
+    }
+  }
+  return s;
+}
+
+inline std::int64_t optional_count(const nlohmann::json& j, const char* key, const std::string& where,
+                                   const std::string& at) {
+  if (!j.contains(key)) return -1;
+  const nlohmann::json& v = j[key];
+  // LeRobot writes counts as [n]; OpenVLA as n.
+  const nlohmann::json& n = v.is_array() && v.size() == 1 ? v[0] : v;
+  if (!n.is_number_integer() || n.get<std::int64_t>() < 0)
+    fail<format_error>(where, ": ", at, "/", key, " must be a count, got ", v.dump());
+  return n.get<std::int64_t>();
+}
+
+}  // namespace detail
+
+/// Reads OpenVLA's dataset_statistics.json (every dataset in it, by name) or
+/// LeRobot's stats.json (its "action" entry, under the name `lerobot_name`).
+inline std::map<std::string, ActionStatistics> load_action_statistics(const std::string& path,
+                                                                      const std::string& lerobot_name = "action") {
+  const std::string where = "gea::load_action_statistics(): '" + path + "'";
+  std::ifstream in(path);
+  if (!in) detail::fail<io_error>(where, ": cannot open the file");
+  nlohmann::json j;
+  try {
+    j = nlohmann::json::parse(in);
+  } catch (const nlohmann::json::exception& e) {
+    detail::fail<format_error>(where, ": invalid JSON: ", e.what());
+  }
+  if (!j.is_object()) detail::fail<format_error>(where, ": / must be an object");
+  std::map<std::string, ActionStatistics> out;
+  const auto is_stats = [](const nlohmann::json& v) {
+    return v.is_object() && (v.contains("mean") || v.contains("min") || v.contains("q01"));
+  };
+  if (j.contains("action") && is_stats(j["action"])) {  // LeRobot: one dataset
+    ActionStatistics s = detail::statistics_from_json(j["action"], where, "/action");
+    s.num_transitions = detail::optional_count(j["action"], "count", where, "/action");
+    out[lerobot_name] = std::move(s);
+    return out;
+  }
+  for (const auto& kv : j.items()) {  // OpenVLA: datasets by name
+    const std::string at = "/" + kv.key();
+    const nlohmann::json& d = kv.value();
+    if (!d.is_object() || !d.contains("action"))
+      detail::fail<format_error>(where, ": ", at, " has no \"action\" statistics (expected OpenVLA's "
+                                 "{name: {\"action\": {...}}} or LeRobot's {\"action\": {...}})");
+    ActionStatistics s = detail::statistics_from_json(d["action"], where, at + "/action");
+    s.num_transitions = detail::optional_count(d, "num_transitions", where, at);
+    s.num_trajectories = detail::optional_count(d, "num_trajectories", where, at);
+    out[kv.key()] = std::move(s);
+  }
+  if (out.empty()) detail::fail<format_error>(where, ": the file holds no statistics");
+  return out;
+}
+
+/// Writes statistics in OpenVLA's layout (mask written as all true when empty,
+/// as OpenVLA does for datasets without a gripper flag).
+inline void save_action_statistics(const std::string& path, const std::map<std::string, ActionStatistics>& stats) {
+  const std::string where = "gea::save_action_statistics(): '" + path + "'";
+  nlohmann::json j = nlohmann::json::object();
+  for (const auto& [name, s] : stats) {
+    const Index d = s.dim();
+    nlohmann::json a = nlohmann::json::object();
+    const auto put = [&](const char* key, const Vector<double>& v) {
+      if (v.size() == 0) return;
+      if (v.size() != d) detail::fail<shape_error>(where, ": '", name, "' has ", v.size(), " ", key, " for ", d, " dims");
+      a[key] = std::vector<double>(v.data(), v.data() + v.size());
+    };
+    put("mean", s.mean);
+    put("std", s.std);
+    put("max", s.max);
+    put("min", s.min);
+    put("q01", s.q01);
+    put("q99", s.q99);
+    std::vector<bool> mask = s.mask.empty() ? std::vector<bool>(std::size_t(d), true) : s.mask;
+    if (Index(mask.size()) != d) detail::fail<shape_error>(where, ": '", name, "' has a mask of ", mask.size(), " for ", d, " dims");
+    a["mask"] = mask;
+    nlohmann::json entry = {{"action", a}};
+    if (s.num_transitions >= 0) entry["num_transitions"] = s.num_transitions;
+    if (s.num_trajectories >= 0) entry["num_trajectories"] = s.num_trajectories;
+    j[name] = entry;
+  }
+  std::ofstream out(path, std::ios::trunc);
+  if (!out) detail::fail<io_error>(where, ": cannot open the file for writing");
+  out << j.dump(2) << '\n';
+  if (!out) detail::fail<io_error>(where, ": cannot write the file");
+}
+
+}  // namespace gea

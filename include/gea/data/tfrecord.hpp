@@ -1,0 +1,230 @@
+// gea/data/tfrecord.hpp: TFRecord files, plain or GZIP-compressed.
+//
+// The Open X-Embodiment datasets (RLDS, written by TensorFlow Datasets) and
+// Android Control's released shards are TFRecord files: a sequence of records,
+// each framed as
+//   uint64 length (little-endian) | uint32 masked CRC32C of those 8 bytes |
+//   length bytes of data          | uint32 masked CRC32C of the data
+// where masked(c) = ((c >> 15) | (c << 17)) + 0xa282ead8 (TensorFlow's
+// record_writer). TFRecordReader checks both checksums of every record and
+// reads GZIP files through zlib (Android Control's shards are GZIP). A record
+// never allocates more than the bytes that actually arrive: a huge length
+// field ends in a format_error at the end of the data (or at
+// TFRecordOptions::max_record_bytes), not in a huge allocation.
+//
+// Link gea::tfrecord (gea + zlib) for this header.
+#pragma once
+
+#include <zlib.h>
+
+#include <array>
+#include <cstdint>
+#include <cstdio>
+#include <limits>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "gea/detail/bytes.hpp"
+#include "gea/error.hpp"
+
+namespace gea {
+
+namespace detail {
+
+/// CRC32C (Castagnoli, reflected polynomial 0x82f63b78), the checksum TFRecord uses.
+inline std::uint32_t crc32c(const unsigned char* p, std::size_t n, std::uint32_t crc = 0) {
+  static const std::array<std::uint32_t, 256> table = [] {
+    std::array<std::uint32_t, 256> t{};
+    for (std::uint32_t i = 0; i < 256; ++i) {
+      std::uint32_t c = i;
+      for (int k = 0; k < 8; ++k) c = (c & 1u) ? (c >> 1) ^ 0x82f63b78u : c >> 1;
+      t[i] = c;
+    }
+    return t;
+  }();
+  crc = ~crc;
+  for (std::size_t i = 0; i < n; ++i) crc = table[(crc ^ p[i]) & 0xffu] ^ (crc >> 8);
+  return ~crc;
+}
+
+/// TensorFlow's masked CRC32C of n bytes at p.
+inline std::uint32_t masked_crc32c(const unsigned char* p, std::size_t n) {
+  const std::uint32_t c = crc32c(p, n);
+  return ((c >> 15) | (c << 17)) + 0xa282ead8u;
+}
+
+inline void store_le(unsigned char* p, std::uint64_t v, std::size_t n) {
+  for (std::size_t i = 0; i < n; ++i) p[i] = static_cast<unsigned char>(v >> (8 * i));
+}
+
+struct GzCloser {
+  void operator()(gzFile f) const {
+    if (f) gzclose(f);
+  }
+};
+using GzHandle = std::unique_ptr<std::remove_pointer_t<gzFile>, GzCloser>;
+
+}  // namespace detail
+
+struct TFRecordOptions {
+  /// A record longer than this is a format_error (gea's choice of bound: 1 GiB,
+  /// far above any released RLDS episode or Android Control episode).
+  std::uint64_t max_record_bytes = std::uint64_t(1) << 30;
+};
+
+/// Reads the records of one TFRecord file in order, plain or GZIP (detected
+/// from the file). Every error names the file and the record's index and byte
+/// offset (in the uncompressed stream).
+class TFRecordReader {
+ public:
+  explicit TFRecordReader(std::string path, TFRecordOptions options = {})
+      : path_(std::move(path)), options_(options) {
+    static constexpr const char* where = "gea::TFRecordReader";
+    if (std::FILE* probe = std::fopen(path_.c_str(), "rb")) std::fclose(probe);
+    else detail::fail<io_error>(where, ": cannot open '", path_, "'");
+    file_.reset(gzopen(path_.c_str(), "rb"));
+    if (!file_) detail::fail<io_error>(where, ": cannot open '", path_, "'");
+  }
+
+  /// The next record into `record`; false at the end of the file (after the
+  /// last complete record). A truncated record, a wrong checksum or a corrupt
+  /// GZIP stream is a format_error.
+  bool next(std::string& record) {
+    unsigned char header[12];
+    const std::int64_t previous = index_;
+    const std::uint64_t previous_offset = offset_;
+    index_ = next_index_;
+    offset_ = position_;
+    const std::size_t got = read(header, sizeof header, "its length");
+    if (got == 0) {
+      index_ = previous;
+      offset_ = previous_offset;
+      return false;
+    }
+    ++next_index_;
+    if (got < sizeof header) bad("is truncated: ", got, " of the 12 header bytes");
+    const std::uint64_t length = detail::load_le(header, 8);
+    const std::uint32_t length_crc = std::uint32_t(detail::load_le(header + 8, 4));
+    if (detail::masked_crc32c(header, 8) != length_crc) bad("has a corrupt length (its CRC32C does not match)");
+    if (length > options_.max_record_bytes)
+      bad("claims ", length, " bytes, more than the limit of ", options_.max_record_bytes);
+    // Grow by chunks as bytes arrive, so a lying length costs no more memory than the file holds.
+    record.clear();
+    constexpr std::size_t chunk = std::size_t(1) << 20;
+    while (record.size() < length) {
+      const std::size_t want = std::size_t(std::min<std::uint64_t>(chunk, length - record.size()));
+      const std::size_t old = record.size();
+      record.resize(old + want);
+      const std::size_t n = read(reinterpret_cast<unsigned char*>(&record[old]), want, "its data");
+      if (n < want) bad("is truncated: ", old + n, " of ", length, " data bytes");
+    }
+    unsigned char footer[4];
+    const std::size_t n = read(footer, 4, "its data checksum");
+    if (n < 4) bad("is truncated: its data checksum is missing");
+    const auto* data = reinterpret_cast<const unsigned char*>(record.data());
+    if (detail::masked_crc32c(data, record.size()) != std::uint32_t(detail::load_le(footer, 4)))
+      bad("has corrupt data (its CRC32C does not match)");
+    return true;
+  }
+
+  const std::string& path() const { return path_; }
+  /// Index (from 0) and byte offset of the record last read.
+  std::int64_t index() const { return index_; }
+  std::uint64_t offset() const { return offset_; }
+  /// Whether the file is GZIP-compressed (known after the first next()).
+  bool compressed() const { return file_ && gzdirect(file_.get()) == 0; }
+
+  /// "'PATH' record I (byte OFFSET)": the context gea's TFRecord errors give.
+  std::string describe_record() const {
+    return detail::cat("'", path_, "' record ", index_, " (byte ", offset_, ")");
+  }
+
+ private:
+  template <class... Args>
+  [[noreturn]] void bad(Args&&... args) const {
+    detail::fail<format_error>("gea::TFRecordReader::next(): ", describe_record(), " ",
+                               std::forward<Args>(args)...);
+  }
+
+  // Up to n bytes; fewer only at the end of the file.
+  std::size_t read(unsigned char* out, std::size_t n, const char* what) {
+    std::size_t total = 0;
+    while (total < n) {
+      const unsigned want = unsigned(std::min<std::size_t>(n - total, std::numeric_limits<int>::max()));
+      const int r = gzread(file_.get(), out + total, want);
+      if (r < 0) {
+        int code = 0;
+        const char* msg = gzerror(file_.get(), &code);
+        bad("cannot be read (", what, "): corrupt or truncated GZIP stream (zlib: ",
+            msg ? msg : "unknown error", ")");
+      }
+      if (r == 0) break;
+      total += std::size_t(r);
+    }
+    position_ += total;
+    return total;
+  }
+
+  std::string path_;
+  TFRecordOptions options_;
+  detail::GzHandle file_;
+  std::int64_t next_index_ = 0, index_ = -1;
+  std::uint64_t position_ = 0, offset_ = 0;
+};
+
+/// Every record of a TFRecord file.
+inline std::vector<std::string> read_tfrecords(const std::string& path, TFRecordOptions options = {}) {
+  TFRecordReader reader(path, options);
+  std::vector<std::string> out;
+  for (std::string r; reader.next(r);) out.push_back(std::move(r));
+  return out;
+}
+
+/// Writes TFRecord files, plain or GZIP (TensorFlow reads both).
+class TFRecordWriter {
+ public:
+  enum class Compression { none, gzip };
+
+  explicit TFRecordWriter(std::string path, Compression compression = Compression::none)
+      : path_(std::move(path)) {
+    file_.reset(gzopen(path_.c_str(), compression == Compression::gzip ? "wb9" : "wbT"));
+    if (!file_) detail::fail<io_error>("gea::TFRecordWriter: cannot open '", path_, "' for writing");
+  }
+  ~TFRecordWriter() = default;
+
+  void write(const std::string& record) {
+    unsigned char header[12], footer[4];
+    detail::store_le(header, record.size(), 8);
+    detail::store_le(header + 8, detail::masked_crc32c(header, 8), 4);
+    detail::store_le(footer, detail::masked_crc32c(reinterpret_cast<const unsigned char*>(record.data()), record.size()), 4);
+    put(header, 12);
+    put(reinterpret_cast<const unsigned char*>(record.data()), record.size());
+    put(footer, 4);
+  }
+
+  /// Flushes and closes the file; a failure is an io_error (the destructor
+  /// closes too, but cannot report).
+  void close() {
+    if (!file_) return;
+    const int r = gzclose(file_.release());
+    if (r != Z_OK) detail::fail<io_error>("gea::TFRecordWriter::close(): cannot write '", path_, "'");
+  }
+
+ private:
+  void put(const unsigned char* p, std::size_t n) {
+    if (!file_) detail::fail<logic_error>("gea::TFRecordWriter::write(): '", path_, "' is closed");
+    while (n > 0) {
+      const unsigned want = unsigned(std::min<std::size_t>(n, std::size_t(1) << 30));
+      if (gzwrite(file_.get(), p, want) != int(want))
+        detail::fail<io_error>("gea::TFRecordWriter::write(): cannot write '", path_, "'");
+      p += want;
+      n -= want;
+    }
+  }
+
+  std::string path_;
+  detail::GzHandle file_;
+};
+
+}  // namespace gea
