@@ -17,12 +17,15 @@
 
 #include <zlib.h>
 
+#include <algorithm>
 #include <array>
 #include <cstdint>
 #include <cstdio>
 #include <limits>
 #include <memory>
 #include <string>
+#include <type_traits>
+#include <utility>
 #include <vector>
 
 #include "gea/detail/bytes.hpp"
@@ -159,7 +162,13 @@ class TFRecordReader {
         bad("cannot be read (", what, "): corrupt or truncated GZIP stream (zlib: ",
             msg ? msg : "unknown error", ")");
       }
-      if (r == 0) break;
+      if (r == 0) {
+        // zlib reports a GZIP stream cut short as Z_BUF_ERROR after the data it could inflate.
+        int code = 0;
+        gzerror(file_.get(), &code);
+        if (code == Z_BUF_ERROR) bad("cannot be read (", what, "): the GZIP stream is truncated");
+        break;
+      }
       total += std::size_t(r);
     }
     position_ += total;

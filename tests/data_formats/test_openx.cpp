@@ -1,0 +1,77 @@
+#include <catch2/catch.hpp>
+
+#include <cstdio>
+#include <gea/data/openx.hpp>
+#include <gea/npy.hpp>
+#include <sys/stat.h>
+
+#include "data_test.hpp"
+#include "gea_test.hpp"
+
+using Catch::Contains;
+
+TEST_CASE("OpenXEpisodes reads an RLDS folder with the action shape of features.json", "[openx]") {
+  const gea::OpenXEpisodes ds(gea_test::data("openx_toy"), "toy_arm");
+  REQUIRE(ds.shards().size() == 2);
+  REQUIRE(ds.action_dim() == 7);
+  REQUIRE(ds.episodes() == std::vector<std::string>{"openx_toy-train.tfrecord-00000-of-00002 record 0",
+                                                    "openx_toy-train.tfrecord-00000-of-00002 record 1",
+                                                    "openx_toy-train.tfrecord-00001-of-00002 record 0",
+                                                    "openx_toy-train.tfrecord-00001-of-00002 record 1"});
+  REQUIRE(ds.actions(1).rows() == 3);
+  // Exactly the float32 values the generator put in, episodes in shard order.
+  REQUIRE(ds.all_actions() == gea::load_npy<float>(gea_test::data("openx_toy/expected_actions.npy")));
+
+  // One shard alone, features.json from its folder.
+  const gea::OpenXEpisodes one(gea_test::data("openx_toy/openx_toy-train.tfrecord-00001-of-00002"), "toy_arm");
+  REQUIRE(one.num_episodes() == 2);
+  REQUIRE(one.actions(1).rows() == 6);
+}
+
+TEST_CASE("OpenXEpisodes flattens a FeaturesDict action in field-name order", "[openx]") {
+  const gea::OpenXEpisodes ds(gea_test::data("openx_dict"), "fractal");
+  REQUIRE(ds.action_dim() == 13);
+  std::vector<std::string> names;
+  for (const auto& f : ds.action_fields()) names.push_back(f.feature);
+  REQUIRE(names == std::vector<std::string>{"steps/action/base_displacement_vector",
+                                            "steps/action/base_displacement_vertical_rotation",
+                                            "steps/action/gripper_closedness_action", "steps/action/rotation_delta",
+                                            "steps/action/terminate_episode", "steps/action/world_vector"});
+  REQUIRE_FALSE(ds.action_fields()[4].is_float);
+  REQUIRE(ds.all_actions() == gea::load_npy<float>(gea_test::data("openx_dict/expected_actions.npy")));
+}
+
+TEST_CASE("OpenXEpisodes rejects bad datasets naming the file, record and embodiment", "[openx][errors]") {
+  GEA_REQUIRE_THROWS(gea::OpenXEpisodes(gea_test::data("openx_wrong_type"), "arm"), gea::format_error,
+                     Contains("openx_wrong_type-train.tfrecord-00000-of-00001' record 0 (byte 0) (embodiment arm)") &&
+                         Contains("'steps/action' is a int64_list, expected a float_list"));
+  GEA_REQUIRE_THROWS(gea::OpenXEpisodes(gea_test::data("openx_toy"), "arm", gea::OpenXOptions{"act", {}}),
+                     gea::format_error, Contains("features.json") && Contains("no feature 'act'"));
+  GEA_REQUIRE_THROWS(gea::OpenXEpisodes("/nonexistent/openx", "arm"), gea::io_error, Contains("features.json"));
+
+  // A damaged copy of the toy dataset: CRC and truncation, and a features.json of the wrong shape.
+  const std::string dir = gea_test::temp_path("openx_copy");
+  ::mkdir(dir.c_str(), 0755);
+  const std::string features = data_test::read_bytes(gea_test::data("openx_toy/features.json"));
+  const std::string shard = data_test::read_bytes(gea_test::data("openx_toy/openx_toy-train.tfrecord-00000-of-00002"));
+  const auto put = [&](const std::string& name, const std::string& bytes) {
+    std::ofstream(dir + "/" + name, std::ios::binary | std::ios::trunc) << bytes;
+  };
+  put("features.json", features);
+  std::string flipped = shard;
+  flipped[shard.size() - 9] ^= 0x20;
+  put("x.tfrecord", flipped);
+  GEA_REQUIRE_THROWS(gea::OpenXEpisodes(dir, "arm"), gea::format_error,
+                     Contains("x.tfrecord' record 1") && Contains("corrupt data"));
+  put("x.tfrecord", shard.substr(0, shard.size() - 100));
+  GEA_REQUIRE_THROWS(gea::OpenXEpisodes(dir, "arm"), gea::format_error, Contains("record 1") && Contains("truncated"));
+  put("x.tfrecord", shard);
+  std::string six = features;
+  six.replace(six.find("\"7\""), 3, "\"6\"");
+  put("features.json", six);
+  GEA_REQUIRE_THROWS(gea::OpenXEpisodes(dir, "arm"), gea::format_error,
+                     Contains("record 0") && Contains("holds 35 values, not a multiple of its 6 per step"));
+  std::remove((dir + "/x.tfrecord").c_str());
+  std::remove((dir + "/features.json").c_str());
+  ::rmdir(dir.c_str());
+}
