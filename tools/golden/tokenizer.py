@@ -18,6 +18,8 @@ import sys
 import torch
 
 sys.path.insert(0, os.path.dirname(__file__))
+sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "torch"))
+import gea_tokenizer  # noqa: E402
 import safetensors_io  # noqa: E402
 
 OUT = os.path.join(os.path.dirname(__file__), "..", "..", "tests", "data", "tokenizer_train.safetensors")
@@ -145,47 +147,10 @@ def main():
     print("wrote", os.path.normpath(OUT))
 
 
-class TorchTokenizer(torch.nn.Module):
-    """A PyTorch tokenizer whose state_dict names are gea's checkpoint names."""
-
-    def __init__(self, g):
-        super().__init__()
-        self.encoder = torch.nn.Module()
-        self.decoder = torch.nn.Module()
-        widths_e = [PADDED] + [HIDDEN] * (LAYERS - 1) + [LATENT]
-        widths_d = [LATENT] + [HIDDEN] * (LAYERS - 1) + [PADDED]
-        self.encoder.layers = torch.nn.ModuleList(torch.nn.Linear(a, b) for a, b in zip(widths_e, widths_e[1:]))
-        self.decoder.layers = torch.nn.ModuleList(torch.nn.Linear(a, b) for a, b in zip(widths_d, widths_d[1:]))
-        self.rvq = torch.nn.Module()
-        self.rvq.register_buffer("codebooks", torch.randn(Q, K, LATENT, generator=g) * 0.5)
-
-    @staticmethod
-    def mlp(layers, x):
-        for i, layer in enumerate(layers):
-            x = layer(x)
-            if i + 1 < len(layers):
-                x = torch.relu(x)
-        return x
-
-    def encode(self, x):
-        r = self.mlp(self.encoder.layers, x)
-        codes = []
-        for q in range(Q):
-            c = torch.cdist(r[None], self.rvq.codebooks[q][None])[0].argmin(1)
-            codes.append(c)
-            r = r - self.rvq.codebooks[q][c]
-        return torch.stack(codes, 1)
-
-    def decode(self, codes):
-        z = sum(self.rvq.codebooks[q][codes[:, q]] for q in range(Q))
-        return self.mlp(self.decoder.layers, z)
-
-
 def checkpoint_fixture():
     import json
     torch.manual_seed(77)  # torch.nn.Linear's own initialisation
     g = torch.Generator().manual_seed(77)
-    model = TorchTokenizer(g)
     config = {
         "padded_dim": PADDED, "hidden": HIDDEN, "layers": LAYERS, "latent": LATENT, "activation": "relu",
         "rvq": {"levels": Q, "codebook_size": K, "beta": BETA, "update": "ema", "ema_decay": DECAY,
@@ -198,7 +163,10 @@ def checkpoint_fixture():
                             "passthrough": []}}
             for name in DIMS],
     }
-    state = {k: v.detach() for k, v in model.state_dict().items()}
+    # The PyTorch twin of gea's tokenizer (tools/torch/gea_tokenizer.py); saved without its EMA state.
+    model = gea_tokenizer.GeaTokenizer(config)
+    model.set_codebooks(torch.randn(Q, K, LATENT, generator=g) * 0.5)
+    state = {k: v.detach() for k, v in model.state_dict().items() if not k.startswith("rvq.ema_")}
     path = os.path.join(os.path.dirname(OUT), "tokenizer_torch_checkpoint.safetensors")
     safetensors_io.save(path, state, {"gea.config": json.dumps(config)})
     expected = {}
@@ -207,8 +175,9 @@ def checkpoint_fixture():
             raw = (torch.rand(9, DIMS[name], generator=g) * 2 - 1) * torch.tensor(HIGH[name])
             x = torch.zeros(9, PADDED)
             x[:, :DIMS[name]] = normalize(name, raw)
-            codes = model.encode(x)
-            decoded = model.decode(codes)[:, :DIMS[name]]
+            codes = model.quantize(model.mlp(model.encoder.layers, x))[0]
+            decoded = model.mlp(model.decoder.layers, sum(model.rvq.codebooks[q][codes[:, q]] for q in range(Q)))
+            decoded = decoded[:, :DIMS[name]]
             lo = torch.tensor(LOW[name])
             hi = torch.tensor(HIGH[name])
             denorm = lo + (decoded.clamp(-1, 1) + 1) * 0.5 * (hi - lo)
