@@ -75,14 +75,16 @@ TEST_CASE("load_action_statistics rejects bad files with the JSON path", "[norm_
     return path;
   };
   GEA_REQUIRE_THROWS(gea::load_action_statistics(with(R"({"d": {"action": {"mean": [1, 2], "std": [1]}}})")),
-                     gea::format_error, Contains("/d/action/std has 1 dims, the other statistics 2"));
+                     gea::format_error, Contains("/d/action/std: has 1 dims, the other statistics 2"));
   GEA_REQUIRE_THROWS(gea::load_action_statistics(with(R"({"d": {"action": {"q01": [1, "x"]}}})")), gea::format_error,
-                     Contains("/d/action/q01/1 must be a number"));
+                     Contains("/d/action/q01/1: expected a number, got string"));
   GEA_REQUIRE_THROWS(gea::load_action_statistics(with(R"({"d": {"proprio": {}}})")), gea::format_error,
-                     Contains("/d has no \"action\" statistics"));
+                     Contains("/d: expected OpenVLA's") && Contains("without \"action\""));
   GEA_REQUIRE_THROWS(gea::load_action_statistics(with(R"({"d": {"action": {"mean": [1], "mask": [1]}}})")),
-                     gea::format_error, Contains("/d/action/mask/0 must be true or false"));
-  GEA_REQUIRE_THROWS(gea::load_action_statistics(with("{")), gea::format_error, Contains("invalid JSON"));
+                     gea::format_error, Contains("/d/action/mask/0: expected true or false, got number 1"));
+  GEA_REQUIRE_THROWS(gea::load_action_statistics(with("{")), gea::format_error, Contains("not valid JSON"));
+  GEA_REQUIRE_THROWS(gea::load_action_statistics(with(R"({"d": {"action": {"mean": [1], "meen": [1]}}})")),
+                     gea::format_error, Contains("/d/action/meen: unknown key"));
   GEA_REQUIRE_THROWS(gea::load_action_statistics("/nonexistent.json"), gea::io_error, Contains("/nonexistent.json"));
   std::remove(gea_test::temp_path("bad_stats.json").c_str());
 }

@@ -46,7 +46,7 @@ TEST_CASE("OpenXEpisodes rejects bad datasets naming the file, record and embodi
                      Contains("openx_wrong_type-train.tfrecord-00000-of-00001' record 0 (byte 0) (embodiment arm)") &&
                          Contains("'steps/action' is a int64_list, expected a float_list"));
   GEA_REQUIRE_THROWS(gea::OpenXEpisodes(gea_test::data("openx_toy"), "arm", gea::OpenXOptions{"act", {}}),
-                     gea::format_error, Contains("features.json") && Contains("no feature 'act'"));
+                     gea::format_error, Contains("features.json") && Contains("the steps have no feature 'act'"));
   GEA_REQUIRE_THROWS(gea::OpenXEpisodes("/nonexistent/openx", "arm"), gea::io_error, Contains("features.json"));
 
   // A damaged copy of the toy dataset: CRC and truncation, and a features.json of the wrong shape.

@@ -16,6 +16,7 @@
 
 #include <Eigen/Core>
 #include <cstdint>
+#include <cmath>
 #include <fstream>
 #include <map>
 #include <nlohmann/json.hpp>
@@ -23,6 +24,8 @@
 #include <vector>
 
 #include "gea/action.hpp"
+#include "gea/data/detail/read_text.hpp"
+#include "gea/detail/json_reader.hpp"
 #include "gea/error.hpp"
 #include "gea/matrix.hpp"
 
@@ -101,26 +104,18 @@ struct ActionStatistics {
 
 namespace detail {
 
-inline ActionStatistics statistics_from_json(const nlohmann::json& j, const std::string& where, const std::string& at) {
-  const auto bad = [&](const std::string& path, const std::string& what) {
-    fail<format_error>(where, ": ", path, " ", what);
-  };
-  if (!j.is_object()) bad(at, "must be an object of statistics");
+inline ActionStatistics statistics_from_json(const JsonReader& r, const nlohmann::json& j, const std::string& at) {
+  // OpenVLA's keys and LeRobot's (whose newer files add count and more quantiles, not read here).
+  r.only_keys(j, at, {"mean", "std", "min", "max", "q01", "q99", "mask", "count", "q10", "q50", "q90"});
   ActionStatistics s;
   Index dim = -1;
   const auto numbers = [&](const char* key, Vector<double>& out) {
-    if (!j.contains(key)) return;
-    const nlohmann::json& v = j[key];
-    const std::string path = at + "/" + key;
-    if (!v.is_array()) bad(path, "must be an array of numbers");
-    out.resize(Index(v.size()));
-    for (std::size_t i = 0; i < v.size(); ++i) {
-      if (!v[i].is_number()) bad(path + "/" + std::to_string(i), "must be a number, got " + v[i].dump());
-      out(Index(i)) = v[i].get<double>();
-      if (!std::isfinite(out(Index(i)))) bad(path + "/" + std::to_string(i), "must be finite");
-    }
-    if (dim >= 0 && out.size() != dim)
-      bad(path, "has " + std::to_string(out.size()) + " dims, the other statistics " + std::to_string(dim));
+    if (!r.optional(j, at, key)) return;
+    out = r.numbers(j, at, key);
+    const std::string path = json_child(at, key);
+    for (Index i = 0; i < out.size(); ++i)
+      if (!std::isfinite(out(i))) r.fail(json_child(path, std::size_t(i)), "expected a finite number");
+    if (dim >= 0 && out.size() != dim) r.fail(path, "has ", out.size(), " dims, the other statistics ", dim);
     dim = out.size();
   };
   numbers("mean", s.mean);
@@ -129,27 +124,25 @@ inline ActionStatistics statistics_from_json(const nlohmann::json& j, const std:
   numbers("max", s.max);
   numbers("q01", s.q01);
   numbers("q99", s.q99);
-  if (dim < 0) bad(at, "has none of mean, std, min, max, q01, q99");
-  if (j.contains("mask")) {
-    const nlohmann::json& m = j["mask"];
-    if (!m.is_array() || Index(m.size()) != dim) bad(at + "/mask", "must be an array of " + std::to_string(dim) + " booleans");
-    for (std::size_t i = 0; i < m.size(); ++i) {
-      if (!m[i].is_boolean()) bad(at + "/mask/" + std::to_string(i), "must be true or false");
-      s.mask.push_back(m[i].get<bool>());
+  if (dim < 0) r.fail(at, "has none of mean, std, min, max, q01, q99");
+  if (const nlohmann::json* m = r.optional(j, at, "mask")) {
+    const std::string mp = json_child(at, "mask");
+    if (!m->is_array() || Index(m->size()) != dim)
+      r.fail(mp, "expected an array of ", dim, " booleans, got ", describe_json(*m));
+    for (std::size_t i = 0; i < m->size(); ++i) {
+      if (!(*m)[i].is_boolean()) r.fail(json_child(mp, i), "expected true or false, got ", describe_json((*m)[i]));
+      s.mask.push_back((*m)[i].get<bool>());
     }
   }
   return s;
 }
 
-inline std::int64_t optional_count(const nlohmann::json& j, const char* key, const std::string& where,
-                                   const std::string& at) {
-  if (!j.contains(key)) return -1;
-  const nlohmann::json& v = j[key];
+inline std::int64_t optional_count(const JsonReader& r, const nlohmann::json& j, const std::string& at, const char* key) {
+  const nlohmann::json* v = r.optional(j, at, key);
+  if (!v) return -1;
   // LeRobot writes counts as [n]; OpenVLA as n.
-  const nlohmann::json& n = v.is_array() && v.size() == 1 ? v[0] : v;
-  if (!n.is_number_integer() || n.get<std::int64_t>() < 0)
-    fail<format_error>(where, ": ", at, "/", key, " must be a count, got ", v.dump());
-  return n.get<std::int64_t>();
+  if (v->is_array() && v->size() == 1) return r.integer_value((*v)[0], json_child(json_child(at, key), 0), 0);
+  return r.integer_value(*v, json_child(at, key), 0);
 }
 
 }  // namespace detail
@@ -158,38 +151,33 @@ inline std::int64_t optional_count(const nlohmann::json& j, const char* key, con
 /// LeRobot's stats.json (its "action" entry, under the name `lerobot_name`).
 inline std::map<std::string, ActionStatistics> load_action_statistics(const std::string& path,
                                                                       const std::string& lerobot_name = "action") {
-  const std::string where = "gea::load_action_statistics(): '" + path + "'";
-  std::ifstream in(path);
-  if (!in) detail::fail<io_error>(where, ": cannot open the file");
-  nlohmann::json j;
-  try {
-    j = nlohmann::json::parse(in);
-  } catch (const nlohmann::json::exception& e) {
-    detail::fail<format_error>(where, ": invalid JSON: ", e.what());
-  }
-  if (!j.is_object()) detail::fail<format_error>(where, ": / must be an object");
+  static constexpr const char* where = "gea::load_action_statistics()";
+  const nlohmann::json j = detail::parse_json(detail::read_text_file(path, where), where, path);
+  const detail::JsonReader r(where, path);
+  r.object(j, "");
   std::map<std::string, ActionStatistics> out;
   const auto is_stats = [](const nlohmann::json& v) {
     return v.is_object() && (v.contains("mean") || v.contains("min") || v.contains("q01"));
   };
   if (j.contains("action") && is_stats(j["action"])) {  // LeRobot: one dataset
-    ActionStatistics s = detail::statistics_from_json(j["action"], where, "/action");
-    s.num_transitions = detail::optional_count(j["action"], "count", where, "/action");
+    ActionStatistics s = detail::statistics_from_json(r, j["action"], "/action");
+    s.num_transitions = detail::optional_count(r, j["action"], "/action", "count");
     out[lerobot_name] = std::move(s);
     return out;
   }
   for (const auto& kv : j.items()) {  // OpenVLA: datasets by name
-    const std::string at = "/" + kv.key();
+    const std::string at = detail::json_child("", kv.key());
     const nlohmann::json& d = kv.value();
     if (!d.is_object() || !d.contains("action"))
-      detail::fail<format_error>(where, ": ", at, " has no \"action\" statistics (expected OpenVLA's "
-                                 "{name: {\"action\": {...}}} or LeRobot's {\"action\": {...}})");
-    ActionStatistics s = detail::statistics_from_json(d["action"], where, at + "/action");
-    s.num_transitions = detail::optional_count(d, "num_transitions", where, at);
-    s.num_trajectories = detail::optional_count(d, "num_trajectories", where, at);
+      r.fail(at, "expected OpenVLA's {name: {\"action\": {...}}} or LeRobot's {\"action\": {...}}, got ",
+             detail::describe_json(d), d.is_object() ? " without \"action\"" : "");
+    r.only_keys(d, at, {"action", "proprio", "num_transitions", "num_trajectories"});
+    ActionStatistics s = detail::statistics_from_json(r, d["action"], detail::json_child(at, "action"));
+    s.num_transitions = detail::optional_count(r, d, at, "num_transitions");
+    s.num_trajectories = detail::optional_count(r, d, at, "num_trajectories");
     out[kv.key()] = std::move(s);
   }
-  if (out.empty()) detail::fail<format_error>(where, ": the file holds no statistics");
+  if (out.empty()) r.fail("", "the file holds no statistics");
   return out;
 }
 

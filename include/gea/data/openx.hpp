@@ -20,7 +20,6 @@
 
 #include <algorithm>
 #include <dirent.h>
-#include <fstream>
 #include <nlohmann/json.hpp>
 #include <string>
 #include <utility>
@@ -28,7 +27,9 @@
 
 #include "gea/data/dataset.hpp"
 #include "gea/data/example_proto.hpp"
+#include "gea/data/detail/read_text.hpp"
 #include "gea/data/tfrecord.hpp"
+#include "gea/detail/json_reader.hpp"
 #include "gea/error.hpp"
 #include "gea/matrix.hpp"
 
@@ -75,40 +76,40 @@ inline std::vector<std::string> tfrecord_shards(const std::string& dir) {
   return out;
 }
 
-inline RldsActionField rlds_tensor_field(const nlohmann::json& node, const std::string& feature,
-                                         const std::string& context) {
-  const auto bad = [&](const std::string& what) {
-    fail<format_error>(context, ": features.json: '", feature, "' ", what);
-  };
-  if (!node.is_object() || !node.contains("tensor") || !node["tensor"].is_object())
-    bad("is not a Tensor feature (no \"tensor\")");
-  const nlohmann::json& t = node["tensor"];
+inline RldsActionField rlds_tensor_field(const JsonReader& r, const nlohmann::json& node, const std::string& path,
+                                         const std::string& feature) {
+  r.object(node, path);
+  const nlohmann::json* t = r.optional(node, path, "tensor");
+  if (!t) r.fail(path, "'", feature, "' is not a Tensor feature (no \"tensor\")");
+  const std::string tp = json_child(path, "tensor");
   Index size = 1;
-  if (t.contains("shape")) {
-    const nlohmann::json& shape = t["shape"];
-    if (!shape.is_object()) bad("has a \"shape\" that is not an object");
-    if (shape.contains("dimensions")) {
-      const nlohmann::json& dims = shape["dimensions"];
-      if (!dims.is_array()) bad("has \"dimensions\" that are not a list");
-      for (const auto& d : dims) {
-        long long v = -1;
-        if (d.is_number_integer()) v = d.get<long long>();
-        else if (d.is_string()) {
+  if (const nlohmann::json* shape = r.optional(*t, tp, "shape")) {
+    const std::string sp = json_child(tp, "shape");
+    if (const nlohmann::json* dims = r.optional(*shape, sp, "dimensions")) {
+      const std::string dp = json_child(sp, "dimensions");
+      if (!dims->is_array()) r.fail(dp, "expected an array of sizes, got ", describe_json(*dims));
+      for (std::size_t i = 0; i < dims->size(); ++i) {
+        const nlohmann::json& d = (*dims)[i];
+        // TFDS writes dimensions as strings of digits ("7"); -1 is a variable size.
+        std::int64_t v = -1;
+        if (d.is_string()) {
           const std::string s = d.get<std::string>();
-          if (s.empty() || s.size() > 9 || s.find_first_not_of("0123456789") != std::string::npos) bad("has a dimension '" + s + "' that is not a fixed size");
-          v = std::stoll(s);
+          if (!s.empty() && s.size() <= 7 && s.find_first_not_of("0123456789") == std::string::npos) v = std::stoll(s);
+        } else if (d.is_number_integer()) {
+          v = d.get<std::int64_t>();
         }
-        if (v < 1 || v > (1 << 20)) bad("has a dimension that is not a fixed positive size: " + d.dump());
+        if (v < 1 || v > (1 << 20))
+          r.fail(json_child(dp, i), "expected a fixed size in [1, 2^20], got ", describe_json(d));
         size *= Index(v);
-        if (size > (Index(1) << 20)) bad("has more than 2^20 values per step");
+        if (size > (Index(1) << 20)) r.fail(dp, "more than 2^20 values per step");
       }
     }
   }
-  const std::string dtype = t.contains("dtype") && t["dtype"].is_string() ? t["dtype"].get<std::string>() : "";
+  const std::string dtype = r.string(*t, tp, "dtype");
   bool is_float = false;
   if (dtype == "float16" || dtype == "float32" || dtype == "float64") is_float = true;
   else if (dtype == "bool" || dtype.rfind("int", 0) == 0 || dtype.rfind("uint", 0) == 0) is_float = false;
-  else bad("has dtype '" + dtype + "', expected a float, integer or bool type");
+  else r.fail(json_child(tp, "dtype"), "expected a float, integer or bool type, got ", quote_excerpt(dtype));
   return {feature, size, is_float};
 }
 
@@ -117,38 +118,30 @@ inline RldsActionField rlds_tensor_field(const nlohmann::json& node, const std::
 /// The action fields of an RLDS features.json, in the order gea reads them.
 inline std::vector<RldsActionField> rlds_action_fields(const std::string& features_json_path,
                                                        const std::string& action_key = "action") {
-  const std::string context = "gea::rlds_action_fields(): '" + features_json_path + "'";
-  std::ifstream in(features_json_path);
-  if (!in) detail::fail<io_error>(context, ": cannot open the file");
-  nlohmann::json j;
-  try {
-    j = nlohmann::json::parse(in);
-  } catch (const nlohmann::json::exception& e) {
-    detail::fail<format_error>(context, ": invalid JSON: ", e.what());
-  }
+  static constexpr const char* where = "gea::rlds_action_fields()";
+  const std::string text = detail::read_text_file(features_json_path, where);
+  const nlohmann::json j = detail::parse_json(text, where, features_json_path);
+  const detail::JsonReader r(where, features_json_path);
   const nlohmann::json* node = &j;
-  std::string at;
+  std::string path;
   for (const char* key : {"featuresDict", "features", "steps", "sequence", "feature", "featuresDict", "features"}) {
-    at += std::string("/") + key;
-    if (!node->is_object() || !node->contains(key))
-      detail::fail<format_error>(context, ": no ", at, " (expected an RLDS episode with a steps sequence)");
-    node = &(*node)[key];
+    node = &r.member(*node, path, key);
+    path = detail::json_child(path, key);
   }
-  if (!node->is_object() || !node->contains(action_key))
-    detail::fail<format_error>(context, ": the steps have no feature '", action_key, "'");
-  const nlohmann::json& action = (*node)[action_key];
+  const nlohmann::json* action = r.optional(*node, path, action_key.c_str());
+  if (!action) r.fail(path, "the steps have no feature '", action_key, "'");
+  path = detail::json_child(path, action_key);
   const std::string base = "steps/" + action_key;
   std::vector<RldsActionField> out;
-  if (action.is_object() && action.contains("featuresDict")) {
-    const nlohmann::json& fd = action["featuresDict"];
-    if (!fd.is_object() || !fd.contains("features") || !fd["features"].is_object())
-      detail::fail<format_error>(context, ": '", base, "' is a FeaturesDict without \"features\"");
+  if (const nlohmann::json* fd = action->is_object() ? r.optional(*action, path, "featuresDict") : nullptr) {
+    const std::string fp = detail::json_child(detail::json_child(path, "featuresDict"), "features");
+    const nlohmann::json& fields = r.object(r.member(*fd, detail::json_child(path, "featuresDict"), "features"), fp);
     // nlohmann::json keeps object keys sorted: the alphabetical order documented above.
-    for (const auto& kv : fd["features"].items())
-      out.push_back(detail::rlds_tensor_field(kv.value(), base + "/" + kv.key(), context));
-    if (out.empty()) detail::fail<format_error>(context, ": '", base, "' has no fields");
+    for (const auto& kv : fields.items())
+      out.push_back(detail::rlds_tensor_field(r, kv.value(), detail::json_child(fp, kv.key()), base + "/" + kv.key()));
+    if (out.empty()) r.fail(fp, "the action FeaturesDict has no fields");
   } else {
-    out.push_back(detail::rlds_tensor_field(action, base, context));
+    out.push_back(detail::rlds_tensor_field(r, *action, path, base));
   }
   return out;
 }
