@@ -3,12 +3,12 @@ project(android_control CXX)
 if(NOT TARGET gea::gea)
   find_package(gea CONFIG REQUIRED)
 endif()
-if(NOT TARGET gea::vision)
-  message(STATUS "android_control: gea::vision (OpenCV) not available, example skipped")
+if(NOT TARGET gea::vision OR NOT TARGET gea::tfrecord)
+  message(STATUS "android_control: gea::vision (OpenCV) or gea::tfrecord (zlib) not available, example skipped")
   return()
 endif()
 add_executable(android_control main.cpp)
-target_link_libraries(android_control PRIVATE gea::gea gea::vision)
+target_link_libraries(android_control PRIVATE gea::gea gea::vision gea::tfrecord)
 target_include_directories(android_control PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/../common)  # args.hpp, progress.hpp
 if(COMMAND gea_example_setup)
   gea_example_setup(android_control BAD_ARGS --tolerance -1 x.json ARGS
@@ -16,4 +16,13 @@ if(COMMAND gea_example_setup)
     --predictions ${CMAKE_CURRENT_SOURCE_DIR}/data/predictions.txt
     --render android_control_grid.png
     --expect-correct 7)
+endif()
+# A released-format shard (tests/data, written by tools/golden/datasets.py):
+# every step's target text, parsed back, scores 12 of 12.
+set(android_control_shard ${CMAKE_CURRENT_SOURCE_DIR}/../../tests/data/android_control_toy.tfrecord.gz)
+if(COMMAND gea_example_setup AND GEA_BUILD_TESTS AND EXISTS ${android_control_shard})
+  add_test(NAME example_android_control_tfrecord
+           COMMAND android_control --tfrecord ${android_control_shard} --render android_control_shard.png
+                   --expect-correct 12
+           WORKING_DIRECTORY ${CMAKE_CURRENT_BINARY_DIR})
 endif()

@@ -5,17 +5,24 @@
 //
 //   android_control EPISODE.json [--predictions FILE] [--image SCREENSHOT]
 //                   [--render OUT.png] [--tolerance PATCHES] [--expect-correct N]
+//   android_control --tfrecord SHARD [--predictions FILE] [--render OUT.png] ...
 //
 // EPISODE.json holds Android Control's per-episode fields: "goal",
 // "screenshot_widths", "screenshot_heights", "actions" (each a JSON object or,
 // as the dataset stores them, a JSON string) and optionally
-// "step_instructions". FILE has one predicted action per line, step by step.
-// --expect-correct makes the run fail unless exactly N steps are correct.
+// "step_instructions". SHARD is one of the dataset's released GZIP TFRecord
+// files: every episode in it is read. FILE has one predicted action per line,
+// step by step (over a shard: every episode's steps in the shard's order).
+// Without FILE, each step's target text is parsed back and scored against the
+// episode's own action, which must come out at 100%. --expect-correct makes
+// the run fail unless exactly N steps are correct.
 #include "args.hpp"
 
 #include <algorithm>
 #include <cstdio>
 #include <fstream>
+#include <gea/data/android_control.hpp>
+#include <gea/data/android_control_images.hpp>
 #include <gea/gui.hpp>
 #include <gea/gui_json.hpp>
 #include <gea/vision.hpp>
@@ -70,6 +77,26 @@ Episode read_episode(const std::string& path) {
   return ep;
 }
 
+// Every episode of a released shard, and the first episode's first screenshot
+// (decoded) when `first_screen` is given.
+std::vector<Episode> read_shard(const std::string& path, cv::Mat* first_screen) {
+  gea::AndroidControlOptions options;
+  options.keep_screenshots = first_screen != nullptr;
+  std::vector<Episode> out;
+  gea::AndroidControlReader reader(path, options);
+  for (gea::AndroidControlEpisode ac; reader.next(ac);) {
+    if (first_screen && out.empty() && !ac.screenshots.empty()) *first_screen = gea::decode_screenshot(ac, 0);
+    Episode ep;
+    ep.id = std::to_string(ac.episode_id);
+    ep.goal = ac.goal;
+    ep.screens.assign(ac.screens.begin(), ac.screens.begin() + std::ptrdiff_t(ac.num_steps()));
+    ep.actions = ac.actions;
+    ep.instructions = ac.step_instructions;
+    out.push_back(std::move(ep));
+  }
+  return out;
+}
+
 std::vector<std::string> read_lines(const std::string& path) {
   std::ifstream in(path);
   if (!in) gea::detail::fail<gea::io_error>("cannot open '", path, "'");
@@ -109,10 +136,11 @@ struct Scored {
   gea::UiAction action;
 };
 
-std::vector<Scored> score(const Episode& ep, const std::vector<std::string>& lines, gea::StepAccuracy& acc) {
-  if (lines.size() != ep.actions.size())
-    gea::detail::fail<gea::value_error>("the predictions file has ", lines.size(), " lines for ",
-                                        ep.actions.size(), " steps");
+// Scores lines [first, first + steps) against the episode's actions.
+std::vector<Scored> score(const Episode& ep, const std::vector<std::string>& all_lines, std::size_t first,
+                          gea::StepAccuracy& acc) {
+  const std::vector<std::string> lines(all_lines.begin() + std::ptrdiff_t(first),
+                                       all_lines.begin() + std::ptrdiff_t(first + ep.actions.size()));
   std::printf("\nstep  %s%s\n", pad("predicted", 40).c_str(), "verdict");
   std::vector<Scored> out(lines.size());
   for (std::size_t i = 0; i < lines.size(); ++i) {
@@ -128,6 +156,10 @@ std::vector<Scored> score(const Episode& ep, const std::vector<std::string>& lin
     }
     std::printf("%4zu  %s%s\n", i, pad(lines[i], 40).c_str(), verdict.c_str());
   }
+  return out;
+}
+
+void print_accuracy(const gea::StepAccuracy& acc) {
   std::printf("\n%s%s%s\n", pad("action type", 15).c_str(), pad("correct/steps", 14).c_str(), "step accuracy");
   const auto row = [](const char* name, const gea::StepAccuracy::Count& c) {
     const std::string frac = std::to_string(c.correct) + "/" + std::to_string(c.total);
@@ -137,7 +169,6 @@ std::vector<Scored> score(const Episode& ep, const std::vector<std::string>& lin
   };
   for (gea::ActionType t : gea::action_types) row(gea::to_string(t), acc.of(t));
   row("overall", acc.overall());
-  return out;
 }
 
 // The grid of the canvas's size, the target patch of each tap (filled, with
@@ -192,13 +223,14 @@ void render(cv::Mat& canvas, const Episode& ep, const std::vector<Scored>& predi
 }
 
 int run(int argc, char** argv) {
-  std::string episode_path, predictions_path, image_path, render_path;
+  std::string episode_path, shard_path, predictions_path, image_path, render_path;
   std::int32_t tolerance = 5;
   long expect_correct = -1;
   gea_example::Args args("android_control",
-                         "Turns an Android Control episode's actions into GEA's text actions, scores predicted\n"
+                         "Turns Android Control episodes' actions into GEA's text actions, scores predicted\n"
                          "actions with the step metric and draws the tap patches.");
-  args.positional("EPISODE", episode_path, "the episode as JSON")
+  args.positional("EPISODE", episode_path, "the episode as JSON (or --tfrecord)", false)
+      .option("--tfrecord", shard_path, "a released shard (GZIP TFRecord): every episode in it")
       .option("--predictions", predictions_path, "one predicted action per line, step by step")
       .option("--image", image_path, "a screenshot to draw on")
       .option("--render", render_path, "the PNG to write (android_control_grid.png with --image)")
@@ -206,20 +238,63 @@ int run(int argc, char** argv) {
       .option("--expect-correct", expect_correct, "fail unless exactly N steps are correct (-1: no check)",
               -1L);
   args.parse(argc, argv);
+  if (episode_path.empty() == shard_path.empty()) {
+    std::fprintf(stderr, "error: give an EPISODE.json or --tfrecord SHARD (one of them)\n");
+    return gea_example::exit_usage;
+  }
 
-  const Episode ep = read_episode(episode_path);
-  print_targets(ep);
+  cv::Mat first_screen;
+  const bool want_canvas = !render_path.empty() || !image_path.empty();
+  const std::vector<Episode> episodes =
+      shard_path.empty() ? std::vector<Episode>{read_episode(episode_path)}
+                         : read_shard(shard_path, want_canvas && image_path.empty() ? &first_screen : nullptr);
+  std::size_t total_steps = 0;
+  for (const Episode& e : episodes) {
+    print_targets(e);
+    total_steps += e.actions.size();
+    std::printf("\n");
+  }
+  if (!shard_path.empty()) std::printf("%zu episodes, %zu steps in %s\n", episodes.size(), total_steps, shard_path.c_str());
 
   gea::StepMatch match;
   match.tap_tolerance = tolerance;
   gea::StepAccuracy acc(match);
+  // The lines to score: the predictions, or (over a shard, without them) each
+  // step's own target text, which must score 100%.
+  std::vector<std::string> lines;
+  const bool self_check = predictions_path.empty() && !shard_path.empty();
+  if (!predictions_path.empty()) lines = read_lines(predictions_path);
+  if (self_check)
+    for (const Episode& e : episodes)
+      for (std::size_t i = 0; i < e.actions.size(); ++i)
+        lines.push_back(gea::format_ui_action(e.actions[i], e.screens[i].cols, e.screens[i].rows));
   std::vector<Scored> predicted;
-  if (!predictions_path.empty()) predicted = score(ep, read_lines(predictions_path), acc);
+  if (!lines.empty() || !predictions_path.empty()) {
+    if (lines.size() != total_steps)
+      gea::detail::fail<gea::value_error>("the predictions file has ", lines.size(), " lines for ", total_steps,
+                                          " steps");
+    std::size_t first = 0;
+    for (const Episode& e : episodes) {
+      std::printf("\nepisode %s", e.id.c_str());
+      std::vector<Scored> s = score(e, lines, first, acc);
+      if (&e == &episodes.front()) predicted = std::move(s);
+      first += e.actions.size();
+    }
+    print_accuracy(acc);
+  }
+  if (self_check && acc.overall().correct != acc.overall().total) {
+    std::fprintf(stderr, "error: the targets parsed back score %lld of %lld steps, expected all\n",
+                 static_cast<long long>(acc.overall().correct), static_cast<long long>(acc.overall().total));
+    return gea_example::exit_failure;
+  }
+  const Episode& ep = episodes.front();
 
   if (!render_path.empty() || !image_path.empty()) {
     cv::Mat canvas;
     if (!image_path.empty()) {
       canvas = gea::load_image(image_path);
+    } else if (!first_screen.empty()) {
+      canvas = first_screen;  // the shard's own screenshot
     } else {
       if (ep.screens.empty()) gea::detail::fail<gea::value_error>("no step gives a screen size to draw");
       canvas = cv::Mat(ep.screens[0].height, ep.screens[0].width, CV_8UC3, cv::Scalar(255, 255, 255));
