@@ -242,50 +242,82 @@ inline nlohmann::json to_json(const TokenizerConfig& c) {
 }
 
 /// Parses and validates a config; errors are format_errors naming `where` and the JSON path.
-inline TokenizerConfig tokenizer_config_from_json(const nlohmann::json& j, const std::string& where) {
+/// With `defaulted`, a missing field takes GEA's default (TokenizerConfig{},
+/// no normalisation, no pass-through dims, clipping) and its JSON pointer is
+/// appended there; an embodiment's name and dim are always required. Without
+/// it every field is required.
+inline TokenizerConfig tokenizer_config_from_json(const nlohmann::json& j, const std::string& where,
+                                                  std::vector<std::string>* defaulted = nullptr) {
   const detail::JsonReader r(where);
+  if (!j.is_object()) r.fail("", "must be an object");
+  const TokenizerConfig gea_default;
+  static const nlohmann::json no_fields = nlohmann::json::object();
+  // Whether obj lacks `key` and it may take its default (recorded).
+  const auto defaults = [&](const nlohmann::json& obj, const char* key, const std::string& path) {
+    if (!defaulted || !obj.is_object() || obj.contains(key)) return false;
+    defaulted->push_back(path + "/" + key);
+    return true;
+  };
+  // A sub-object, or no fields (each then defaulted one by one) when it is missing.
+  const auto section = [&](const nlohmann::json& obj, const char* key, const std::string& path) -> const nlohmann::json& {
+    if (defaulted && obj.is_object() && !obj.contains(key)) return no_fields;
+    return r.at(obj, key, path);
+  };
   TokenizerConfig c;
-  c.padded_dim = r.integer(j, "padded_dim", "");
-  c.hidden = r.integer(j, "hidden", "");
-  c.layers = r.integer(j, "layers", "");
-  c.latent = r.integer(j, "latent", "");
-  c.activation = r.convert("/activation", [&] { return activation_from_string(r.string(j, "activation", "")); });
-  const auto& q = r.at(j, "rvq", "");
-  c.rvq.levels = r.integer(q, "levels", "/rvq");
-  c.rvq.codebook_size = r.integer(q, "codebook_size", "/rvq");
+  c.padded_dim = defaults(j, "padded_dim", "") ? gea_default.padded_dim : r.integer(j, "padded_dim", "");
+  c.hidden = defaults(j, "hidden", "") ? gea_default.hidden : r.integer(j, "hidden", "");
+  c.layers = defaults(j, "layers", "") ? gea_default.layers : r.integer(j, "layers", "");
+  c.latent = defaults(j, "latent", "") ? gea_default.latent : r.integer(j, "latent", "");
+  if (!defaults(j, "activation", ""))
+    c.activation = r.convert("/activation", [&] { return activation_from_string(r.string(j, "activation", "")); });
+  const auto& q = section(j, "rvq", "");
+  const RvqOptions& dq = gea_default.rvq;
+  c.rvq.levels = defaults(q, "levels", "/rvq") ? dq.levels : r.integer(q, "levels", "/rvq");
+  c.rvq.codebook_size = defaults(q, "codebook_size", "/rvq") ? dq.codebook_size : r.integer(q, "codebook_size", "/rvq");
   c.rvq.dim = c.latent;
-  c.rvq.beta = r.number(q, "beta", "/rvq");
-  c.rvq.update = r.convert("/rvq/update", [&] { return codebook_update_from_string(r.string(q, "update", "/rvq")); });
-  c.rvq.ema_decay = r.number(q, "ema_decay", "/rvq");
-  c.rvq.ema_eps = r.number(q, "ema_eps", "/rvq");
-  c.rvq.dead_code_threshold = r.number(q, "dead_code_threshold", "/rvq");
-  c.rvq.init = r.convert("/rvq/init", [&] { return codebook_init_from_string(r.string(q, "init", "/rvq")); });
-  c.rvq.kmeans_iters = r.integer(q, "kmeans_iters", "/rvq");
-  const auto& t = r.at(j, "tokens", "");
-  const Index offset = r.integer(t, "offset", "/tokens");
-  if (offset < 0 || offset > INT32_MAX) r.fail("/tokens/offset", "must be in [0, 2^31)");
-  c.token_offset = std::int32_t(offset);
-  c.token_layout = r.convert("/tokens/layout", [&] { return token_layout_from_string(r.string(t, "layout", "/tokens")); });
-  c.mse_includes_padding = r.boolean(j, "mse_includes_padding", "");
-  const auto& emb = r.at(j, "embodiments", "");
+  c.rvq.beta = defaults(q, "beta", "/rvq") ? dq.beta : r.number(q, "beta", "/rvq");
+  if (!defaults(q, "update", "/rvq"))
+    c.rvq.update = r.convert("/rvq/update", [&] { return codebook_update_from_string(r.string(q, "update", "/rvq")); });
+  c.rvq.ema_decay = defaults(q, "ema_decay", "/rvq") ? dq.ema_decay : r.number(q, "ema_decay", "/rvq");
+  c.rvq.ema_eps = defaults(q, "ema_eps", "/rvq") ? dq.ema_eps : r.number(q, "ema_eps", "/rvq");
+  c.rvq.dead_code_threshold =
+      defaults(q, "dead_code_threshold", "/rvq") ? dq.dead_code_threshold : r.number(q, "dead_code_threshold", "/rvq");
+  if (!defaults(q, "init", "/rvq"))
+    c.rvq.init = r.convert("/rvq/init", [&] { return codebook_init_from_string(r.string(q, "init", "/rvq")); });
+  c.rvq.kmeans_iters = defaults(q, "kmeans_iters", "/rvq") ? dq.kmeans_iters : r.integer(q, "kmeans_iters", "/rvq");
+  const auto& t = section(j, "tokens", "");
+  if (!defaults(t, "offset", "/tokens")) {
+    const Index offset = r.integer(t, "offset", "/tokens");
+    if (offset < 0 || offset > INT32_MAX) r.fail("/tokens/offset", "must be in [0, 2^31)");
+    c.token_offset = std::int32_t(offset);
+  }
+  if (!defaults(t, "layout", "/tokens"))
+    c.token_layout = r.convert("/tokens/layout", [&] { return token_layout_from_string(r.string(t, "layout", "/tokens")); });
+  if (!defaults(j, "mse_includes_padding", "")) c.mse_includes_padding = r.boolean(j, "mse_includes_padding", "");
+  static const nlohmann::json no_embodiments = nlohmann::json::array();
+  const auto& emb = defaults(j, "embodiments", "") ? no_embodiments : r.at(j, "embodiments", "");
   if (!emb.is_array()) r.fail("/embodiments", "must be an array");
   for (std::size_t i = 0; i < emb.size(); ++i) {
     const std::string p = "/embodiments/" + std::to_string(i);
     const auto& e = emb[i];
     const std::string name = r.string(e, "name", p);
     const Index dim = r.integer(e, "dim", p);
-    const auto& nj = r.at(e, "normalizer", p);
+    static const nlohmann::json no_normalizer = {{"kind", "none"}, {"passthrough", nlohmann::json::array()}};
+    const auto& nj = defaults(e, "normalizer", p) ? no_normalizer : r.at(e, "normalizer", p);
     const std::string np = p + "/normalizer";
     Normalizer norm = r.convert(np, [&] {
       const NormKind kind = norm_kind_from_string(r.string(nj, "kind", np));
       if (kind == NormKind::min_max)
         return Normalizer::min_max(r.numbers(nj, "low", np), r.numbers(nj, "high", np),
-                                   out_of_range_from_string(r.string(nj, "out_of_range", np)));
+                                   defaults(nj, "out_of_range", np)
+                                       ? OutOfRange::clip
+                                       : out_of_range_from_string(r.string(nj, "out_of_range", np)));
       if (kind == NormKind::mean_std) return Normalizer::mean_std(r.numbers(nj, "mean", np), r.numbers(nj, "std", np));
       return Normalizer::none(dim);
     });
     if (norm.dim() != dim) r.fail(np, "has " + std::to_string(norm.dim()) + " dims, expected " + std::to_string(dim));
-    const auto& pass = r.at(nj, "passthrough", np);
+    static const nlohmann::json no_passthrough = nlohmann::json::array();
+    const auto& pass = defaults(nj, "passthrough", np) ? no_passthrough : r.at(nj, "passthrough", np);
     if (!pass.is_array()) r.fail(np + "/passthrough", "must be an array of dims");
     for (const auto& d : pass) {
       if (!d.is_number_integer() || d.get<Index>() < 0 || d.get<Index>() >= dim)
@@ -304,6 +336,31 @@ inline TokenizerConfig tokenizer_config_from_json(const nlohmann::json& j, const
   });
   return c;
 }
+
+/// What ActionTokenizer::load() took from elsewhere than the file.
+struct TokenizerLoadReport {
+  bool config_from_file = true;        ///< false: the caller's config (a plain state_dict)
+  std::vector<std::string> defaulted;  ///< gea.config fields (JSON pointers) missing from the file, given GEA's defaults
+  bool fresh_ema_state = false;        ///< no EMA tensors: counts 1, sums = codes
+
+  /// One line for a log, e.g. "config from the file; defaults for /rvq/beta, /tokens/offset; fresh EMA state".
+  std::string summary() const {
+    std::string out = config_from_file ? "config from the file" : "config given by the caller";
+    if (!defaulted.empty()) {
+      out += "; GEA's defaults for";
+      for (std::size_t i = 0; i < defaulted.size(); ++i) out += (i ? ", " : " ") + defaulted[i];
+    }
+    if (fresh_ema_state) out += "; fresh EMA state (counts 1, sums = codes)";
+    return out;
+  }
+};
+
+/// Statistics of a batch without training: what train_step() reports before its update.
+struct EvalStats {
+  double reconstruction_mse = 0;  ///< over all rows, normalised units (each row over its own dims unless mse_includes_padding)
+  double commitment_loss = 0;     ///< beta * sum_q mean((e_q - r_q)^2)
+  std::map<std::string, double> mse_per_embodiment;  ///< as validation_mse()
+};
 
 /// GEA's action tokenizer: encoder, residual VQ, decoder, token map, embodiments.
 class ActionTokenizer {
@@ -543,6 +600,66 @@ class ActionTokenizer {
     return out;
   }
 
+  // ---- mixed-embodiment batches -------------------------------------------
+
+  /// Every row of `batch` (its parts in order, any embodiments) -> rows() x Q token ids.
+  IndexMatrix encode(const ActionBatch& batch) {
+    static constexpr const char* where = "gea::ActionTokenizer::encode()";
+    require_ready(where);
+    assemble(batch, where);
+    return tokens_.to_ids(rvq_.encode(encoder_.forward(x_)));
+  }
+
+  /// rows() x Q ids of rows laid out as `layout` (its parts' embodiments and
+  /// row counts; its actions are not read) -> a batch of the same parts holding
+  /// the decoded actions.
+  ActionBatch decode(const Eigen::Ref<const IndexMatrix>& ids, const ActionBatch& layout) {
+    static constexpr const char* where = "gea::ActionTokenizer::decode()";
+    if (ids.rows() != layout.rows())
+      detail::fail<shape_error>(where, ": ", ids.rows(), " rows of ids for a batch of ", layout.rows(), " rows");
+    ActionBatch out;
+    Index row = 0;
+    for (const auto& part : layout.parts()) {
+      const Index n = part.actions.rows();
+      out.add(part.embodiment, decode(ids.middleRows(row, n), part.embodiment));
+      row += n;
+    }
+    return out;
+  }
+
+  /// Reconstruction MSE, commitment loss and per-embodiment MSE of `batch`
+  /// through encode -> decode, without training (the encoder, codebooks and
+  /// decoder are not changed).
+  EvalStats evaluate(const ActionBatch& batch) {
+    static constexpr const char* where = "gea::ActionTokenizer::evaluate()";
+    require_ready(where);
+    assemble(batch, where);
+    const RowMatrix<float> z = encoder_.forward(x_);
+    const IndexMatrix codes = rvq_.encode(z);
+    EvalStats st;
+    // Commitment: each level's residual against its code, as forward_train() computes it.
+    RowMatrix<float> r = z;
+    const Index q = config_.rvq.levels, k = config_.rvq.codebook_size, d = config_.rvq.dim;
+    double commit = 0;
+    for (Index level = 0; level < q; ++level) {
+      const Eigen::Map<const RowMatrix<float>> book(rvq_.codebooks().data() + level * k * d, k, d);
+      double sq = 0;
+      for (Index i = 0; i < r.rows(); ++i) {
+        const auto e = book.row(codes(i, level));
+        sq += double((e - r.row(i)).squaredNorm());
+        r.row(i) -= e;
+      }
+      commit += sq / double(r.rows() * d);
+    }
+    st.commitment_loss = config_.rvq.beta * commit;
+    st.reconstruction_mse = reconstruction(decode_padded(codes), &grad_out_);
+    st.mse_per_embodiment = validation_mse(batch);
+    return st;
+  }
+
+  /// The commitment loss of `batch` without training (evaluate().commitment_loss).
+  double commitment_loss(const ActionBatch& batch) { return evaluate(batch).commitment_loss; }
+
   // ---- checkpoints ----------------------------------------------------------
 
   /// Writes the safetensors checkpoint (see the header comment for its names).
@@ -561,22 +678,48 @@ class ActionTokenizer {
     w.save(path);
   }
 
-  /// Reads a checkpoint. Everything is validated (config, every tensor's
+  /// Reads a checkpoint with its config in the metadata key gea.config. A
+  /// field missing from gea.config takes GEA's default, and `report` (when
+  /// given) lists it. Everything is validated (config, every tensor's
   /// presence, shape and finiteness) before a tokenizer is built, so a bad file
-  /// yields a gea::error and no object.
-  static ActionTokenizer load(const std::string& path) {
+  /// yields a gea::error and no object. A file without EMA tensors gets a
+  /// fresh EMA state: counts 1 and sums equal to the codes, so that the first
+  /// EMA update moves every code only by its share of the batch (with counts
+  /// 0, every code unused by that batch would be set to zero).
+  static ActionTokenizer load(const std::string& path, TokenizerLoadReport* report = nullptr) {
+    return load_impl(path, nullptr, report);
+  }
+
+  /// Reads a plain state_dict (gea's tensor names, no gea.config needed) with
+  /// the caller's config; every tensor's shape is checked against `config`.
+  /// A gea.config in the file is ignored.
+  static ActionTokenizer load(const std::string& path, const TokenizerConfig& config,
+                              TokenizerLoadReport* report = nullptr) {
+    return load_impl(path, &config, report);
+  }
+
+ private:
+  static ActionTokenizer load_impl(const std::string& path, const TokenizerConfig* given, TokenizerLoadReport* report) {
     const std::string where = "gea::ActionTokenizer::load(): '" + path + "'";
     const SafetensorsFile f = SafetensorsFile::load(path);
-    auto meta = f.metadata().find("gea.config");
-    if (meta == f.metadata().end())
-      detail::fail<format_error>(where, ": metadata has no 'gea.config'");
-    nlohmann::json j;
-    try {
-      j = nlohmann::json::parse(meta->second);
-    } catch (const nlohmann::json::exception& e) {
-      detail::fail<format_error>(where, ": gea.config is not valid JSON: ", e.what());
+    TokenizerLoadReport info;
+    TokenizerConfig config;
+    if (given) {
+      info.config_from_file = false;
+      config = prepare(*given);
+    } else {
+      auto meta = f.metadata().find("gea.config");
+      if (meta == f.metadata().end())
+        detail::fail<format_error>(where, ": metadata has no 'gea.config' (a plain state_dict loads with "
+                                          "ActionTokenizer::load(path, config))");
+      nlohmann::json j;
+      try {
+        j = nlohmann::json::parse(meta->second);
+      } catch (const nlohmann::json::exception& e) {
+        detail::fail<format_error>(where, ": gea.config is not valid JSON: ", e.what());
+      }
+      config = tokenizer_config_from_json(j, where + ": gea.config", &info.defaulted);
     }
-    TokenizerConfig config = tokenizer_config_from_json(j, where + ": gea.config");
 
     // Read every tensor first; build the tokenizer only when all are good.
     auto read_mlp = [&](const std::string& prefix, const std::vector<Index>& widths) {
@@ -627,12 +770,18 @@ class ActionTokenizer {
     if (has_ema) {
       t.rvq_.ema_counts() = Eigen::Map<const Vector<float>>(counts.data(), Index(counts.size()));
       t.rvq_.ema_sums() = Eigen::Map<const Vector<float>>(sums.data(), Index(sums.size()));
+    } else {
+      t.rvq_.ema_counts().setOnes();
+      t.rvq_.ema_sums() = t.rvq_.codebooks();
+      info.fresh_ema_state = config_uses_ema(t.config_);
     }
     t.rvq_.set_initialized(true);
+    if (report) *report = std::move(info);
     return t;
   }
 
- private:
+  static bool config_uses_ema(const TokenizerConfig& c) { return c.rvq.update == CodebookUpdate::ema; }
+
   static TokenizerConfig prepare(TokenizerConfig c) {
     c.rvq.dim = c.latent;
     c.validate("gea::ActionTokenizer::ActionTokenizer()");
