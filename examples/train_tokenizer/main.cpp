@@ -5,9 +5,18 @@
 //   train_tokenizer                         built-in trajectories, small model (< 1 min on 2 cores)
 //   train_tokenizer --full                  GEA's sizes: 4096 hidden, 1024 latent, 2 x 512 codes
 //   train_tokenizer --npy calvin=a.npy ...  real actions, one [N, d] float32/float64 file per embodiment
+//   train_tokenizer --hdf5 panda=lift.hdf5  robomimic / LIBERO / ManiSkill demos (PATH:KEY for other layouts)
+//   train_tokenizer --tfrecord bridge=DIR   an Open X-Embodiment (RLDS) folder or shard
 //   train_tokenizer --help                  every option with its default
+#include <gea/data/norm_stats.hpp>
 #include <gea/npy.hpp>
 #include <gea/tokenizer.hpp>
+#ifdef GEA_EXAMPLE_WITH_HDF5
+#include <gea/data/hdf5.hpp>
+#endif
+#ifdef GEA_EXAMPLE_WITH_TFRECORD
+#include <gea/data/openx.hpp>
+#endif
 
 #include "args.hpp"
 #include "progress.hpp"
@@ -17,9 +26,11 @@
 #include <cstdio>
 #include <cstdlib>
 #include <cstring>
+#include <fstream>
 #include <map>
 #include <set>
 #include <string>
+#include <tuple>
 #include <vector>
 
 namespace {
@@ -61,6 +72,45 @@ gea::RowMatrix<float> synthetic(gea::Index dim, bool gripper, gea::Index steps, 
   return out;
 }
 
+// NAME=REST, with both parts non-empty.
+std::pair<std::string, std::string> name_and_value(gea_example::Args& args, const char* flag, const std::string& spec) {
+  const auto eq = spec.find('=');
+  if (eq == std::string::npos || eq == 0 || eq + 1 == spec.size())
+    args.bad(std::string(flag) + " takes NAME=PATH, got '" + spec + "'");
+  return {spec.substr(0, eq), spec.substr(eq + 1)};
+}
+
+// The actions of one --npy, --hdf5 or --tfrecord source, all episodes stacked.
+gea::RowMatrix<float> load_actions(const std::string& kind, const std::string& name, const std::string& spec) {
+  if (kind == "npy") return gea::load_npy<float>(spec);
+  if (kind == "hdf5") {
+#ifdef GEA_EXAMPLE_WITH_HDF5
+    // PATH[:KEY]: the known layouts need no key; a path that exists as given has none.
+    gea::Hdf5Options opt;
+    std::string path = spec;
+    const auto colon = spec.rfind(':');
+    if (colon != std::string::npos && !std::ifstream(spec)) {
+      path = spec.substr(0, colon);
+      opt.key = spec.substr(colon + 1);
+    }
+    const gea::Hdf5Demos demos(path, name, opt);
+    std::printf("  %s: %ld episodes of %s (%s layout)\n", name.c_str(), long(demos.num_episodes()), path.c_str(),
+                gea::to_string(demos.layout()));
+    return demos.all_actions();
+#else
+    gea::detail::fail<gea::value_error>("--hdf5: this build of train_tokenizer has no HDF5 (libhdf5-dev)");
+#endif
+  }
+#ifdef GEA_EXAMPLE_WITH_TFRECORD
+  const gea::OpenXEpisodes episodes(spec, name);
+  std::printf("  %s: %ld episodes in %zu shards of %s\n", name.c_str(), long(episodes.num_episodes()),
+              episodes.shards().size(), spec.c_str());
+  return episodes.all_actions();
+#else
+  gea::detail::fail<gea::value_error>("--tfrecord: this build of train_tokenizer has no zlib (zlib1g-dev)");
+#endif
+}
+
 void split(Source& s, const gea::RowMatrix<float>& all) {
   const gea::Index n_val = std::max<gea::Index>(1, all.rows() / 10);
   s.train = all.topRows(all.rows() - n_val);
@@ -75,12 +125,19 @@ int main(int argc, char** argv) try {
   double lr = 2e-3, require_usage = 0.0;
   std::uint64_t seed = 0;
   std::string out = "tokenizer.safetensors";
-  std::vector<std::string> npy_specs;
+  std::vector<std::string> npy_specs, hdf5_specs, tfrecord_specs;
+  std::string stats_in, stats_out;
   gea_example::Args args("train_tokenizer",
                          "Trains GEA's action tokenizer on built-in trajectories of four embodiments or on your\n"
-                         "own .npy action arrays, then reports validation MSE, code usage and a round trip.");
+                         "own actions (.npy, HDF5 demos, RLDS TFRecords), then reports validation MSE, code\n"
+                         "usage and a round trip.");
   args.flag("--full", full, "GEA's sizes: 4096 hidden, 1024 latent, 2 x 512 codes")
       .repeated("--npy", npy_specs, "NAME=PATH", "an [N, d] float32/float64 array of one embodiment's actions")
+      .repeated("--hdf5", hdf5_specs, "NAME=PATH[:KEY]",
+                "HDF5 demos (robomimic, LIBERO, ManiSkill); KEY: the actions of another layout, PATH or GROUP/*/NAME")
+      .repeated("--tfrecord", tfrecord_specs, "NAME=PATH", "an RLDS (Open X-Embodiment) folder with features.json, or one shard")
+      .option("--stats-in", stats_in, "OpenVLA / LeRobot statistics JSON: normalise with its q01 / q99 where a name matches")
+      .option("--stats-out", stats_out, "write every embodiment's statistics (OpenVLA's layout)")
       .option("--steps", steps, "training steps", std::int64_t(1))
       .option("--batch", batch, "actions per step", std::int64_t(1))
       .option("--lr", lr, "peak learning rate (not given in the paper)", 0.0)
@@ -91,12 +148,16 @@ int main(int argc, char** argv) try {
       .option("--out", out, "checkpoint to write")
       .option("--require-usage", require_usage, "fail unless every level uses this fraction of its codes", 0.0, 1.0);
   args.parse(argc, argv);
-  std::vector<std::pair<std::string, std::string>> npy;
-  for (const auto& spec : npy_specs) {
-    const auto eq = spec.find('=');
-    if (eq == std::string::npos || eq == 0 || eq + 1 == spec.size()) args.bad("--npy takes NAME=PATH, got '" + spec + "'");
-    npy.emplace_back(spec.substr(0, eq), spec.substr(eq + 1));
-  }
+  struct Spec {
+    std::string kind, name, path;
+  };
+  std::vector<Spec> specs;
+  for (const auto& [kind, flag, list] : {std::tuple{"npy", "--npy", &npy_specs}, std::tuple{"hdf5", "--hdf5", &hdf5_specs},
+                                         std::tuple{"tfrecord", "--tfrecord", &tfrecord_specs}})
+    for (const auto& spec : *list) {
+      auto [name, path] = name_and_value(args, flag, spec);
+      specs.push_back({kind, name, path});
+    }
 
   gea::TokenizerConfig config;  // GEA's sizes
   if (!full) {
@@ -109,7 +170,7 @@ int main(int argc, char** argv) try {
   // Data: one source per embodiment.
   std::vector<Source> sources;
   gea::Rng rng(seed + 17);
-  if (npy.empty()) {
+  if (specs.empty()) {
     const struct { const char* name; gea::Index dim; bool gripper; } kinds[] = {
         {"meta_world", 4, true}, {"calvin", 7, true}, {"maniskill", 8, true}, {"habitat_pick", 10, false}};
     for (const auto& k : kinds) {
@@ -118,24 +179,40 @@ int main(int argc, char** argv) try {
       sources.push_back(std::move(s));
     }
   } else {
-    for (const auto& [name, path] : npy) {
-      Source s{name, {}, {}};
-      const auto all = gea::load_npy<float>(path);
+    std::printf("data\n");
+    for (const auto& spec : specs) {
+      Source s{spec.name, {}, {}};
+      const auto all = load_actions(spec.kind, spec.name, spec.path);
       if (all.rows() < 10) {
-        std::fprintf(stderr, "error: %s: need at least 10 actions, got %ld\n", path.c_str(), long(all.rows()));
+        std::fprintf(stderr, "error: %s: need at least 10 actions, got %ld\n", spec.path.c_str(), long(all.rows()));
         return gea_example::exit_failure;
       }
       split(s, all);
       sources.push_back(std::move(s));
     }
   }
+  const auto stats = stats_in.empty() ? std::map<std::string, gea::ActionStatistics>{}
+                                      : gea::load_action_statistics(stats_in);
+  std::map<std::string, gea::ActionStatistics> fitted;
   for (const auto& s : sources) {
-    // Percentile bounds fitted on the training split (OpenVLA's 1st/99th);
-    // a dim that only takes +-1 (a gripper) is left as it is.
-    gea::Normalizer norm = gea::Normalizer::fit_min_max(s.train, 1.0, 99.0);
+    // Percentile bounds fitted on the training split (OpenVLA's 1st/99th), or
+    // the q01 / q99 of --stats-in; a dim that only takes +-1 (a gripper) is
+    // left as it is.
+    gea::ActionStatistics st = gea::ActionStatistics::compute(s.train);
     for (gea::Index j = 0; j < s.train.cols(); ++j)
-      if ((s.train.col(j).array().abs() == 1.0f).all()) norm.set_passthrough(j);
+      st.mask.push_back(!(s.train.col(j).array().abs() == 1.0f).all());
+    const auto given = stats.find(s.name);
+    if (given != stats.end() && given->second.dim() != s.train.cols())
+      gea::detail::fail<gea::shape_error>("--stats-in: '", s.name, "' has ", given->second.dim(), " dims, its data ",
+                                          s.train.cols());
+    const gea::Normalizer norm = given != stats.end() ? given->second.normalizer() : st.normalizer();
+    if (given != stats.end()) std::printf("  %s: normalised with the statistics of %s\n", s.name.c_str(), stats_in.c_str());
     config.embodiments.add({s.name, s.train.cols(), norm});
+    fitted[s.name] = std::move(st);
+  }
+  if (!stats_out.empty()) {
+    gea::save_action_statistics(stats_out, fitted);
+    std::printf("wrote the statistics of %zu embodiments to %s\n", fitted.size(), stats_out.c_str());
   }
 
   gea::ActionTokenizer tok(config, seed);

@@ -139,9 +139,9 @@ struct TrainStats {
 namespace detail {
 
 // Reads config fields with errors that give the JSON path.
-class JsonReader {
+class TokenizerJsonReader {
  public:
-  JsonReader(std::string where) : where_(std::move(where)) {}
+  TokenizerJsonReader(std::string where) : where_(std::move(where)) {}
 
   const nlohmann::json& at(const nlohmann::json& obj, const std::string& key, const std::string& path) const {
     if (!obj.is_object()) fail(path, "must be an object");
@@ -248,7 +248,7 @@ inline nlohmann::json to_json(const TokenizerConfig& c) {
 /// it every field is required.
 inline TokenizerConfig tokenizer_config_from_json(const nlohmann::json& j, const std::string& where,
                                                   std::vector<std::string>* defaulted = nullptr) {
-  const detail::JsonReader r(where);
+  const detail::TokenizerJsonReader r(where);
   if (!j.is_object()) r.fail("", "must be an object");
   const TokenizerConfig gea_default;
   static const nlohmann::json no_fields = nlohmann::json::object();

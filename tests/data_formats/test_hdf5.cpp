@@ -49,7 +49,7 @@ TEST_CASE("Hdf5Demos reads LIBERO, ManiSkill and keyed layouts", "[hdf5]") {
   const gea::Hdf5Demos custom(gea_test::data("hdf5_custom.h5"), "custom", pattern);
   REQUIRE(custom.layout() == gea::Hdf5Layout::pattern);
   REQUIRE(custom.episodes() == std::vector<std::string>{"episodes/alpha", "episodes/beta"});
-  REQUIRE(custom.actions(1).rows() == 4);
+  REQUIRE(custom.actions(1).rows() == 6);
 
   gea::Hdf5Options one;
   one.key = "single/actions";

@@ -221,7 +221,7 @@ def hdf5_files():
         json.dump(meta, f, indent=1)
 
     with h5py.File(os.path.join(OUT, "hdf5_custom.h5"), "w") as f:
-        for name, n in (("alpha", 5), ("beta", 4)):
+        for name, n in (("alpha", 7), ("beta", 6)):
             f.create_dataset(f"episodes/{name}/act", data=RNG.standard_normal((n, 4)).astype(np.float32))
         f.create_dataset("single/actions", data=RNG.integers(-3, 4, size=(6, 3)).astype(np.int32))
 
@@ -333,7 +333,7 @@ def rlds_files():
             cols.append(v.astype(np.float32))
         return feats, np.concatenate(cols, axis=1)
 
-    expected = rlds_dataset(os.path.join(OUT, "openx_dict"), "openx_dict", spec, [[4, 2]], fractal)
+    expected = rlds_dataset(os.path.join(OUT, "openx_dict"), "openx_dict", spec, [[7, 5]], fractal)
     np.save(os.path.join(OUT, "openx_dict", "expected_actions.npy"), np.concatenate(expected).astype(np.float32))
 
     def wrong(n):
