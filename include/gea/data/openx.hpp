@@ -19,7 +19,7 @@
 #pragma once
 
 #include <algorithm>
-#include <dirent.h>
+#include <filesystem>
 #include <nlohmann/json.hpp>
 #include <string>
 #include <utility>
@@ -51,27 +51,21 @@ struct RldsActionField {
 namespace detail {
 
 inline std::string dirname_of(const std::string& path) {
-  const auto slash = path.find_last_of('/');
-  return slash == std::string::npos ? std::string(".") : path.substr(0, slash);
+  const std::string parent = std::filesystem::path(path).parent_path().string();
+  return parent.empty() ? std::string(".") : parent;
 }
 
 inline bool is_directory(const std::string& path) {
-  DIR* d = opendir(path.c_str());
-  if (!d) return false;
-  closedir(d);
-  return true;
+  std::error_code ec;
+  return std::filesystem::is_directory(path, ec);
 }
 
 // Files of `dir` whose name contains ".tfrecord", sorted by name.
 inline std::vector<std::string> tfrecord_shards(const std::string& dir) {
   std::vector<std::string> out;
-  if (DIR* d = opendir(dir.c_str())) {
-    while (const dirent* e = readdir(d)) {
-      const std::string name = e->d_name;
-      if (name.find(".tfrecord") != std::string::npos) out.push_back(dir + "/" + name);
-    }
-    closedir(d);
-  }
+  std::error_code ec;
+  for (const auto& entry : std::filesystem::directory_iterator(dir, ec))
+    if (entry.path().filename().string().find(".tfrecord") != std::string::npos) out.push_back(entry.path().string());
   std::sort(out.begin(), out.end());
   return out;
 }
@@ -199,7 +193,7 @@ class OpenXEpisodes : public DemoDataset {
     if (shards_.empty()) detail::fail<format_error>(where, ": ", describe(), ": the folder holds no *.tfrecord* shard");
     for (const auto& shard : shards_) {
       TFRecordReader reader(shard, options.tfrecord);
-      const std::string name = shard.substr(shard.find_last_of('/') + 1);
+      const std::string name = std::filesystem::path(shard).filename().string();
       for (std::string record; reader.next(record);) {
         const std::string context = detail::cat(where, ": ", reader.describe_record(), " (embodiment ", embodiment_, ")");
         actions_.push_back(rlds_episode_actions(record, fields_, context));
