@@ -36,6 +36,7 @@ TEST_CASE("Android Control shards become UiActions and GEA's target text", "[and
   }
   REQUIRE(acc.overall().total == 12);
   REQUIRE(acc.overall().correct == 12);
+  GEA_REQUIRE_THROWS(episodes[2].target_text(1), gea::value_error, Contains("step 1 of episode 3003 is outside [0, 1)"));
   // The far corner of a 108 x 240 screen is in the last patch.
   REQUIRE(episodes[0].actions[4] == gea::UiAction::click({49, 49}));
 }

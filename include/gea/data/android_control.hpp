@@ -44,7 +44,10 @@ struct AndroidControlEpisode {
   std::size_t num_steps() const { return actions.size(); }
   /// The training target of step i: GEA's text for the action ("click 12 31").
   std::string target_text(std::size_t i) const {
-    return format_ui_action(actions.at(i), screens.at(i).cols, screens.at(i).rows);
+    if (i >= actions.size())
+      detail::fail<value_error>("gea::AndroidControlEpisode::target_text(): step ", i, " of episode ", episode_id,
+                                " is outside [0, ", actions.size(), ")");
+    return format_ui_action(actions[i], screens[i].cols, screens[i].rows);
   }
 };
 
