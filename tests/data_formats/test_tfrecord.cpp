@@ -117,7 +117,8 @@ TEST_CASE("TFRecordReader rejects damaged files with the file and the record", "
     GEA_REQUIRE_THROWS(gea::read_tfrecords(gea_test::data("android_control_bad_crc.tfrecord.gz")), gea::format_error,
                        Contains("record 1") && Contains("corrupt data"));
   }
-  SECTION("a missing file") {
+  SECTION("a missing file, a directory") {
     GEA_REQUIRE_THROWS(gea::TFRecordReader("/nonexistent/x.tfrecord"), gea::io_error, Contains("/nonexistent/x.tfrecord"));
+    GEA_REQUIRE_THROWS(gea::TFRecordReader(gea_test::data("openx_toy")), gea::io_error, Contains("it is a directory"));
   }
 }

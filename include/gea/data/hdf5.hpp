@@ -20,13 +20,13 @@
 
 #include <algorithm>
 #include <cstdint>
-#include <cstdio>
 #include <memory>
 #include <string>
 #include <utility>
 #include <vector>
 
 #include "gea/data/dataset.hpp"
+#include "gea/detail/file.hpp"
 #include "gea/error.hpp"
 #include "gea/matrix.hpp"
 
@@ -225,8 +225,7 @@ class Hdf5Demos : public DemoDataset {
       : path_(std::move(path)), embodiment_(std::move(embodiment)), options_(std::move(options)) {
     static constexpr const char* where = "gea::Hdf5Demos";
     const std::string context = detail::cat(where, ": ", describe());
-    if (std::FILE* probe = std::fopen(path_.c_str(), "rb")) std::fclose(probe);
-    else detail::fail<io_error>(context, ": cannot open the file");
+    detail::require_regular_file(path_, context.c_str());
     const detail::h5::QuietErrors quiet;
     file_ = detail::h5::Id(H5Fopen(path_.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT), H5Fclose);
     if (!file_) detail::fail<format_error>(context, ": not an HDF5 file, or a truncated or damaged one");

@@ -20,7 +20,6 @@
 #include <algorithm>
 #include <array>
 #include <cstdint>
-#include <cstdio>
 #include <limits>
 #include <memory>
 #include <string>
@@ -29,6 +28,7 @@
 #include <vector>
 
 #include "gea/detail/bytes.hpp"
+#include "gea/detail/file.hpp"
 #include "gea/error.hpp"
 
 namespace gea {
@@ -95,8 +95,7 @@ class TFRecordReader {
   explicit TFRecordReader(std::string path, TFRecordOptions options = {})
       : path_(std::move(path)), options_(options) {
     static constexpr const char* where = "gea::TFRecordReader";
-    if (std::FILE* probe = std::fopen(path_.c_str(), "rb")) std::fclose(probe);
-    else detail::fail<io_error>(where, ": cannot open '", path_, "'");
+    detail::require_regular_file(path_, where);
     file_.reset(gzopen(path_.c_str(), "rb"));
     if (!file_) detail::fail<io_error>(where, ": cannot open '", path_, "'");
   }

@@ -1,22 +1,16 @@
 // gea/data/detail/read_text.hpp: a whole text file (features.json, statistics
-// JSON) for the data readers, with io_errors naming the entry point.
+// JSON) for the data readers, through gea's one file reader.
 #pragma once
 
-#include <fstream>
-#include <sstream>
 #include <string>
 
-#include "gea/error.hpp"
+#include "gea/detail/file.hpp"
 
 namespace gea::detail {
 
-inline std::string read_text_file(const std::string& path, const std::string& where) {
-  std::ifstream in(path, std::ios::binary);
-  if (!in) fail<io_error>(where, ": cannot open '", path, "'");
-  std::ostringstream text;
-  text << in.rdbuf();
-  if (in.bad()) fail<io_error>(where, ": cannot read '", path, "'");
-  return text.str();
+inline std::string read_text_file(const std::string& path, const char* where) {
+  const std::vector<char> bytes = read_file<char>(path, where);
+  return std::string(bytes.begin(), bytes.end());
 }
 
 }  // namespace gea::detail
