@@ -24,7 +24,7 @@
 #include <gea/data/android_control.hpp>
 #include <gea/data/android_control_images.hpp>
 #include <gea/gui.hpp>
-#include <gea/gui_json.hpp>
+#include <gea/gui/android_control_json.hpp>
 #include <gea/vision.hpp>
 #include <iostream>
 #include <nlohmann/json.hpp>
@@ -256,7 +256,7 @@ int run(int argc, char** argv) {
   }
   if (!shard_path.empty()) std::printf("%zu episodes, %zu steps in %s\n", episodes.size(), total_steps, shard_path.c_str());
 
-  gea::StepMatch match;
+  gea::StepMatchOptions match;
   match.tap_tolerance = tolerance;
   gea::StepAccuracy acc(match);
   // The lines to score: the predictions, or (over a shard, without them) each
