@@ -4,6 +4,7 @@
 #include <fstream>
 #include <gea/data/android_control.hpp>
 #include <gea/data/android_control_images.hpp>
+#include <gea/gui/step_metric.hpp>
 #include <nlohmann/json.hpp>
 
 #include "data_test.hpp"

@@ -7,9 +7,9 @@
 //   screenshot_widths / screenshot_heights (int64 lists, one per screen),
 //   actions (bytes list of JSON strings, one fewer than the screens: action i
 //   is taken on screen i), step_instructions (bytes list, one per action).
-// Each action is parsed with <gea/gui_json.hpp> on a TapGrid of its screen's
-// size, so taps become GEA's 50 x 50 patches and the episode can be scored
-// with the step metric of <gea/gui.hpp>. Decoding the PNG screenshots needs
+// Each action is parsed with <gea/gui/android_control_json.hpp> on a TapGrid
+// of its screen's size, so taps become GEA's 50 x 50 patches and the episode
+// can be scored with the step metric of <gea/gui/step_metric.hpp>. Decoding the PNG screenshots needs
 // OpenCV and is in <gea/data/android_control_images.hpp>.
 //
 // Every error names the file, the record and, once read, the episode id and
@@ -25,8 +25,9 @@
 #include "gea/data/example_proto.hpp"
 #include "gea/data/tfrecord.hpp"
 #include "gea/error.hpp"
-#include "gea/gui.hpp"
-#include "gea/gui_json.hpp"
+#include "gea/gui/android_control_json.hpp"
+#include "gea/gui/tap_grid.hpp"
+#include "gea/gui/ui_action.hpp"
 
 namespace gea {
 

@@ -13,7 +13,7 @@
 
 #include "gea/data/android_control.hpp"
 #include "gea/error.hpp"
-#include "gea/vision.hpp"
+#include "gea/vision/preprocess.hpp"
 
 namespace gea {
 
