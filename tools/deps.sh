@@ -5,7 +5,7 @@
 #   tools/deps.sh --golden also PyTorch for regenerating tests/data
 set -euo pipefail
 packages=(g++ cmake make git libeigen3-dev nlohmann-json3-dev catch2 libbenchmark-dev
-          libopenblas-dev libopencv-dev clang-14 libclang-rt-14-dev)
+          libopenblas-dev libopencv-dev clang-14 libclang-rt-14-dev libopenmpi-dev openmpi-bin)
 for arg in "$@"; do
   case "$arg" in
     --peers) packages+=(libtorch-dev libfaiss-dev) ;;

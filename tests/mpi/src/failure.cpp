@@ -1,0 +1,79 @@
+// A 2-rank job in which rank 1 fails in the way `mode` names, at the 6th of
+// 200 training-like steps (one all-reduce each). The job must end with a
+// non-zero status and a message instead of rank 0 waiting forever; a job
+// that completes exits 0, which the test counts as a failure.
+//   mpi_failure throw|caught|kill|stuck|count|order
+#include <gea/distributed.hpp>
+#include <gea/mpi.hpp>
+
+#include <chrono>
+#include <csignal>
+#include <cstdio>
+#include <string>
+#include <thread>
+
+namespace {
+
+constexpr int kSteps = 200, kFailAt = 5;
+
+void step(gea::Communicator& comm, gea::Vector<float>& grads, int s) {
+  grads.setConstant(float(comm.rank() + s));
+  comm.all_reduce_mean(grads);
+}
+
+[[noreturn]] void fail_on_purpose() {
+  throw gea::value_error("gea::test_failure(): rank 1 fails on purpose");
+}
+
+// The communicator lives here, so an exception leaves its scope.
+int run_scoped(const std::string& mode) {
+  gea::MpiCommunicator comm;
+  gea::Vector<float> grads(1000);
+  for (int s = 0; s < kSteps; ++s) {
+    if (comm.rank() == 1 && s == kFailAt && mode == "throw") fail_on_purpose();
+    step(comm, grads, s);
+  }
+  return 0;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  const std::string mode = argc > 1 ? argv[1] : "";
+  if (mode == "throw") {
+    try {
+      return run_scoped(mode);
+    } catch (const gea::error& e) {
+      std::fprintf(stderr, "caught after the communicator's scope: %s\n", e.what());
+      return 1;
+    }
+  }
+  gea::MpiOptions options;
+  if (mode == "stuck") options.timeout_seconds = 2.0;
+  gea::MpiCommunicator comm(&argc, &argv, options);
+  gea::Vector<float> grads(1000);
+  try {
+    for (int s = 0; s < kSteps; ++s) {
+      if (comm.rank() == 1 && s == kFailAt) {
+        if (mode == "caught") fail_on_purpose();
+        if (mode == "kill") std::raise(SIGKILL);
+        if (mode == "stuck") std::this_thread::sleep_for(std::chrono::seconds(120));
+      }
+      if (s == kFailAt && mode == "count") {
+        gea::Vector<float> wrong(3 + comm.rank());
+        comm.all_reduce_sum(wrong);
+      }
+      if (s == kFailAt && mode == "order") {
+        if (comm.rank() == 0)
+          comm.broadcast(grads);
+        else
+          comm.all_reduce_sum(grads);
+      }
+      step(comm, grads, s);
+    }
+  } catch (const gea::error& e) {
+    comm.abort(3, e.what());
+  }
+  std::printf("rank %d completed %d steps\n", comm.rank(), kSteps);
+  return 0;
+}
