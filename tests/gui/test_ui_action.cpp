@@ -1,8 +1,8 @@
 #include <catch2/catch.hpp>
 
 #include <algorithm>
-#include <gea/builtin_domains.hpp>
-#include <gea/gui.hpp>
+#include <gea/prompt/builtin_domains.hpp>
+#include <gea/gui/ui_action.hpp>
 #include <gea/random.hpp>
 #include <gea_test.hpp>
 #include <string>
@@ -41,7 +41,7 @@ std::string parse_error(const std::string& text) {
   } catch (const gea::value_error& e) {
     const std::string msg = e.what();
     REQUIRE_THAT(msg, Contains("gea::parse_ui_action(): "));
-    REQUIRE_THAT(msg, Contains("in " + gea::detail::ui::quote_for_message(text)));
+    REQUIRE_THAT(msg, Contains("in " + gea::detail::quote_excerpt(text)));
     return msg;
   }
   FAIL("no error for \"" << text << "\"");
@@ -171,8 +171,8 @@ TEST_CASE("parse_ui_action is strict about meaning", "[gui]") {
 TEST_CASE("parse errors quote long or multi-line text briefly", "[gui]") {
   const std::string msg = parse_error("jump\n" + std::string(500, 'x'));
   REQUIRE_THAT(msg, Contains("in \"jump\\nxxx"));
-  REQUIRE_THAT(msg, Contains("xxx...\""));
-  REQUIRE(msg.size() < 300);
+  REQUIRE_THAT(msg, Contains("xxx\"... (505 bytes)"));
+  REQUIRE(msg.size() < 400);
 }
 
 TEST_CASE("format_ui_action refuses actions that would not parse back", "[gui]") {
@@ -218,4 +218,11 @@ TEST_CASE("the text actions start with the android_control domain's action words
     REQUIRE(text.compare(0, word.size(), word) == 0);
     REQUIRE((text.size() == word.size() || text[word.size()] == ' '));
   }
+}
+
+TEST_CASE("format_ui_action rejects an action type outside the enum", "[gui]") {
+  gea::UiAction bad;
+  bad.type = static_cast<gea::ActionType>(42);
+  GEA_REQUIRE_THROWS(gea::format_ui_action(bad), gea::value_error,
+                     Catch::Contains("gea::format_ui_action(): action type 42"));
 }
