@@ -60,6 +60,13 @@ if(GEA_HAVE_MPI)
   add_library(gea::mpi ALIAS gea_mpi)
   set_target_properties(gea_mpi PROPERTIES EXPORT_NAME mpi)
   target_link_libraries(gea_mpi INTERFACE gea MPI::MPI_CXX)
+  # For gea's own mpirun tests: Open MPI needs leave to run as root (CI) and to
+  # start more ranks than there are cores; the variables are harmless to
+  # other MPIs. Under AddressSanitizer, leak reports would be
+  # Open MPI's own allocations kept until exit, so only leak checking is off.
+  set(GEA_MPIRUN_ENV OMPI_ALLOW_RUN_AS_ROOT=1 OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1
+                     OMPI_MCA_rmaps_base_oversubscribe=1
+                     ASAN_OPTIONS=detect_leaks=0)
 endif()
 
 if(GEA_BUILD_TESTS)

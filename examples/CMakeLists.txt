@@ -4,12 +4,15 @@
 # a CTest entry that runs it on a small default.
 
 # gea_example_setup(<target> [ARGS <arguments for the test run>...]
-#                   [BAD_ARGS <a malformed command line>...])
+#                   [BAD_ARGS <a malformed command line>...]
+#                   [MPI_ARGS <arguments for a run under mpirun -np 2>...])
 # Besides the run, every example is checked to print its usage on --help
 # (exit 0) and to reject an unknown flag, and BAD_ARGS, with exit status 2.
+# With MPI_ARGS and gea::mpi, the example is built data-parallel
+# (GEA_EXAMPLE_MPI, examples/common/launch.hpp) and also run with 2 processes.
 set(GEA_EXPECT_EXIT "${CMAKE_CURRENT_LIST_DIR}/common/expect_exit.cmake")
 function(gea_example_setup target)
-  cmake_parse_arguments(EX "" "" "ARGS;BAD_ARGS" ${ARGN})
+  cmake_parse_arguments(EX "" "" "ARGS;BAD_ARGS;MPI_ARGS" ${ARGN})
   if(GEA_NATIVE)
     target_compile_options(${target} PRIVATE -march=native)
   endif()
@@ -22,6 +25,13 @@ function(gea_example_setup target)
     add_test(NAME example_${target}_unknown_flag
              COMMAND ${CMAKE_COMMAND} "-DCOMMAND=$<TARGET_FILE:${target}>;--no-such-flag" -DEXIT=2
                      "-DOUTPUT_MATCH=unknown option --no-such-flag" -P ${GEA_EXPECT_EXIT})
+    if(EX_MPI_ARGS AND TARGET gea::mpi)
+      add_test(NAME example_${target}_mpi
+               COMMAND ${MPIEXEC_EXECUTABLE} ${MPIEXEC_NUMPROC_FLAG} 2 ${MPIEXEC_PREFLAGS} $<TARGET_FILE:${target}>
+                       ${EX_MPI_ARGS} ${MPIEXEC_POSTFLAGS}
+               WORKING_DIRECTORY ${CMAKE_CURRENT_BINARY_DIR})
+      set_tests_properties(example_${target}_mpi PROPERTIES ENVIRONMENT "${GEA_MPIRUN_ENV}" TIMEOUT 900)
+    endif()
     if(EX_BAD_ARGS)
       add_test(NAME example_${target}_bad_args
                COMMAND ${CMAKE_COMMAND} "-DCOMMAND=$<TARGET_FILE:${target}>;${EX_BAD_ARGS}" -DEXIT=2

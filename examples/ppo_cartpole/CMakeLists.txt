@@ -6,6 +6,11 @@ endif()
 add_executable(ppo_cartpole main.cpp)
 target_link_libraries(ppo_cartpole PRIVATE gea::gea)
 target_include_directories(ppo_cartpole PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/../common)  # args.hpp, progress.hpp
+if(TARGET gea::mpi)  # data-parallel under mpirun (examples/common/launch.hpp)
+  target_link_libraries(ppo_cartpole PRIVATE gea::mpi)
+  target_compile_definitions(ppo_cartpole PRIVATE GEA_EXAMPLE_MPI)
+endif()
 if(COMMAND gea_example_setup)
-  gea_example_setup(ppo_cartpole BAD_ARGS --seeds 1,x ARGS --seeds 1 --stop-at-bar --csv ppo_cartpole_curve.csv)
+  gea_example_setup(ppo_cartpole BAD_ARGS --seeds 1,x ARGS --seeds 1 --stop-at-bar --csv ppo_cartpole_curve.csv
+                   MPI_ARGS --seeds 1 --stop-at-bar --csv ppo_cartpole_mpi_curve.csv)
 endif()

@@ -7,17 +7,23 @@
 //
 //   ppo_cartpole [--seeds 0,1,2] [--max-steps 500000] [--stop-at-bar] [--csv curve.csv]   (--help)
 //
-// Exit status 0 when every seed reached the bar.
+// Exit status 0 when every seed reached the bar. Under mpirun (built with
+// MPI) each process steps its own 8 environments and the update runs
+// data-parallel: advantages normalised over every process's share of a
+// minibatch, gradients averaged; rank 0 prints and writes the CSV.
+#include <gea/distributed.hpp>
 #include <gea/mlp.hpp>
 #include <gea/optim.hpp>
 #include <gea/random.hpp>
 #include <gea/rl/allowed_tokens.hpp>
+#include <gea/rl/distributed.hpp>
 #include <gea/rl/gae.hpp>
 #include <gea/rl/minibatch.hpp>
 #include <gea/rl/ppo_loss.hpp>
 #include <gea/rl/token_head.hpp>
 
 #include "args.hpp"
+#include "launch.hpp"
 
 #include <charconv>
 
@@ -123,7 +129,9 @@ void clip_joint(gea::Vector<float>& a, gea::Vector<float>& b, double max_norm) {
   }
 }
 
-RunResult train(std::uint64_t seed, const Config& cfg) {
+RunResult train(std::uint64_t seed, const Config& cfg, gea::Communicator& comm) {
+  const bool root = comm.is_root();
+  const int ranks = comm.size();
   const auto start = std::chrono::steady_clock::now();
   auto seconds = [&] { return std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count(); };
 
@@ -135,19 +143,22 @@ RunResult train(std::uint64_t seed, const Config& cfg) {
   adam.eps = 1e-5;
   adam.weight_decay = 0.0;
   gea::AdamW policy_opt(policy.num_parameters(), adam), value_opt(value.num_parameters(), adam);
+  gea::broadcast_buffers<float>(comm, {&policy.parameters(), &value.parameters()});
 
   gea::AllowedTokens allowed;
   allowed.add_range(0, 2);  // action ids: 0 push left, 1 push right
   gea::TokenPolicyHead head;
-  gea::Rng rng(seed * 3 + 3);
+  // Rank 0 samples and seeds its environments as one process does; rank r
+  // steps environments r * 8 ... r * 8 + 7 and samples from its own stream.
+  gea::Rng rng(seed * 3 + 3 + 1000003 * std::uint64_t(comm.rank()));
 
   std::vector<CartPole> envs;
-  for (int e = 0; e < kEnvs; ++e) envs.emplace_back(seed * 1000 + std::uint64_t(e));
+  for (int e = 0; e < kEnvs; ++e) envs.emplace_back(seed * 1000 + std::uint64_t(comm.rank() * kEnvs + e));
   std::vector<float> episode_return(kEnvs, 0.0f);
   std::deque<double> recent;
   long episodes = 0;
 
-  const long updates = cfg.max_steps / (kEnvs * kSteps);
+  const long updates = cfg.max_steps / (long(kEnvs) * kSteps * ranks);
   const gea::LinearSchedule schedule{kLr, 0, updates};
   const gea::Index n = kSteps * kEnvs;
   Matrix obs(n, 4), rewards(kSteps, kEnvs), values(kSteps, kEnvs), next_values(kSteps, kEnvs);
@@ -159,8 +170,12 @@ RunResult train(std::uint64_t seed, const Config& cfg) {
   gea::PpoOptions ppo;
   ppo.value_loss = gea::ValueLoss::clipped_max;
   ppo.entropy_coef = 0.01;
+  gea::PpoOptions local_ppo = ppo;
+  local_ppo.normalize_advantages = false;
   gea::MinibatchSampler sampler(kSteps, kEnvs, {kEpochs, kMinibatches, gea::MinibatchOver::samples});
-  gea::Rng minibatch_rng(seed);  // the generator the sampler used to seed itself with: same minibatches
+  // The generator the sampler used to seed itself with: the same minibatches,
+  // and the same on every rank, so that rank minibatches j make one.
+  gea::Rng minibatch_rng(seed);
 
   RunResult result;
   for (long update = 0; update < updates; ++update) {
@@ -191,7 +206,7 @@ RunResult train(std::uint64_t seed, const Config& cfg) {
       }
       next_values.row(t) = value.forward(true_next).col(0).transpose();
     }
-    result.steps = (update + 1) * n;
+    result.steps = (update + 1) * n * ranks;
     const auto adv = gea::gae(rewards, values, next_values, terminated, truncated, {0.99, 0.95});
 
     // Update: flat index t * E + e matches obs rows and actions.
@@ -214,7 +229,8 @@ RunResult train(std::uint64_t seed, const Config& cfg) {
         batch.returns = flat_ret(idx);
         batch.old_values = flat_val(idx);
         batch.values = value.forward(x).col(0);
-        last = gea::ppo_loss(batch, ppo);
+        if (ranks > 1) gea::normalize_advantages(comm, batch.advantages);  // over every rank's share
+        last = gea::ppo_loss(batch, ranks > 1 ? local_ppo : ppo);
         kl += last.approx_kl_k3;
         clipfrac += last.clip_fraction;
         ++minibatches;
@@ -224,23 +240,29 @@ RunResult train(std::uint64_t seed, const Config& cfg) {
         policy.backward(d_logits);
         value.zero_grad();
         value.backward(last.d_values);
+        gea::average_gradients<float>(comm, {&policy.gradients(), &value.gradients()}, double(b));
         clip_joint(policy.gradients(), value.gradients(), kMaxGradNorm);
         policy_opt.step(policy.parameters(), policy.gradients(), lr);
         value_opt.step(value.parameters(), value.gradients(), lr);
       }
 
-    const double mean = recent.empty() ? 0.0 : std::accumulate(recent.begin(), recent.end(), 0.0) / double(recent.size());
+    // The last 20 episodes of every rank.
+    double window[3] = {std::accumulate(recent.begin(), recent.end(), 0.0), double(recent.size()), double(episodes)};
+    if (ranks > 1) comm.all_reduce_sum(window, 3);
+    const double mean = window[1] == 0 ? 0.0 : window[0] / window[1];
     result.best_mean = std::max(result.best_mean, mean);
-    const bool full_window = int(recent.size()) == kWindow;
+    const bool full_window = window[1] == double(kWindow * ranks);
+    if (ranks > 1 && update % 10 == 0)
+      gea::check_replicas<float>(comm, {&policy.parameters(), &value.parameters()}, "agent", update);
     result.curve.push_back({result.steps, mean, kl / minibatches, clipfrac / minibatches,
-                            gea::explained_variance(flat_val, flat_ret), seconds(), episodes});
+                            gea::explained_variance(flat_val, flat_ret), seconds(), long(window[2])});
     if (full_window && mean >= kBar && !result.reached) {
       result.reached = true;
       result.steps_to_bar = result.steps;
     }
-    if (update % 10 == 0 || (result.reached && cfg.stop_at_bar))
+    if (root && (update % 10 == 0 || (result.reached && cfg.stop_at_bar)))
       std::printf("seed %llu  steps %7ld  episodes %5ld  mean return (last %d) %6.1f  kl %.4f  clip %.3f  ev %5.2f  %5.1f s\n",
-                  static_cast<unsigned long long>(seed), result.steps, episodes, kWindow, mean,
+                  static_cast<unsigned long long>(seed), result.steps, long(window[2]), kWindow, mean,
                   result.curve.back().approx_kl, result.curve.back().clip_fraction,
                   result.curve.back().explained_variance, seconds());
     if (result.reached && cfg.stop_at_bar) break;
@@ -278,33 +300,42 @@ Config parse(int argc, char** argv) {
 
 int main(int argc, char** argv) {
   const Config cfg = parse(argc, argv);
-  std::ofstream csv(cfg.csv);
-  if (!csv) {
-    std::fprintf(stderr, "error: cannot write %s\n", cfg.csv.c_str());
-    return gea_example::exit_failure;
-  }
-  csv << "seed,steps,episodes,mean_return_last20,approx_kl_k3,clip_fraction,explained_variance,seconds\n";
-  bool all = true;
-  std::vector<RunResult> results;
-  for (const auto seed : cfg.seeds) {
-    results.push_back(train(seed, cfg));
-    for (const auto& p : results.back().curve)
-      csv << seed << ',' << p.steps << ',' << p.episodes << ',' << p.mean_return << ',' << p.approx_kl << ','
-          << p.clip_fraction << ',' << p.explained_variance << ',' << p.seconds << '\n';
-    all = all && results.back().reached;
-  }
-  std::printf("\n| seed | reached %.0f | env steps to the bar | best mean (last %d) | steps run | wall time (s) |\n",
-              kBar, kWindow);
-  std::printf("|---:|:---:|---:|---:|---:|---:|\n");
-  for (std::size_t i = 0; i < results.size(); ++i) {
-    const auto& r = results[i];
-    std::printf("| %llu | %s | %ld | %.1f | %ld | %.1f |\n", static_cast<unsigned long long>(cfg.seeds[i]),
-                r.reached ? "yes" : "no", r.steps_to_bar, r.best_mean, r.steps, r.seconds);
-  }
-  std::printf("learning curve written to %s\n", cfg.csv.c_str());
-  if (!all) {
-    std::fprintf(stderr, "error: not every seed reached a mean return of %.0f\n", kBar);
-    return gea_example::exit_failure;
-  }
-  return 0;
+  return gea_example::launch(argc, argv, [&](gea::Communicator& comm) {
+    const bool root = comm.is_root();
+    std::ofstream csv;
+    if (root) {
+      csv.open(cfg.csv);
+      if (!csv) {
+        std::fprintf(stderr, "error: cannot write %s\n", cfg.csv.c_str());
+        comm.abort(gea_example::exit_failure, "cannot write " + cfg.csv);
+      }
+      csv << "seed,steps,episodes,mean_return_last20,approx_kl_k3,clip_fraction,explained_variance,seconds\n";
+    }
+    bool all = true;
+    std::vector<RunResult> results;
+    for (const auto seed : cfg.seeds) {
+      results.push_back(train(seed, cfg, comm));
+      if (root)
+        for (const auto& p : results.back().curve)
+          csv << seed << ',' << p.steps << ',' << p.episodes << ',' << p.mean_return << ',' << p.approx_kl << ','
+              << p.clip_fraction << ',' << p.explained_variance << ',' << p.seconds << '\n';
+      all = all && results.back().reached;
+    }
+    if (!root) return all ? 0 : gea_example::exit_failure;
+    if (comm.size() > 1) std::printf("\n%d processes of %d environments each\n", comm.size(), kEnvs);
+    std::printf("\n| seed | reached %.0f | env steps to the bar | best mean (last %d) | steps run | wall time (s) |\n",
+                kBar, kWindow);
+    std::printf("|---:|:---:|---:|---:|---:|---:|\n");
+    for (std::size_t i = 0; i < results.size(); ++i) {
+      const auto& r = results[i];
+      std::printf("| %llu | %s | %ld | %.1f | %ld | %.1f |\n", static_cast<unsigned long long>(cfg.seeds[i]),
+                  r.reached ? "yes" : "no", r.steps_to_bar, r.best_mean, r.steps, r.seconds);
+    }
+    std::printf("learning curve written to %s\n", cfg.csv.c_str());
+    if (!all) {
+      std::fprintf(stderr, "error: not every seed reached a mean return of %.0f\n", kBar);
+      return gea_example::exit_failure;
+    }
+    return 0;
+  });
 }

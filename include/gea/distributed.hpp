@@ -15,6 +15,7 @@
 #pragma once
 
 #include <Eigen/Core>
+#include <cmath>
 #include <cstddef>
 #include <cstdint>
 #include <cstdio>
@@ -164,6 +165,37 @@ void broadcast_buffers(Communicator& comm, std::initializer_list<Vector<Scalar>*
     if (v == nullptr) detail::fail<value_error>("gea::broadcast_buffers(): a buffer is null");
     comm.broadcast(*v, root);
   }
+}
+
+/// Averages a data-parallel step's gradients over the ranks so that every
+/// rank holds the gradient one process would compute on the whole batch: each
+/// rank's buffers hold the gradient of its mean loss over its `local_samples`
+/// samples, and they become sum_r n_r g_r / sum_r n_r. When every rank has
+/// the same count (one tiny all-reduce tells) that is a plain mean. One
+/// all-reduce per buffer; one process leaves them untouched. Returns the
+/// samples over all ranks.
+template <class Scalar>
+double average_gradients(Communicator& comm, std::initializer_list<Vector<Scalar>*> buffers, double local_samples) {
+  static constexpr const char* where = "gea::average_gradients()";
+  for (const Vector<Scalar>* g : buffers)
+    if (g == nullptr) detail::fail<value_error>(where, ": a gradient buffer is null");
+  if (!(local_samples >= 0) || !std::isfinite(local_samples))
+    detail::fail<value_error>(where, ": local_samples must be finite and >= 0, got ", local_samples);
+  if (comm.size() == 1) return local_samples;
+  double counts[2] = {local_samples, local_samples * local_samples};
+  comm.all_reduce_sum(counts, 2);
+  if (!(counts[0] > 0)) detail::fail<value_error>(where, ": no rank has samples");
+  const bool equal = double(comm.size()) * counts[1] == counts[0] * counts[0];
+  for (Vector<Scalar>* g : buffers) {
+    if (equal) {
+      comm.all_reduce_mean(*g);
+    } else {
+      *g *= Scalar(local_samples);
+      comm.all_reduce_sum(*g);
+      *g /= Scalar(counts[0]);
+    }
+  }
+  return counts[0];
 }
 
 /// A checksum of parameter buffers: equal on two ranks when their values are

@@ -1,9 +1,11 @@
-// gea/gea.hpp: every core header of gea. <gea/vision.hpp> (OpenCV) is not
-// included here; include it yourself and link gea::vision.
+// gea/gea.hpp: every core header of gea. <gea/vision.hpp> (OpenCV) and
+// <gea/mpi.hpp> (MPI) are not included here; include them yourself and link
+// gea::vision or gea::mpi.
 #pragma once
 
 #include "gea/action.hpp"
 #include "gea/builtin_domains.hpp"
+#include "gea/distributed.hpp"
 #include "gea/domains.hpp"
 #include "gea/error.hpp"
 #include "gea/gui.hpp"
@@ -16,6 +18,7 @@
 #include "gea/ppo.hpp"
 #include "gea/prompt.hpp"
 #include "gea/random.hpp"
+#include "gea/rl/distributed.hpp"
 #include "gea/rvq.hpp"
 #include "gea/safetensors.hpp"
 #include "gea/sampling.hpp"

@@ -1,11 +1,9 @@
 # Tests that run as several processes under mpirun (MPIEXEC_EXECUTABLE from
-# FindMPI). Their sources live in src/, where tests/CMakeLists.txt's glob of
-# component folders does not take them. Open MPI needs leave to run as root
-# and to start more ranks than there are cores; the variables are harmless to
-# other MPIs.
+# FindMPI), with GEA_MPIRUN_ENV (top-level CMakeLists.txt). Their sources live
+# in src/, where tests/CMakeLists.txt's glob of component folders does not
+# take them.
 set(GEA_MPI_RANKS 2)
-set(gea_mpi_env OMPI_ALLOW_RUN_AS_ROOT=1 OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1 OMPI_MCA_rmaps_base_oversubscribe=1
-                OMPI_MCA_btl_vader_single_copy_mechanism=none)
+set(gea_mpi_env ${GEA_MPIRUN_ENV})
 set(gea_mpirun ${MPIEXEC_EXECUTABLE} ${MPIEXEC_NUMPROC_FLAG} ${GEA_MPI_RANKS} ${MPIEXEC_PREFLAGS})
 
 function(gea_mpi_program name)

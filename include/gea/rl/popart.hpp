@@ -66,12 +66,19 @@ class PopArtT {
     if (returns.size() == 0) detail::fail<shape_error>(where, ": no returns");
     detail::require_finite(returns, where, "returns");
     const Eigen::ArrayXd g = returns.template cast<double>().array();
-    const double m1 = g.mean(), m2 = g.square().mean();
-    const double w = options_.beta > 0.0 ? options_.beta : double(g.size()) / double(count_ + g.size());
-    mu_ += w * (m1 - mu_);
-    nu_ += w * (m2 - nu_);
-    count_ += g.size();
-    sigma_ = std::clamp(std::sqrt(std::max(nu_ - mu_ * mu_, 0.0)), options_.min_std, options_.max_std);
+    fold(g.mean(), g.square().mean(), g.size());
+  }
+
+  /// The same from a batch's moments: the mean and the mean square of its
+  /// `count` returns (data-parallel training reduces them over the ranks:
+  /// gea/rl/distributed.hpp).
+  void update_statistics(double mean, double mean_square, std::int64_t count) {
+    static constexpr const char* where = "gea::PopArt::update()";
+    if (count < 1) detail::fail<shape_error>(where, ": no returns");
+    if (!std::isfinite(mean) || !std::isfinite(mean_square) || !(mean_square >= 0.0))
+      detail::fail<value_error>(where, ": the returns' moments must be finite (mean square >= 0), got ", mean,
+                                " and ", mean_square);
+    fold(mean, mean_square, count);
   }
 
   /// Updates the statistics and rescales the output layer (weight [K x in], bias [K]).
@@ -82,9 +89,18 @@ class PopArtT {
                                 weight.rows(), " rows");
     const double mu_old = mu_, sigma_old = sigma_;
     update_statistics(returns);
-    weight *= Scalar(sigma_old / sigma_);
-    for (Index k = 0; k < bias.size(); ++k)
-      bias(k) = Scalar((sigma_old * double(bias(k)) + mu_old - mu_) / sigma_);
+    rescale(mu_old, sigma_old, weight, bias);
+  }
+
+  /// The same from a batch's moments (see update_statistics()).
+  void update(double mean, double mean_square, std::int64_t count, Eigen::Ref<RowMatrix<Scalar>> weight,
+              Eigen::Ref<Vector<Scalar>> bias) {
+    if (bias.size() != weight.rows())
+      detail::fail<shape_error>("gea::PopArt::update(): bias has ", bias.size(), " entries for a weight of ",
+                                weight.rows(), " rows");
+    const double mu_old = mu_, sigma_old = sigma_;
+    update_statistics(mean, mean_square, count);
+    rescale(mu_old, sigma_old, weight, bias);
   }
 
   /// The same on an MLP's last layer.
@@ -94,6 +110,20 @@ class PopArtT {
   }
 
  private:
+  void fold(double m1, double m2, std::int64_t n) {
+    const double w = options_.beta > 0.0 ? options_.beta : double(n) / double(count_ + n);
+    mu_ += w * (m1 - mu_);
+    nu_ += w * (m2 - nu_);
+    count_ += n;
+    sigma_ = std::clamp(std::sqrt(std::max(nu_ - mu_ * mu_, 0.0)), options_.min_std, options_.max_std);
+  }
+
+  void rescale(double mu_old, double sigma_old, Eigen::Ref<RowMatrix<Scalar>> weight, Eigen::Ref<Vector<Scalar>> bias) {
+    weight *= Scalar(sigma_old / sigma_);
+    for (Index k = 0; k < bias.size(); ++k)
+      bias(k) = Scalar((sigma_old * double(bias(k)) + mu_old - mu_) / sigma_);
+  }
+
   PopArtOptions options_;
   double mu_ = 0.0, nu_ = 1.0, sigma_ = 1.0;
   std::int64_t count_ = 0;

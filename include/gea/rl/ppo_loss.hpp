@@ -36,6 +36,9 @@ inline ValueLoss value_loss_from_string(std::string_view s) {
   return detail::enum_from_string(s, detail::value_loss_names, "gea::value_loss_from_string()", "value loss");
 }
 
+/// What ppo_loss() adds to the advantages' standard deviation before dividing by it.
+inline constexpr double advantage_norm_eps = 1e-8;
+
 struct PpoOptions {
   double clip = 0.2;  // GEA
   ValueLoss value_loss = ValueLoss::mse;
@@ -136,7 +139,7 @@ PpoResultT<Scalar> ppo_loss(const PpoBatchT<Scalar>& b, const PpoOptions& o = {}
       detail::fail<value_error>(where, ": advantage normalisation needs at least 2 steps, got 1");
     const double mean = adv.mean();
     const double std = std::sqrt((adv - mean).square().sum() / double(n - 1));
-    adv = (adv - mean) / (std + 1e-8);
+    adv = (adv - mean) / (std + advantage_norm_eps);
   }
 
   PpoResultT<Scalar> r;
