@@ -47,3 +47,13 @@ if(BLAS_FOUND AND NOT GEA_USE_CBLAS)
   target_compile_definitions(gea_bench_cblas PRIVATE GEA_USE_CBLAS)
   target_link_libraries(gea_bench_cblas PRIVATE BLAS::BLAS)
 endif()
+
+# gea_bench_mpi: data-parallel costs under mpirun (every rank runs the same
+# fixed repetitions, so it is a plain program rather than Google Benchmark).
+if(TARGET gea::mpi)
+  add_executable(gea_bench_mpi mpi/data_parallel.cpp)
+  target_link_libraries(gea_bench_mpi PRIVATE gea::mpi)
+  if(GEA_NATIVE)
+    target_compile_options(gea_bench_mpi PRIVATE -march=native)
+  endif()
+endif()

@@ -6,6 +6,11 @@ endif()
 add_executable(train_tokenizer main.cpp)
 target_link_libraries(train_tokenizer PRIVATE gea::gea)
 target_include_directories(train_tokenizer PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/../common)  # args.hpp, progress.hpp
+if(TARGET gea::mpi)  # data-parallel under mpirun (examples/common/launch.hpp)
+  target_link_libraries(train_tokenizer PRIVATE gea::mpi)
+  target_compile_definitions(train_tokenizer PRIVATE GEA_EXAMPLE_MPI)
+endif()
 if(COMMAND gea_example_setup)
-  gea_example_setup(train_tokenizer BAD_ARGS --seed -3 ARGS --steps 700 --require-usage 0.5 --out ci_tokenizer.safetensors)
+  gea_example_setup(train_tokenizer BAD_ARGS --seed -3 ARGS --steps 700 --require-usage 0.5 --out ci_tokenizer.safetensors
+                   MPI_ARGS --steps 700 --batch 128 --require-usage 0.5 --out ci_tokenizer_mpi.safetensors)
 endif()

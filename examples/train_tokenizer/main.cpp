@@ -6,10 +6,13 @@
 //   train_tokenizer --full                  GEA's sizes: 4096 hidden, 1024 latent, 2 x 512 codes
 //   train_tokenizer --npy calvin=a.npy ...  real actions, one [N, d] float32/float64 file per embodiment
 //   train_tokenizer --help                  every option with its default
+//   mpirun -np 2 train_tokenizer            data-parallel, --batch actions per process (built with MPI)
+#include <gea/distributed.hpp>
 #include <gea/npy.hpp>
 #include <gea/tokenizer.hpp>
 
 #include "args.hpp"
+#include "launch.hpp"
 #include "progress.hpp"
 
 #include <chrono>
@@ -69,7 +72,7 @@ void split(Source& s, const gea::RowMatrix<float>& all) {
 
 }  // namespace
 
-int main(int argc, char** argv) try {
+int main(int argc, char** argv) {
   bool full = false;
   std::int64_t steps = 1500, batch = 256, hidden = 256, latent = 64, codes = 256;
   double lr = 2e-3, require_usage = 0.0;
@@ -82,7 +85,7 @@ int main(int argc, char** argv) try {
   args.flag("--full", full, "GEA's sizes: 4096 hidden, 1024 latent, 2 x 512 codes")
       .repeated("--npy", npy_specs, "NAME=PATH", "an [N, d] float32/float64 array of one embodiment's actions")
       .option("--steps", steps, "training steps", std::int64_t(1))
-      .option("--batch", batch, "actions per step", std::int64_t(1))
+      .option("--batch", batch, "actions per step (per process under mpirun)", std::int64_t(1))
       .option("--lr", lr, "peak learning rate (not given in the paper)", 0.0)
       .option("--seed", seed, "seed of initialisation and sampling")
       .option("--hidden", hidden, "hidden width (without --full)", std::int64_t(1))
@@ -97,146 +100,160 @@ int main(int argc, char** argv) try {
     if (eq == std::string::npos || eq == 0 || eq + 1 == spec.size()) args.bad("--npy takes NAME=PATH, got '" + spec + "'");
     npy.emplace_back(spec.substr(0, eq), spec.substr(eq + 1));
   }
+  return gea_example::launch(argc, argv, [&](gea::Communicator& comm) {
+    // Data-parallel, every process holds the same data and draws its own
+    // batches; rank 0 alone prints and writes the checkpoint.
+    const bool root = comm.is_root();
 
-  gea::TokenizerConfig config;  // GEA's sizes
-  if (!full) {
-    config.hidden = hidden;
-    config.latent = latent;
-    config.rvq.codebook_size = codes;
-  }
-  config.rvq.dead_code_threshold = 0.05;  // restart codes used less than once in ~20 batches
-
-  // Data: one source per embodiment.
-  std::vector<Source> sources;
-  gea::Rng rng(seed + 17);
-  if (npy.empty()) {
-    const struct { const char* name; gea::Index dim; bool gripper; } kinds[] = {
-        {"meta_world", 4, true}, {"calvin", 7, true}, {"maniskill", 8, true}, {"habitat_pick", 10, false}};
-    for (const auto& k : kinds) {
-      Source s{k.name, {}, {}};
-      split(s, synthetic(k.dim, k.gripper, 20000, rng));
-      sources.push_back(std::move(s));
+    gea::TokenizerConfig config;  // GEA's sizes
+    if (!full) {
+      config.hidden = hidden;
+      config.latent = latent;
+      config.rvq.codebook_size = codes;
     }
-  } else {
-    for (const auto& [name, path] : npy) {
-      Source s{name, {}, {}};
-      const auto all = gea::load_npy<float>(path);
-      if (all.rows() < 10) {
-        std::fprintf(stderr, "error: %s: need at least 10 actions, got %ld\n", path.c_str(), long(all.rows()));
-        return gea_example::exit_failure;
+    config.rvq.dead_code_threshold = 0.05;  // restart codes used less than once in ~20 batches
+
+    // Data: one source per embodiment.
+    std::vector<Source> sources;
+    gea::Rng rng(seed + 17);
+    if (npy.empty()) {
+      const struct { const char* name; gea::Index dim; bool gripper; } kinds[] = {
+          {"meta_world", 4, true}, {"calvin", 7, true}, {"maniskill", 8, true}, {"habitat_pick", 10, false}};
+      for (const auto& k : kinds) {
+        Source s{k.name, {}, {}};
+        split(s, synthetic(k.dim, k.gripper, 20000, rng));
+        sources.push_back(std::move(s));
       }
-      split(s, all);
-      sources.push_back(std::move(s));
+    } else {
+      for (const auto& [name, path] : npy) {
+        Source s{name, {}, {}};
+        const auto all = gea::load_npy<float>(path);
+        if (all.rows() < 10) {
+          std::fprintf(stderr, "error: %s: need at least 10 actions, got %ld\n", path.c_str(), long(all.rows()));
+          return gea_example::exit_failure;
+        }
+        split(s, all);
+        sources.push_back(std::move(s));
+      }
     }
-  }
-  for (const auto& s : sources) {
-    // Percentile bounds fitted on the training split (OpenVLA's 1st/99th);
-    // a dim that only takes +-1 (a gripper) is left as it is.
-    gea::Normalizer norm = gea::Normalizer::fit_min_max(s.train, 1.0, 99.0);
-    for (gea::Index j = 0; j < s.train.cols(); ++j)
-      if ((s.train.col(j).array().abs() == 1.0f).all()) norm.set_passthrough(j);
-    config.embodiments.add({s.name, s.train.cols(), norm});
-  }
-
-  gea::ActionTokenizer tok(config, seed);
-  gea::TrainOptions opt;
-  opt.peak_lr = lr;
-  opt.total_steps = steps;
-  tok.set_train_options(opt);
-  std::printf("tokenizer: %ld -> %ld x%ld -> %ld, %ld levels x %ld codes, token ids from %d\n",
-              long(config.padded_dim), long(config.hidden), long(config.layers - 1), long(config.latent),
-              long(config.rvq.levels), long(config.rvq.codebook_size), config.token_offset);
-  for (const auto& s : sources)
-    std::printf("  %-14s %2ld-d  %6ld train / %5ld validation actions\n", s.name.c_str(), long(s.train.cols()),
-                long(s.train.rows()), long(s.val.rows()));
-
-  // Each batch: an equal share of every embodiment, rows drawn at random.
-  auto sample = [&](gea::Index n) {
-    gea::ActionBatch b;
-    const auto share = std::max<gea::Index>(1, n / gea::Index(sources.size()));
     for (const auto& s : sources) {
-      gea::RowMatrix<float> rows(share, s.train.cols());
-      for (gea::Index i = 0; i < share; ++i) rows.row(i) = s.train.row(gea::Index(rng.below(std::uint64_t(s.train.rows()))));
-      b.add(s.name, rows);
+      // Percentile bounds fitted on the training split (OpenVLA's 1st/99th);
+      // a dim that only takes +-1 (a gripper) is left as it is.
+      gea::Normalizer norm = gea::Normalizer::fit_min_max(s.train, 1.0, 99.0);
+      for (gea::Index j = 0; j < s.train.cols(); ++j)
+        if ((s.train.col(j).array().abs() == 1.0f).all()) norm.set_passthrough(j);
+      config.embodiments.add({s.name, s.train.cols(), norm});
     }
-    return b;
-  };
-  tok.init_codebooks(sample(std::max<gea::Index>(4 * config.rvq.codebook_size, batch)));
 
-  gea_example::Progress progress("training", long(steps));
-  const auto t0 = std::chrono::steady_clock::now();
-  gea::TrainStats st;
-  double first_mse = 0;
-  for (std::int64_t s = 0; s < steps; ++s) {
-    st = tok.train_step(sample(batch));
-    if (s == 0) first_mse = st.reconstruction_mse;
-    char detail[160];
-    int n = std::snprintf(detail, sizeof detail, "loss %.5f  mse %.5f  commit %.5f  ppl", st.loss,
-                          st.reconstruction_mse, st.commitment_loss);
-    for (const auto& l : st.levels)
-      if (n > 0 && n < int(sizeof detail)) n += std::snprintf(detail + n, sizeof detail - std::size_t(n), " %.1f", l.perplexity);
-    progress.update(long(s + 1), detail);
-  }
-  const double secs = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-  std::printf("trained %ld steps of %ld actions in %.1f s; reconstruction MSE %.5f -> %.5f\n", long(steps),
-              long(batch), secs, first_mse, st.reconstruction_mse);
-
-  // Validation: MSE per embodiment (normalised units) and code usage.
-  gea::ActionBatch val;
-  for (const auto& s : sources) val.add(s.name, s.val);
-  const auto mse = tok.validation_mse(val);
-  std::printf("\nvalidation MSE (normalised units, each action over its own dims)\n");
-  double mean = 0;
-  for (const auto& [name, m] : mse) {
-    std::printf("  %-14s %.5f\n", name.c_str(), m);
-    mean += m / double(mse.size());
-  }
-  std::printf("  %-14s %.5f\n", "mean", mean);
-  std::vector<std::set<int>> used(std::size_t(config.rvq.levels));
-  std::set<std::pair<int, int>> tuples;
-  for (const auto& s : sources) {
-    const gea::IndexMatrix c = tok.encode_codes(s.val, s.name);
-    for (gea::Index i = 0; i < c.rows(); ++i) {
-      for (gea::Index q = 0; q < c.cols(); ++q) used[std::size_t(q)].insert(c(i, q));
-      tuples.insert({c(i, 0), c.cols() > 1 ? c(i, 1) : 0});
+    gea::ActionTokenizer tok(config, seed);
+    gea::TrainOptions opt;
+    opt.peak_lr = lr;
+    opt.total_steps = steps;
+    tok.set_train_options(opt);
+    tok.set_communicator(&comm);
+    if (root) {
+      if (comm.size() > 1)
+        std::printf("data-parallel over %d processes, %ld actions per process per step\n", comm.size(), long(batch));
+      std::printf("tokenizer: %ld -> %ld x%ld -> %ld, %ld levels x %ld codes, token ids from %d\n",
+                  long(config.padded_dim), long(config.hidden), long(config.layers - 1), long(config.latent),
+                  long(config.rvq.levels), long(config.rvq.codebook_size), config.token_offset);
+      for (const auto& s : sources)
+        std::printf("  %-14s %2ld-d  %6ld train / %5ld validation actions\n", s.name.c_str(), long(s.train.cols()),
+                    long(s.train.rows()), long(s.val.rows()));
     }
-  }
-  std::printf("code usage on validation:");
-  for (std::size_t q = 0; q < used.size(); ++q)
-    std::printf(" level %zu %zu/%ld (%.0f%%)", q, used[q].size(), long(config.rvq.codebook_size),
-                100.0 * double(used[q].size()) / double(config.rvq.codebook_size));
-  std::printf(", %zu distinct tuples\n", tuples.size());
-  bool usage_ok = true;
-  for (const auto& u : used) usage_ok = usage_ok && double(u.size()) >= require_usage * double(config.rvq.codebook_size);
 
-  // A token round trip for the first validation action of each embodiment.
-  std::printf("\nround trip (action -> LLM token ids -> action)\n");
-  for (const auto& s : sources) {
-    const gea::RowMatrix<float> a = s.val.topRows(1);
-    const gea::IndexMatrix ids = tok.encode(a, s.name);
-    const gea::RowMatrix<float> back = tok.decode(ids, s.name);
-    std::printf("  %-14s ids", s.name.c_str());
-    for (gea::Index q = 0; q < ids.cols(); ++q) std::printf(" %d", ids(0, q));
-    std::printf("\n    action  ");
-    for (gea::Index j = 0; j < a.cols(); ++j) std::printf(" %+.3f", a(0, j));
-    std::printf("\n    decoded ");
-    for (gea::Index j = 0; j < back.cols(); ++j) std::printf(" %+.3f", back(0, j));
-    std::printf("\n");
-  }
+    // Each batch: an equal share of every embodiment, rows drawn at random;
+    // rank 0 draws as one process does, every other rank from its own stream.
+    gea::Rng own(seed * 1000003 + 17 + std::uint64_t(comm.rank()));
+    gea::Rng& draw = root ? rng : own;
+    auto sample = [&](gea::Index n) {
+      gea::ActionBatch b;
+      const auto share = std::max<gea::Index>(1, n / gea::Index(sources.size()));
+      for (const auto& s : sources) {
+        gea::RowMatrix<float> rows(share, s.train.cols());
+        for (gea::Index i = 0; i < share; ++i) rows.row(i) = s.train.row(gea::Index(draw.below(std::uint64_t(s.train.rows()))));
+        b.add(s.name, rows);
+      }
+      return b;
+    };
+    tok.init_codebooks(sample(std::max<gea::Index>(4 * config.rvq.codebook_size, batch)));
 
-  tok.save(out);
-  std::printf("\ncheckpoint written to %s\n", out.c_str());
-  if (!usage_ok) {
-    std::fprintf(stderr, "error: code usage is below the required %.0f%% at some level\n", 100 * require_usage);
-    return gea_example::exit_failure;
-  }
-  if (steps >= 100 && !(st.reconstruction_mse < first_mse)) {
-    std::fprintf(stderr, "error: the reconstruction MSE did not fall in %ld steps (%.5f -> %.5f)\n", long(steps),
-                 first_mse, st.reconstruction_mse);
-    return gea_example::exit_failure;
-  }
-  return 0;
-} catch (const gea::error& e) {
-  std::fprintf(stderr, "error: %s\n", e.what());
-  return gea_example::exit_failure;
+    gea_example::Progress progress("training", long(steps));
+    const auto t0 = std::chrono::steady_clock::now();
+    gea::TrainStats st;
+    double first_mse = 0;
+    for (std::int64_t s = 0; s < steps; ++s) {
+      st = tok.train_step(sample(batch));
+      if (s == 0) first_mse = st.reconstruction_mse;
+      char detail[160];
+      int n = std::snprintf(detail, sizeof detail, "loss %.5f  mse %.5f  commit %.5f  ppl", st.loss,
+                            st.reconstruction_mse, st.commitment_loss);
+      for (const auto& l : st.levels)
+        if (n > 0 && n < int(sizeof detail)) n += std::snprintf(detail + n, sizeof detail - std::size_t(n), " %.1f", l.perplexity);
+      if (root) progress.update(long(s + 1), detail);
+    }
+    const double secs = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    // Validation: MSE per embodiment (normalised units) over every rank's share
+    // of the validation actions, and code usage.
+    gea::ActionBatch val;
+    for (const auto& s : sources) {
+      const gea::Index from = s.val.rows() * comm.rank() / comm.size(), to = s.val.rows() * (comm.rank() + 1) / comm.size();
+      val.add(s.name, s.val.middleRows(from, to - from));
+    }
+    const auto mse = tok.validation_mse(val);
+    if (!root) return 0;
+    std::printf("trained %ld steps of %ld actions in %.1f s; reconstruction MSE %.5f -> %.5f\n", long(steps),
+                long(batch * comm.size()), secs, first_mse, st.reconstruction_mse);
+    std::printf("\nvalidation MSE (normalised units, each action over its own dims)\n");
+    double mean = 0;
+    for (const auto& [name, m] : mse) {
+      std::printf("  %-14s %.5f\n", name.c_str(), m);
+      mean += m / double(mse.size());
+    }
+    std::printf("  %-14s %.5f\n", "mean", mean);
+    std::vector<std::set<int>> used(std::size_t(config.rvq.levels));
+    std::set<std::pair<int, int>> tuples;
+    for (const auto& s : sources) {
+      const gea::IndexMatrix c = tok.encode_codes(s.val, s.name);
+      for (gea::Index i = 0; i < c.rows(); ++i) {
+        for (gea::Index q = 0; q < c.cols(); ++q) used[std::size_t(q)].insert(c(i, q));
+        tuples.insert({c(i, 0), c.cols() > 1 ? c(i, 1) : 0});
+      }
+    }
+    std::printf("code usage on validation:");
+    for (std::size_t q = 0; q < used.size(); ++q)
+      std::printf(" level %zu %zu/%ld (%.0f%%)", q, used[q].size(), long(config.rvq.codebook_size),
+                  100.0 * double(used[q].size()) / double(config.rvq.codebook_size));
+    std::printf(", %zu distinct tuples\n", tuples.size());
+    bool usage_ok = true;
+    for (const auto& u : used) usage_ok = usage_ok && double(u.size()) >= require_usage * double(config.rvq.codebook_size);
+
+    // A token round trip for the first validation action of each embodiment.
+    std::printf("\nround trip (action -> LLM token ids -> action)\n");
+    for (const auto& s : sources) {
+      const gea::RowMatrix<float> a = s.val.topRows(1);
+      const gea::IndexMatrix ids = tok.encode(a, s.name);
+      const gea::RowMatrix<float> back = tok.decode(ids, s.name);
+      std::printf("  %-14s ids", s.name.c_str());
+      for (gea::Index q = 0; q < ids.cols(); ++q) std::printf(" %d", ids(0, q));
+      std::printf("\n    action  ");
+      for (gea::Index j = 0; j < a.cols(); ++j) std::printf(" %+.3f", a(0, j));
+      std::printf("\n    decoded ");
+      for (gea::Index j = 0; j < back.cols(); ++j) std::printf(" %+.3f", back(0, j));
+      std::printf("\n");
+    }
+
+    tok.save(out);
+    std::printf("\ncheckpoint written to %s\n", out.c_str());
+    if (!usage_ok) {
+      std::fprintf(stderr, "error: code usage is below the required %.0f%% at some level\n", 100 * require_usage);
+      return gea_example::exit_failure;
+    }
+    if (steps >= 100 && !(st.reconstruction_mse < first_mse)) {
+      std::fprintf(stderr, "error: the reconstruction MSE did not fall in %ld steps (%.5f -> %.5f)\n", long(steps),
+                   first_mse, st.reconstruction_mse);
+      return gea_example::exit_failure;
+    }
+    return 0;
+  });
 }

@@ -19,6 +19,14 @@ gea_mpi_program(communicator)
 add_test(NAME mpi_communicator COMMAND ${gea_mpirun} $<TARGET_FILE:mpi_communicator> ${MPIEXEC_POSTFLAGS})
 set_tests_properties(mpi_communicator PROPERTIES ENVIRONMENT "${gea_mpi_env}" TIMEOUT 120)
 
+# 2 ranks at per-rank batch b against 1 process at 2b on the same data.
+gea_mpi_program(equivalence_tokenizer)
+add_test(NAME mpi_equivalence_tokenizer COMMAND ${gea_mpirun} $<TARGET_FILE:mpi_equivalence_tokenizer> ${MPIEXEC_POSTFLAGS})
+set_tests_properties(mpi_equivalence_tokenizer PROPERTIES ENVIRONMENT "${gea_mpi_env}" TIMEOUT 300)
+gea_mpi_program(equivalence_ppo)
+add_test(NAME mpi_equivalence_ppo COMMAND ${gea_mpirun} $<TARGET_FILE:mpi_equivalence_ppo> ${MPIEXEC_POSTFLAGS})
+set_tests_properties(mpi_equivalence_ppo PROPERTIES ENVIRONMENT "${gea_mpi_env}" TIMEOUT 300)
+
 # A rank that fails makes the whole job stop with an error, well within
 # WITHIN seconds (the CTest timeout is the backstop against a hang).
 gea_mpi_program(failure)

@@ -312,16 +312,50 @@ class ResidualVQT {
   /// assignments there); if a level has more dead codes than rows, the
   /// lowest-indexed ones restart and the rest wait for the next update.
   Index update_codebooks(std::uint64_t seed) {
+    require_forward("gea::ResidualVQ::update_codebooks()");
+    batch_statistics(stats_);
+    return update_codebooks(stats_, seed, true);
+  }
+
+  /// The last forward_train()'s n_k and s_k as one flat buffer: [Q, K] counts,
+  /// then in ema mode [Q, K, D] residual sums. Summed over data-parallel
+  /// ranks, it is the statistics of their whole batch.
+  void batch_statistics(VectorType& out) const {
+    require_forward("gea::ResidualVQ::batch_statistics()");
+    const Index N = codes_.rows(), QK = Q() * K();
+    out.resize(statistics_size());
+    for (Index i = 0; i < QK; ++i) out(i) = Scalar(batch_counts_(i));
+    if (options_.update != CodebookUpdate::ema) return;
+    out.tail(QK * D()).setZero();
+    for (Index q = 0; q < Q(); ++q) {
+      Eigen::Map<Matrix> sums(out.data() + QK + q * K() * D(), K(), D());
+      const Eigen::Map<const Matrix> in = residual(q);
+      for (Index n = 0; n < N; ++n) sums.row(codes_(n, q)) += in.row(n);
+    }
+  }
+  Index statistics_size() const {
+    return Q() * K() * (options_.update == CodebookUpdate::ema ? 1 + D() : 1);
+  }
+
+  /// update_codebooks() from `stats` (batch_statistics()' layout, this
+  /// forward's or summed over ranks, n = the counts' total per level) in
+  /// place of this forward's own; restarts dead codes only if `restart_dead`.
+  Index update_codebooks(const VectorType& stats, std::uint64_t seed, bool restart_dead) {
     static constexpr const char* where = "gea::ResidualVQ::update_codebooks()";
     require_forward(where);
     check_buffers(where);
     if (!update_pending_)
       detail::fail<logic_error>(where, ": the last forward_train()'s assignments were already applied");
-    const Index N = codes_.rows();
+    const Index QK = Q() * K();
+    if (stats.size() != statistics_size())
+      detail::fail<shape_error>(where, ": statistics must have ", statistics_size(), " entries, got ", stats.size());
+    detail::require_finite(stats, where, "statistics");
+    double N = 0;  // every level assigns each row once: level 0's counts sum to the rows
+    for (Index k = 0; k < K(); ++k) N += double(stats(k));
     const double g = options_.ema_decay, eps = options_.ema_eps;
     // Check before changing anything that every level's counts can be smoothed.
     for (Index q = 0; q < Q(); ++q) {
-      const double total = g * double(ema_counts_.segment(q * K(), K()).sum()) + (1.0 - g) * double(N);
+      const double total = g * double(ema_counts_.segment(q * K(), K()).sum()) + (1.0 - g) * N;
       if (!(total > 0.0) || !std::isfinite(total))
         detail::fail<value_error>(where, ": level ", q, "'s EMA counts would sum to ", total,
                                   " (expected a positive finite value)");
@@ -330,13 +364,11 @@ class ResidualVQT {
     for (Index q = 0; q < Q(); ++q) {
       Eigen::Map<VectorType> counts(ema_counts_.data() + q * K(), K());
       for (Index k = 0; k < K(); ++k)
-        counts(k) = Scalar(g * double(counts(k)) + (1.0 - g) * double(batch_counts_(q * K() + k)));
+        counts(k) = Scalar(g * double(counts(k)) + (1.0 - g) * double(stats(q * K() + k)));
       if (options_.update != CodebookUpdate::ema) continue;
-      batch_sums_.setZero(K(), D());
-      const Eigen::Map<const Matrix> in = residual(q);
-      for (Index n = 0; n < N; ++n) batch_sums_.row(codes_(n, q)) += in.row(n);
+      const Eigen::Map<const Matrix> batch_sums(stats.data() + QK + q * K() * D(), K(), D());
       Eigen::Map<Matrix> sums(ema_sums_.data() + q * K() * D(), K(), D());
-      sums = Scalar(g) * sums + Scalar(1.0 - g) * batch_sums_;
+      sums = Scalar(g) * sums + Scalar(1.0 - g) * batch_sums;
       const double total = double(counts.sum());
       Eigen::Map<Matrix> c = codebook(q);
       for (Index k = 0; k < K(); ++k) {
@@ -344,7 +376,7 @@ class ResidualVQT {
         c.row(k) = sums.row(k) / Scalar(smoothed);
       }
     }
-    return restart_dead_codes(seed);
+    return restart_dead ? restart_dead_codes(seed) : 0;
   }
 
   // ---- Metrics of the last forward_train() ---------------------------------
@@ -526,7 +558,7 @@ class ResidualVQT {
   Workspace own_;
   detail::RvqSearchScratch<Scalar> train_search_;
   std::vector<Index> pool_;
-  Matrix batch_sums_;
+  VectorType stats_;
 
   // The last forward_train(): residuals r_0 = z, r_1, ..., r_Q stacked, N rows each.
   Matrix residuals_, quantized_, grad_z_;

@@ -6,17 +6,25 @@
 // ActionTokenizerT derives from TokenizerModelT (gea/tokenizer/model.hpp), so
 // every inference call is the model's; it adds the gradient buffers, the
 // optimiser and EMA state, and the training calls. No JSON here.
+//
+// set_communicator() makes training data-parallel (gea/distributed.hpp): each
+// rank trains on its own shard of every batch, the gradients are averaged
+// before AdamW, the EMA codebook statistics are summed so the codebooks stay
+// identical, k-means and dead-code restarts are rank 0's and broadcast, and
+// validation_mse() reduces over the ranks.
 #pragma once
 
 #include <Eigen/Core>
 #include <cmath>
 #include <cstdint>
+#include <exception>
 #include <limits>
 #include <map>
 #include <string>
 #include <utility>
 #include <vector>
 
+#include "gea/distributed.hpp"
 #include "gea/error.hpp"
 #include "gea/matrix.hpp"
 #include "gea/mlp.hpp"
@@ -72,8 +80,8 @@ struct TrainStats {
   double commitment_loss = 0;
   double codebook_loss = 0;
   double grad_norm = 0;  ///< before clipping
-  std::vector<RvqLevelStats> levels;
-  Index distinct_tuples = 0;
+  std::vector<RvqLevelStats> levels;  ///< this rank's shard when data-parallel
+  Index distinct_tuples = 0;          ///< this rank's shard when data-parallel
   Index restarted_codes = 0;
 };
 
@@ -123,21 +131,50 @@ class ActionTokenizerT : public TokenizerModelT<Scalar> {
   const CosineWarmupSchedule& schedule() const { return schedule_; }
   std::int64_t steps_done() const { return step_; }
 
+  /// Trains data-parallel over `comm`'s ranks from now on (nullptr: one
+  /// process, the default; so does a communicator of size 1, with the same
+  /// numbers). Collective: every rank calls it before training, and then
+  /// train_step(), init_codebooks() and validation_mse() together, each with
+  /// its own shard of the data; a batch of b rows on each of p ranks trains
+  /// as one process would on the p b rows (gradients weighted by each rank's
+  /// rows). Rank 0's parameters, codebooks and EMA state are broadcast here;
+  /// every `check_interval` updates (0 never) check_replicas() compares the
+  /// ranks' parameters and stops all of them if they drifted apart. A rank
+  /// whose step fails (bad batch, non-finite loss) throws its error and the
+  /// others a value_error at the same step. `comm` must outlive training.
+  void set_communicator(Communicator* comm, std::int64_t check_interval = 100) {
+    replica_check_ = ReplicaCheck(check_interval);
+    comm_ = comm;
+    if (!distributed()) return;
+    broadcast_buffers<Scalar>(*comm_, {&encoder_.parameters(), &decoder_.parameters()});
+    broadcast_codebooks();
+  }
+  Communicator* communicator() const { return comm_; }
+
   /// k-means initialisation of the codebooks on the encoder outputs of `batch`
   /// (at least K actions). train_step() calls it on its own batch when the
   /// codebooks are not initialised and the batch is large enough.
+  /// Data-parallel: rank 0's batch initialises, and the others receive the codebooks.
   void init_codebooks(const ActionBatchT<Scalar>& batch) {
-    static constexpr const char* where = "gea::ActionTokenizer::init_codebooks()";
-    assemble(batch, where);
-    if (config_.rvq.init == CodebookInit::random) {
-      rvq_.init_random(seed_ * 7 + 11);
+    if (!distributed()) {
+      init_codebooks_here(batch);
       return;
     }
-    if (x_.rows() < config_.rvq.codebook_size)
-      detail::fail<value_error>(where, ": k-means needs at least ", config_.rvq.codebook_size,
-                                " actions, got ", x_.rows());
-    rvq_.init_kmeans(encoder_.forward(x_), seed_ * 7 + 13);
-    this->clear_detokenizer();
+    std::exception_ptr failure;
+    if (comm_->is_root()) {
+      try {
+        init_codebooks_here(batch);
+      } catch (...) {
+        failure = std::current_exception();
+      }
+    }
+    double ok = failure ? 0.0 : 1.0;
+    comm_->broadcast(&ok, 1, 0);
+    if (failure) std::rethrow_exception(failure);
+    if (ok == 0.0)
+      detail::fail<value_error>("gea::ActionTokenizer::init_codebooks(): rank 0 could not initialise the codebooks "
+                                "(its error says why)");
+    broadcast_codebooks();
   }
 
   /// One update: forward, reconstruction + commitment loss, backward, AdamW on
@@ -146,36 +183,48 @@ class ActionTokenizerT : public TokenizerModelT<Scalar> {
   TrainStats train_step(const ActionBatchT<Scalar>& batch) {
     static constexpr const char* where = "gea::ActionTokenizer::train_step()";
     if (!rvq_.initialized()) {
-      if (config_.rvq.init == CodebookInit::kmeans && batch.rows() < config_.rvq.codebook_size)
+      if (!distributed() && config_.rvq.init == CodebookInit::kmeans && batch.rows() < config_.rvq.codebook_size)
         detail::fail<value_error>(where, ": the codebooks are not initialised and k-means needs at least ",
                                   config_.rvq.codebook_size, " actions; call init_codebooks() with more data first");
       init_codebooks(batch);
     }
-    assemble(batch, where);
     this->clear_detokenizer();
     TrainStats stats;
     stats.step = step_;
     stats.lr = schedule_.lr(step_);
 
-    encoder_.set_training(true);
-    decoder_.set_training(true);
-    encoder_.zero_grad();
-    decoder_.zero_grad();
-    rvq_.zero_grad();
-    const Matrix& z = encoder_.forward(x_);
-    const Matrix& zq = rvq_.forward_train(z);
-    const Matrix& xhat = decoder_.forward(zq);
-    stats.reconstruction_mse = reconstruction(xhat, &grad_out_);
-    stats.commitment_loss = rvq_.commitment_loss();
-    stats.codebook_loss = config_.rvq.update == CodebookUpdate::gradient ? rvq_.codebook_loss() : 0.0;
-    stats.loss = stats.reconstruction_mse + stats.commitment_loss + stats.codebook_loss;
-    if (!std::isfinite(stats.loss))
-      detail::fail<value_error>(where, ": the loss is ", stats.loss, " at step ", step_, "; lower the learning rate");
-
-    const Matrix& d_zq = decoder_.backward(grad_out_);
-    encoder_.backward(rvq_.backward(d_zq, 1.0, 1.0));
+    // The forward and backward pass on this rank's rows; data-parallel, every
+    // rank learns in the loss reduction whether another one failed.
+    std::exception_ptr failure;
+    try {
+      forward_backward(batch, stats, where);
+    } catch (...) {
+      if (!distributed()) throw;
+      failure = std::current_exception();
+    }
+    const double rows = failure ? 0.0 : double(x_.rows());
+    if (distributed()) {
+      double sums[5] = {rows * stats.reconstruction_mse, rows * stats.commitment_loss, rows * stats.codebook_loss,
+                        rows, failure ? 1.0 : 0.0};
+      comm_->all_reduce_sum(sums, 5);
+      if (failure) std::rethrow_exception(failure);
+      if (sums[4] > 0)
+        detail::fail<value_error>(where, ": ", sums[4], " other rank(s) failed at step ", step_,
+                                  " (their errors say why)");
+      stats.reconstruction_mse = sums[0] / sums[3];
+      stats.commitment_loss = sums[1] / sums[3];
+      stats.codebook_loss = sums[2] / sums[3];
+      stats.loss = stats.reconstruction_mse + stats.commitment_loss + stats.codebook_loss;
+    }
 
     const bool grad_codebooks = config_.rvq.update == CodebookUpdate::gradient;
+    if (distributed()) {
+      if (grad_codebooks)
+        average_gradients<Scalar>(*comm_, {&encoder_.gradients(), &decoder_.gradients(), &rvq_.codebook_gradients()},
+                                  rows);
+      else
+        average_gradients<Scalar>(*comm_, {&encoder_.gradients(), &decoder_.gradients()}, rows);
+    }
     // torch's clip_grad_norm_ over every trained parameter; an infinite bound only measures.
     const double bound = train_.max_grad_norm > 0 ? train_.max_grad_norm : std::numeric_limits<double>::infinity();
     stats.grad_norm = grad_codebooks ? clip_grad_norm<Scalar>({&encoder_.gradients(), &decoder_.gradients(),
@@ -194,27 +243,58 @@ class ActionTokenizerT : public TokenizerModelT<Scalar> {
 
     stats.levels = rvq_.level_stats();
     stats.distinct_tuples = rvq_.distinct_tuples();
+    const std::uint64_t restart_seed = seed_ * 1000003 + std::uint64_t(step_);
     if (config_.rvq.update == CodebookUpdate::ema)
-      stats.restarted_codes = rvq_.update_codebooks(seed_ * 1000003 + std::uint64_t(step_));
+      stats.restarted_codes = distributed() ? update_codebooks_together(restart_seed)
+                                            : rvq_.update_codebooks(restart_seed);
     ++step_;
+    if (distributed()) replica_check_(*comm_, step_, {&encoder_.parameters(), &decoder_.parameters(), &rvq_.codebooks()});
     return stats;
   }
 
   /// Reconstruction MSE (normalised units, each sample over its own dims) of
-  /// encode -> decode, per embodiment in `batch`.
+  /// encode -> decode, per embodiment in `batch`; data-parallel, over every
+  /// rank's batch (collective: every rank calls it).
   std::map<std::string, double> validation_mse(const ActionBatchT<Scalar>& batch) const {
     static constexpr const char* where = "gea::ActionTokenizer::validation_mse()";
-    this->require_ready(where);
     std::map<std::string, double> sum;
     std::map<std::string, Index> count;
-    for (const auto& part : batch.parts()) {
-      const Embodiment& e = config_.embodiments.get(part.embodiment);
-      this->check_actions(part.actions, e, where);
-      if (part.actions.rows() == 0) continue;
-      const Matrix x = e.normalizer.normalize(part.actions);
-      const Matrix xhat = this->decode_padded(this->encode_codes(part.actions, part.embodiment));
-      sum[e.name] += double((xhat.leftCols(e.dim) - x).squaredNorm()) / double(e.dim);
-      count[e.name] += part.actions.rows();
+    std::exception_ptr failure;
+    try {
+      this->require_ready(where);
+      for (const auto& part : batch.parts()) {
+        const Embodiment& e = config_.embodiments.get(part.embodiment);
+        this->check_actions(part.actions, e, where);
+        if (part.actions.rows() == 0) continue;
+        const Matrix x = e.normalizer.normalize(part.actions);
+        const Matrix xhat = this->decode_padded(this->encode_codes(part.actions, part.embodiment));
+        sum[e.name] += double((xhat.leftCols(e.dim) - x).squaredNorm()) / double(e.dim);
+        count[e.name] += part.actions.rows();
+      }
+    } catch (...) {
+      if (!distributed()) throw;
+      failure = std::current_exception();
+    }
+    if (distributed()) {
+      // Every rank knows every embodiment: sums and counts in the registry's order.
+      const std::vector<std::string> names = config_.embodiments.names();
+      std::vector<double> totals(2 * names.size() + 1, 0.0);
+      for (std::size_t i = 0; i < names.size(); ++i) {
+        totals[2 * i] = sum.count(names[i]) ? sum[names[i]] : 0.0;
+        totals[2 * i + 1] = count.count(names[i]) ? double(count[names[i]]) : 0.0;
+      }
+      totals.back() = failure ? 1.0 : 0.0;
+      comm_->all_reduce_sum(totals.data(), totals.size());
+      if (failure) std::rethrow_exception(failure);
+      if (totals.back() > 0)
+        detail::fail<value_error>(where, ": ", totals.back(), " other rank(s) failed (their errors say why)");
+      sum.clear();
+      count.clear();
+      for (std::size_t i = 0; i < names.size(); ++i)
+        if (totals[2 * i + 1] > 0) {
+          sum[names[i]] = totals[2 * i];
+          count[names[i]] = Index(totals[2 * i + 1]);
+        }
     }
     std::map<std::string, double> out;
     for (const auto& kv : sum) out[kv.first] = kv.second / double(count[kv.first]);
@@ -222,6 +302,65 @@ class ActionTokenizerT : public TokenizerModelT<Scalar> {
   }
 
  private:
+  bool distributed() const { return comm_ != nullptr && comm_->size() > 1; }
+
+  void init_codebooks_here(const ActionBatchT<Scalar>& batch) {
+    static constexpr const char* where = "gea::ActionTokenizer::init_codebooks()";
+    assemble(batch, where);
+    if (config_.rvq.init == CodebookInit::random) {
+      rvq_.init_random(seed_ * 7 + 11);
+      return;
+    }
+    if (x_.rows() < config_.rvq.codebook_size)
+      detail::fail<value_error>(where, ": k-means needs at least ", config_.rvq.codebook_size,
+                                " actions, got ", x_.rows());
+    rvq_.init_kmeans(encoder_.forward(x_), seed_ * 7 + 13);
+    this->clear_detokenizer();
+  }
+
+  // This rank's forward and backward pass: the losses into `stats` (a
+  // non-finite one is a value_error before backward), the gradients into the
+  // buffers.
+  void forward_backward(const ActionBatchT<Scalar>& batch, TrainStats& stats, const char* where) {
+    assemble(batch, where);
+    encoder_.set_training(true);
+    decoder_.set_training(true);
+    encoder_.zero_grad();
+    decoder_.zero_grad();
+    rvq_.zero_grad();
+    const Matrix& z = encoder_.forward(x_);
+    const Matrix& zq = rvq_.forward_train(z);
+    const Matrix& xhat = decoder_.forward(zq);
+    stats.reconstruction_mse = reconstruction(xhat, &grad_out_);
+    stats.commitment_loss = rvq_.commitment_loss();
+    stats.codebook_loss = config_.rvq.update == CodebookUpdate::gradient ? rvq_.codebook_loss() : 0.0;
+    stats.loss = stats.reconstruction_mse + stats.commitment_loss + stats.codebook_loss;
+    if (!std::isfinite(stats.loss))
+      detail::fail<value_error>(where, ": the loss is ", stats.loss, " at step ", step_, "; lower the learning rate");
+    const Matrix& d_zq = decoder_.backward(grad_out_);
+    encoder_.backward(rvq_.backward(d_zq, 1.0, 1.0));
+  }
+
+  // The EMA update from the statistics of every rank's rows; rank 0 alone
+  // restarts dead codes, from its rows, and sends the result.
+  Index update_codebooks_together(std::uint64_t seed) {
+    rvq_.batch_statistics(rvq_statistics_);
+    comm_->all_reduce_sum(rvq_statistics_);
+    double restarted = double(rvq_.update_codebooks(rvq_statistics_, seed, comm_->is_root()));
+    comm_->broadcast(&restarted, 1, 0);
+    if (restarted > 0) broadcast_codebooks();
+    return Index(restarted);
+  }
+
+  // Rank 0's codebooks, EMA state and whether they are initialised, to every rank.
+  void broadcast_codebooks() {
+    double initialized = rvq_.initialized() ? 1.0 : 0.0;
+    comm_->broadcast(&initialized, 1, 0);
+    broadcast_buffers<Scalar>(*comm_, {&rvq_.codebooks(), &rvq_.ema_counts(), &rvq_.ema_sums()});
+    rvq_.set_initialized(initialized != 0.0);
+    this->clear_detokenizer();
+  }
+
   AdamWT<Scalar> make_optimizer(const MlpT<Scalar>& mlp) const {
     AdamWT<Scalar> opt(mlp.num_parameters(), train_.adamw);
     if (!train_.decay_biases)
@@ -283,6 +422,9 @@ class ActionTokenizerT : public TokenizerModelT<Scalar> {
   Matrix x_, grad_out_;
   std::vector<Index> dims_;
   bool optimizers_ready_ = false;
+  Communicator* comm_ = nullptr;
+  ReplicaCheck replica_check_{0};
+  Vector<Scalar> rvq_statistics_;
 };
 
 using ActionTokenizer = ActionTokenizerT<float>;
