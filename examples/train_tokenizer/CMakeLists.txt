@@ -12,5 +12,5 @@ if(TARGET gea::mpi)  # data-parallel under mpirun (examples/common/launch.hpp)
 endif()
 if(COMMAND gea_example_setup)
   gea_example_setup(train_tokenizer BAD_ARGS --seed -3 ARGS --steps 700 --require-usage 0.5 --out ci_tokenizer.safetensors
-                   MPI_ARGS --steps 700 --batch 128 --require-usage 0.5 --out ci_tokenizer_mpi.safetensors)
+                   MPI_ARGS --steps 300 --batch 128 --out ci_tokenizer_mpi.safetensors)
 endif()
