@@ -74,6 +74,26 @@ if(ZLIB_FOUND)
 endif()
 # ---- end of the optional data-format targets --------------------------------
 
+# gea::mpi adds MPI for <gea/mpi.hpp>; the core never includes MPI. gea
+# calls MPI's C API, found through the CXX component (FindMPI searches only
+# enabled languages and gea enables CXX alone) without the old C++ bindings.
+set(MPI_CXX_SKIP_MPICXX ON)
+find_package(MPI QUIET COMPONENTS CXX)
+set(GEA_HAVE_MPI ${MPI_CXX_FOUND})
+if(GEA_HAVE_MPI)
+  add_library(gea_mpi INTERFACE)
+  add_library(gea::mpi ALIAS gea_mpi)
+  set_target_properties(gea_mpi PROPERTIES EXPORT_NAME mpi)
+  target_link_libraries(gea_mpi INTERFACE gea MPI::MPI_CXX)
+  # For gea's own mpirun tests: Open MPI needs leave to run as root (CI) and to
+  # start more ranks than there are cores; the variables are harmless to
+  # other MPIs. Under AddressSanitizer, leak reports would be
+  # Open MPI's own allocations kept until exit, so only leak checking is off.
+  set(GEA_MPIRUN_ENV OMPI_ALLOW_RUN_AS_ROOT=1 OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1
+                     OMPI_MCA_rmaps_base_oversubscribe=1
+                     ASAN_OPTIONS=detect_leaks=0)
+endif()
+
 if(GEA_BUILD_TESTS)
   enable_testing()
   add_subdirectory(tests)
@@ -96,6 +116,9 @@ foreach(optional IN ITEMS gea_hdf5 gea_tfrecord)  # the optional data-format tar
     list(APPEND gea_targets ${optional})
   endif()
 endforeach()
+if(TARGET gea_mpi)
+  list(APPEND gea_targets gea_mpi)
+endif()
 include(CMakePackageConfigHelpers)
 export(TARGETS ${gea_targets} NAMESPACE gea:: FILE ${CMAKE_CURRENT_BINARY_DIR}/geaTargets.cmake)
 configure_package_config_file(cmake/geaConfig.cmake.in ${CMAKE_CURRENT_BINARY_DIR}/geaConfig.cmake

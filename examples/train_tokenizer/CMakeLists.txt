@@ -15,8 +15,13 @@ if(TARGET gea::tfrecord)
   target_compile_definitions(train_tokenizer PRIVATE GEA_EXAMPLE_WITH_TFRECORD)
 endif()
 target_include_directories(train_tokenizer PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/../common)  # args.hpp, progress.hpp
+if(TARGET gea::mpi)  # data-parallel under mpirun (examples/common/launch.hpp)
+  target_link_libraries(train_tokenizer PRIVATE gea::mpi)
+  target_compile_definitions(train_tokenizer PRIVATE GEA_EXAMPLE_MPI)
+endif()
 if(COMMAND gea_example_setup)
-  gea_example_setup(train_tokenizer BAD_ARGS --seed -3 ARGS --steps 700 --require-usage 0.5 --out ci_tokenizer.safetensors)
+  gea_example_setup(train_tokenizer BAD_ARGS --seed -3 ARGS --steps 700 --require-usage 0.5 --out ci_tokenizer.safetensors
+                   MPI_ARGS --steps 300 --batch 128 --out ci_tokenizer_mpi.safetensors)
 endif()
 # Every reader on the generated files of tests/data (tools/golden/datasets.py).
 set(train_tokenizer_data ${CMAKE_CURRENT_SOURCE_DIR}/../../tests/data)

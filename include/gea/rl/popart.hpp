@@ -87,6 +87,13 @@ class PopArtT {
     fold(flat(returns, where, "returns"), where);
   }
 
+  /// The same from a batch's moments: the mean and the mean square of its
+  /// `count` returns (data-parallel training reduces them over the ranks:
+  /// gea/rl/distributed.hpp).
+  void update_statistics(double mean, double mean_square, std::int64_t count) {
+    fold_moments(mean, mean_square, count, "gea::PopArt::update_statistics()");
+  }
+
   /// Updates the statistics and rescales the output layer (weight [K x in], bias [K]).
   template <class Derived>
   void update(const Eigen::MatrixBase<Derived>& returns, Eigen::Ref<RowMatrix<Scalar>> weight,
@@ -96,9 +103,18 @@ class PopArtT {
       detail::fail<shape_error>(where, ": bias has ", bias.size(), " entries for a weight of ", weight.rows(),
                                 " rows");
     fold(flat(returns, where, "returns"), where);
-    weight *= Scalar(sigma_prev_ / sigma_);
-    for (Index k = 0; k < bias.size(); ++k)
-      bias(k) = Scalar((sigma_prev_ * double(bias(k)) + mu_prev_ - mu_) / sigma_);
+    rescale(weight, bias);
+  }
+
+  /// The same from a batch's moments (see update_statistics()).
+  void update(double mean, double mean_square, std::int64_t count, Eigen::Ref<RowMatrix<Scalar>> weight,
+              Eigen::Ref<Vector<Scalar>> bias) {
+    static constexpr const char* where = "gea::PopArt::update()";
+    if (bias.size() != weight.rows())
+      detail::fail<shape_error>(where, ": bias has ", bias.size(), " entries for a weight of ", weight.rows(),
+                                " rows");
+    fold_moments(mean, mean_square, count, where);
+    rescale(weight, bias);
   }
 
   /// The same on an MLP's last layer.
@@ -127,14 +143,27 @@ class PopArtT {
 
   void fold(const Eigen::ArrayXd& g, const char* where) {
     if (g.size() == 0) detail::fail<shape_error>(where, ": no returns");
+    fold_moments(g.mean(), g.square().mean(), g.size(), where);
+  }
+
+  void fold_moments(double m1, double m2, std::int64_t n, const char* where) {
+    if (n < 1) detail::fail<shape_error>(where, ": no returns");
+    if (!std::isfinite(m1) || !std::isfinite(m2) || !(m2 >= 0.0))
+      detail::fail<value_error>(where, ": the returns' moments must be finite (mean square >= 0), got ", m1, " and ",
+                                m2);
     mu_prev_ = mu_;
     sigma_prev_ = sigma_;
-    const double m1 = g.mean(), m2 = g.square().mean();
-    const double w = options_.beta > 0.0 ? options_.beta : double(g.size()) / double(count_ + g.size());
+    const double w = options_.beta > 0.0 ? options_.beta : double(n) / double(count_ + n);
     mu_ += w * (m1 - mu_);
     nu_ += w * (m2 - nu_);
-    count_ += g.size();
+    count_ += n;
     sigma_ = std::clamp(std::sqrt(std::max(nu_ - mu_ * mu_, 0.0)), options_.min_std, options_.max_std);
+  }
+
+  void rescale(Eigen::Ref<RowMatrix<Scalar>> weight, Eigen::Ref<Vector<Scalar>> bias) const {
+    weight *= Scalar(sigma_prev_ / sigma_);
+    for (Index k = 0; k < bias.size(); ++k)
+      bias(k) = Scalar((sigma_prev_ * double(bias(k)) + mu_prev_ - mu_) / sigma_);
   }
 
   PopArtOptions options_;
