@@ -1,8 +1,7 @@
 #!/usr/bin/env bash
 # Compile time of small translation units that each include one gea header and
-# use it once, against <Eigen/Core> alone: the median of 3 compiles of each,
-# g++ -std=c++17 -O2 -c, in seconds. Run it on a quiet machine: other work on
-# the cores inflates every figure.
+# use it once, against <Eigen/Core> alone: the median CPU time (user + sys) of
+# 3 compiles of each, g++ -std=c++17 -O2 -c, in seconds.
 #   tools/compile_time.sh [CXX]
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -26,21 +25,23 @@ unit tokenizer_model "gea/tokenizer/model.hpp" 'gea::TokenizerConfig c; c.hidden
   return int(m.decode(m.encode(a, "arm"), "arm").cols());'
 unit tokenizer_all "gea/tokenizer.hpp" 'return 0;'
 unit gae "gea/rl/gae.hpp" 'const gea::RowMatrix<float> r = gea::RowMatrix<float>::Zero(4, 2);
-  return int(gea::gae(r, r, gea::RowMatrix<bool>::Zero(4, 2), gea::Vector<float>::Zero(2)).advantages.size());'
+  const gea::RowMatrix<bool> done = gea::RowMatrix<bool>::Zero(4, 2);
+  return int(gea::gae(r, r, r, done, done).advantages.size());'
 unit ppo_all "gea/ppo.hpp" 'return 0;'
 
-printf '| translation unit | seconds | x Eigen/Core |\n|---|---:|---:|\n'
+printf '| translation unit | CPU seconds | x Eigen/Core |\n|---|---:|---:|\n'
 base=""
 for f in eigen_core rvq tokenizer_model tokenizer_all gae ppo_all; do
   times=()
   ok=1
   for _ in 1 2 3; do
-    start=$(date +%s.%N)
-    if ! "$cxx" -std=c++17 -O2 -I include -I "$dir/include" -I /usr/include/eigen3 -c "$dir/$f.cpp" -o "$dir/$f.o" 2>"$dir/$f.err"; then
+    # CPU time (user + sys) of the compiler, which other work on the machine
+    # inflates far less than wall time.
+    if ! cpu=$( { TIMEFORMAT='%U %S'; time "$cxx" -std=c++17 -O2 -I include -I "$dir/include" -I /usr/include/eigen3 \
+                   -c "$dir/$f.cpp" -o "$dir/$f.o" 2>"$dir/$f.err"; } 2>&1 ); then
       ok=0; break
     fi
-    end=$(date +%s.%N)
-    times+=("$(awk -v a="$end" -v b="$start" 'BEGIN { print a - b }')")
+    times+=("$(echo "$cpu" | awk '{ print $1 + $2 }')")
   done
   if [ $ok -eq 0 ]; then
     printf '| %s | does not compile here (%s) | |\n' "$f" "$(head -c 120 "$dir/$f.err" | tr '\n' ' ')"
