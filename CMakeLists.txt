@@ -49,6 +49,51 @@ if(OpenCV_FOUND)
   target_include_directories(gea_vision INTERFACE ${OpenCV_INCLUDE_DIRS})
 endif()
 
+# ---- Optional data-format targets (include/gea/data/) ----------------------
+# gea::hdf5 adds HDF5's C API for <gea/data/hdf5.hpp>; gea::tfrecord adds zlib
+# for the TFRecord headers (<gea/data/tfrecord.hpp> and the RLDS / Android
+# Control readers on top of it), which read GZIP-compressed files as well.
+# Each is defined only when its package is found; the core never includes them.
+# HDF5 is found by its header and library rather than FindHDF5, which needs the
+# C language enabled in gea's project and in every consumer's.
+find_path(GEA_HDF5_INCLUDE_DIR hdf5.h PATH_SUFFIXES hdf5/serial hdf5)
+find_library(GEA_HDF5_LIBRARY NAMES hdf5_serial hdf5 PATH_SUFFIXES hdf5/serial)
+if(GEA_HDF5_INCLUDE_DIR AND GEA_HDF5_LIBRARY)
+  add_library(gea_hdf5 INTERFACE)
+  add_library(gea::hdf5 ALIAS gea_hdf5)
+  set_target_properties(gea_hdf5 PROPERTIES EXPORT_NAME hdf5)
+  target_link_libraries(gea_hdf5 INTERFACE gea ${GEA_HDF5_LIBRARY})
+  target_include_directories(gea_hdf5 INTERFACE ${GEA_HDF5_INCLUDE_DIR})
+endif()
+find_package(ZLIB QUIET)
+if(ZLIB_FOUND)
+  add_library(gea_tfrecord INTERFACE)
+  add_library(gea::tfrecord ALIAS gea_tfrecord)
+  set_target_properties(gea_tfrecord PROPERTIES EXPORT_NAME tfrecord)
+  target_link_libraries(gea_tfrecord INTERFACE gea ZLIB::ZLIB)
+endif()
+# ---- end of the optional data-format targets --------------------------------
+
+# gea::mpi adds MPI for <gea/mpi.hpp>; the core never includes MPI. gea
+# calls MPI's C API, found through the CXX component (FindMPI searches only
+# enabled languages and gea enables CXX alone) without the old C++ bindings.
+set(MPI_CXX_SKIP_MPICXX ON)
+find_package(MPI QUIET COMPONENTS CXX)
+set(GEA_HAVE_MPI ${MPI_CXX_FOUND})
+if(GEA_HAVE_MPI)
+  add_library(gea_mpi INTERFACE)
+  add_library(gea::mpi ALIAS gea_mpi)
+  set_target_properties(gea_mpi PROPERTIES EXPORT_NAME mpi)
+  target_link_libraries(gea_mpi INTERFACE gea MPI::MPI_CXX)
+  # For gea's own mpirun tests: Open MPI needs leave to run as root (CI) and to
+  # start more ranks than there are cores; the variables are harmless to
+  # other MPIs. Under AddressSanitizer, leak reports would be
+  # Open MPI's own allocations kept until exit, so only leak checking is off.
+  set(GEA_MPIRUN_ENV OMPI_ALLOW_RUN_AS_ROOT=1 OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1
+                     OMPI_MCA_rmaps_base_oversubscribe=1
+                     ASAN_OPTIONS=detect_leaks=0)
+endif()
+
 if(GEA_BUILD_TESTS)
   enable_testing()
   add_subdirectory(tests)
@@ -65,6 +110,14 @@ endif()
 set(gea_targets gea)
 if(TARGET gea_vision)
   list(APPEND gea_targets gea_vision)
+endif()
+foreach(optional IN ITEMS gea_hdf5 gea_tfrecord)  # the optional data-format targets
+  if(TARGET ${optional})
+    list(APPEND gea_targets ${optional})
+  endif()
+endforeach()
+if(TARGET gea_mpi)
+  list(APPEND gea_targets gea_mpi)
 endif()
 include(CMakePackageConfigHelpers)
 export(TARGETS ${gea_targets} NAMESPACE gea:: FILE ${CMAKE_CURRENT_BINARY_DIR}/geaTargets.cmake)

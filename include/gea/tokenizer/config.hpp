@@ -74,4 +74,22 @@ struct TokenizerConfig {
   }
 };
 
+/// What a tokenizer load() took from elsewhere than the file.
+struct TokenizerLoadReport {
+  bool config_from_file = true;        ///< false: the caller's config (a plain state_dict)
+  std::vector<std::string> defaulted;  ///< gea.config fields (JSON pointers) missing from the file, given GEA's defaults
+  bool fresh_ema_state = false;        ///< no EMA tensors: counts 1, sums = codes
+
+  /// One line for a log, e.g. "config from the file; GEA's defaults for /rvq/beta; fresh EMA state (...)".
+  std::string summary() const {
+    std::string out = config_from_file ? "config from the file" : "config given by the caller";
+    if (!defaulted.empty()) {
+      out += "; GEA's defaults for";
+      for (std::size_t i = 0; i < defaulted.size(); ++i) out += (i ? ", " : " ") + defaulted[i];
+    }
+    if (fresh_ema_state) out += "; fresh EMA state (counts 1, sums = codes)";
+    return out;
+  }
+};
+
 }  // namespace gea

@@ -221,9 +221,18 @@ class TokenizerModelT {
   }
   /// Reads a checkpoint for inference: no gradient or optimiser memory, and no
   /// random initialisation of weights that are then overwritten.
+  /// A gea.config field missing from the file takes GEA's default and
+  /// `report` lists it; a file without EMA tensors gets a fresh EMA state.
   template <class Io = detail::TokenizerIo>
-  static TokenizerModelT load(const std::string& path) {
-    return Io::template load<TokenizerModelT>(path, "gea::TokenizerModel::load()");
+  static TokenizerModelT load(const std::string& path, TokenizerLoadReport* report = nullptr) {
+    return Io::template load<TokenizerModelT>(path, "gea::TokenizerModel::load()", nullptr, report);
+  }
+  /// A plain state_dict (gea's tensor names, no gea.config needed) with the
+  /// caller's config; every tensor's shape is checked against it.
+  template <class Io = detail::TokenizerIo>
+  static TokenizerModelT load(const std::string& path, const TokenizerConfig& config,
+                              TokenizerLoadReport* report = nullptr) {
+    return Io::template load<TokenizerModelT>(path, "gea::TokenizerModel::load()", &config, report);
   }
 
  protected:
