@@ -6,7 +6,9 @@
 // [out, in], encoder.layers.{i}.bias [out], decoder.layers.{i}.*,
 // rvq.codebooks [Q, K, D], optionally rvq.ema_counts [Q, K] and rvq.ema_sums
 // [Q, K, D], and the config JSON in the metadata key "gea.config". A PyTorch
-// module whose state_dict has these names saves a file gea loads unchanged.
+// module whose state_dict has these names loads with load(path, config); with
+// gea.config in its metadata (tools/torch/gea_tokenizer.py's save_gea()) it
+// loads with load(path), fields missing from gea.config taking GEA's defaults.
 #pragma once
 
 #include <cmath>
@@ -73,39 +75,70 @@ inline nlohmann::json to_json(const TokenizerConfig& c) {
 
 /// Parses and validates a config strictly (an unknown key is an error, as
 /// for every JSON gea reads): errors are format_errors naming `where`, the
-/// document `source` and the JSON pointer of the value.
+/// document `source` and the JSON pointer of the value. With `defaulted`, a
+/// missing field takes GEA's default (TokenizerConfig{}; an embodiment
+/// without a normaliser gets none, a normaliser without passthrough none,
+/// without out_of_range clipping) and its JSON pointer is appended there; an
+/// embodiment's name and dim are always required. Without it every field is.
 inline TokenizerConfig tokenizer_config_from_json(const nlohmann::json& j, const std::string& where,
-                                                  const std::string& source = "") {
+                                                  const std::string& source = "",
+                                                  std::vector<std::string>* defaulted = nullptr) {
   const detail::JsonReader r(where, source);
   using detail::json_child;
   r.only_keys(j, "", {"padded_dim", "hidden", "layers", "latent", "activation", "rvq", "tokens",
                       "mse_includes_padding", "embodiments"});
   constexpr std::int64_t index_max = std::numeric_limits<std::int32_t>::max();
+  const TokenizerConfig gea_default;
+  static const nlohmann::json no_fields = nlohmann::json::object();
+  // Whether obj lacks `key` and may take its default (recorded).
+  const auto defaults = [&](const nlohmann::json& obj, const std::string& path, const char* key) {
+    if (!defaulted || !obj.is_object() || obj.contains(key)) return false;
+    defaulted->push_back(json_child(path, key));
+    return true;
+  };
+  // A sub-object, or no fields (each then defaulted one by one) when it is missing.
+  const auto section = [&](const nlohmann::json& obj, const std::string& path, const char* key) -> const nlohmann::json& {
+    if (defaulted && obj.is_object() && !obj.contains(key)) return no_fields;
+    return r.member(obj, path, key);
+  };
+  const auto count = [&](const nlohmann::json& obj, const std::string& path, const char* key, Index fallback,
+                         std::int64_t lo) {
+    return defaults(obj, path, key) ? fallback : Index(r.integer(obj, path, key, lo, index_max));
+  };
+  const auto real = [&](const nlohmann::json& obj, const std::string& path, const char* key, double fallback) {
+    return defaults(obj, path, key) ? fallback : r.number(obj, path, key);
+  };
   TokenizerConfig c;
-  c.padded_dim = Index(r.integer(j, "", "padded_dim", 1, index_max));
-  c.hidden = Index(r.integer(j, "", "hidden", 1, index_max));
-  c.layers = Index(r.integer(j, "", "layers", 1, index_max));
-  c.latent = Index(r.integer(j, "", "latent", 1, index_max));
-  c.activation = r.convert("/activation", [&] { return activation_from_string(r.string(j, "", "activation")); });
-  const auto& q = r.member(j, "", "rvq");
+  c.padded_dim = count(j, "", "padded_dim", gea_default.padded_dim, 1);
+  c.hidden = count(j, "", "hidden", gea_default.hidden, 1);
+  c.layers = count(j, "", "layers", gea_default.layers, 1);
+  c.latent = count(j, "", "latent", gea_default.latent, 1);
+  if (!defaults(j, "", "activation"))
+    c.activation = r.convert("/activation", [&] { return activation_from_string(r.string(j, "", "activation")); });
+  const auto& q = section(j, "", "rvq");
   r.only_keys(q, "/rvq", {"levels", "codebook_size", "beta", "update", "ema_decay", "ema_eps",
                           "dead_code_threshold", "init", "kmeans_iters"});
-  c.rvq.levels = Index(r.integer(q, "/rvq", "levels", 1, index_max));
-  c.rvq.codebook_size = Index(r.integer(q, "/rvq", "codebook_size", 1, index_max));
+  const RvqOptions& dq = gea_default.rvq;
+  c.rvq.levels = count(q, "/rvq", "levels", dq.levels, 1);
+  c.rvq.codebook_size = count(q, "/rvq", "codebook_size", dq.codebook_size, 1);
   c.rvq.dim = c.latent;
-  c.rvq.beta = r.number(q, "/rvq", "beta");
-  c.rvq.update = r.convert("/rvq/update", [&] { return codebook_update_from_string(r.string(q, "/rvq", "update")); });
-  c.rvq.ema_decay = r.number(q, "/rvq", "ema_decay");
-  c.rvq.ema_eps = r.number(q, "/rvq", "ema_eps");
-  c.rvq.dead_code_threshold = r.number(q, "/rvq", "dead_code_threshold");
-  c.rvq.init = r.convert("/rvq/init", [&] { return codebook_init_from_string(r.string(q, "/rvq", "init")); });
-  c.rvq.kmeans_iters = Index(r.integer(q, "/rvq", "kmeans_iters", 0, index_max));
-  const auto& t = r.member(j, "", "tokens");
+  c.rvq.beta = real(q, "/rvq", "beta", dq.beta);
+  if (!defaults(q, "/rvq", "update"))
+    c.rvq.update = r.convert("/rvq/update", [&] { return codebook_update_from_string(r.string(q, "/rvq", "update")); });
+  c.rvq.ema_decay = real(q, "/rvq", "ema_decay", dq.ema_decay);
+  c.rvq.ema_eps = real(q, "/rvq", "ema_eps", dq.ema_eps);
+  c.rvq.dead_code_threshold = real(q, "/rvq", "dead_code_threshold", dq.dead_code_threshold);
+  if (!defaults(q, "/rvq", "init"))
+    c.rvq.init = r.convert("/rvq/init", [&] { return codebook_init_from_string(r.string(q, "/rvq", "init")); });
+  c.rvq.kmeans_iters = count(q, "/rvq", "kmeans_iters", dq.kmeans_iters, 0);
+  const auto& t = section(j, "", "tokens");
   r.only_keys(t, "/tokens", {"offset", "layout"});
-  c.token_offset = std::int32_t(r.integer(t, "/tokens", "offset", 0, index_max));
-  c.token_layout = r.convert("/tokens/layout", [&] { return token_layout_from_string(r.string(t, "/tokens", "layout")); });
-  c.mse_includes_padding = r.boolean(j, "", "mse_includes_padding");
-  const auto& emb = r.member(j, "", "embodiments");
+  c.token_offset = std::int32_t(count(t, "/tokens", "offset", gea_default.token_offset, 0));
+  if (!defaults(t, "/tokens", "layout"))
+    c.token_layout = r.convert("/tokens/layout", [&] { return token_layout_from_string(r.string(t, "/tokens", "layout")); });
+  if (!defaults(j, "", "mse_includes_padding")) c.mse_includes_padding = r.boolean(j, "", "mse_includes_padding");
+  static const nlohmann::json no_embodiments = nlohmann::json::array();
+  const auto& emb = defaults(j, "", "embodiments") ? no_embodiments : r.member(j, "", "embodiments");
   if (!emb.is_array()) r.fail("/embodiments", "expected an array, got ", detail::describe_json(emb));
   for (std::size_t i = 0; i < emb.size(); ++i) {
     const std::string p = json_child("/embodiments", i);
@@ -113,7 +146,8 @@ inline TokenizerConfig tokenizer_config_from_json(const nlohmann::json& j, const
     r.only_keys(e, p, {"name", "dim", "normalizer"});
     const std::string name = r.string(e, p, "name");
     const Index dim = Index(r.integer(e, p, "dim", 1, index_max));
-    const auto& nj = r.member(e, p, "normalizer");
+    static const nlohmann::json no_normalizer = {{"kind", "none"}, {"passthrough", nlohmann::json::array()}};
+    const auto& nj = defaults(e, p, "normalizer") ? no_normalizer : r.member(e, p, "normalizer");
     const std::string np = json_child(p, "normalizer");
     const NormKind kind = r.convert(json_child(np, "kind"), [&] { return norm_kind_from_string(r.string(nj, np, "kind")); });
     if (kind == NormKind::min_max)
@@ -125,12 +159,15 @@ inline TokenizerConfig tokenizer_config_from_json(const nlohmann::json& j, const
     Normalizer norm = r.convert(np, [&] {
       if (kind == NormKind::min_max)
         return Normalizer::min_max(r.numbers(nj, np, "low"), r.numbers(nj, np, "high"),
-                                   out_of_range_from_string(r.string(nj, np, "out_of_range")));
+                                   defaults(nj, np, "out_of_range")
+                                       ? OutOfRange::clip
+                                       : out_of_range_from_string(r.string(nj, np, "out_of_range")));
       if (kind == NormKind::mean_std) return Normalizer::mean_std(r.numbers(nj, np, "mean"), r.numbers(nj, np, "std"));
       return Normalizer::none(dim);
     });
     if (norm.dim() != dim) r.fail(np, "has ", norm.dim(), " dims, expected ", dim);
-    const auto& pass = r.member(nj, np, "passthrough");
+    static const nlohmann::json no_passthrough = nlohmann::json::array();
+    const auto& pass = defaults(nj, np, "passthrough") ? no_passthrough : r.member(nj, np, "passthrough");
     const std::string pp = json_child(np, "passthrough");
     if (!pass.is_array()) r.fail(pp, "expected an array of dims, got ", detail::describe_json(pass));
     for (std::size_t k = 0; k < pass.size(); ++k)
@@ -172,16 +209,31 @@ struct TokenizerIo {
   /// Everything is validated (config, every tensor's presence, shape and
   /// finiteness) before a model is built, so a bad file yields a gea::error
   /// and no object; the model is built with zero weights, then filled.
+  /// With `given`, the caller's config (a plain state_dict; a gea.config in
+  /// the file is ignored); without it, gea.config with GEA's defaults for
+  /// missing fields. A file without EMA tensors gets a fresh EMA state.
   template <class Model>
-  static Model load(const std::string& path, const char* entry) {
+  static Model load(const std::string& path, const char* entry, const TokenizerConfig* given,
+                    TokenizerLoadReport* report) {
     using S = typename Model::Matrix::Scalar;
     const std::string where = std::string(entry) + ": '" + path + "'";
     const SafetensorsFile f = SafetensorsFile::load(path);
-    auto meta = f.metadata().find("gea.config");
-    if (meta == f.metadata().end())
-      detail::fail<format_error>(where, ": metadata has no 'gea.config'");
-    const std::string source = "'" + path + "' gea.config";
-    TokenizerConfig config = tokenizer_config_from_json(detail::parse_json(meta->second, entry, source), entry, source);
+    TokenizerLoadReport info;
+    TokenizerConfig config;
+    if (given) {
+      info.config_from_file = false;
+      config = *given;
+      config.rvq.dim = config.latent;
+      config.validate(entry);
+    } else {
+      auto meta = f.metadata().find("gea.config");
+      if (meta == f.metadata().end())
+        detail::fail<format_error>(where, ": metadata has no 'gea.config' (a plain state_dict loads with "
+                                          "load(path, config))");
+      const std::string source = "'" + path + "' gea.config";
+      config = tokenizer_config_from_json(detail::parse_json(meta->second, entry, source), entry, source,
+                                          &info.defaulted);
+    }
 
     // Read every tensor first; build the model only when all are good.
     auto read_mlp = [&](const std::string& prefix, const std::vector<Index>& widths) {
@@ -232,8 +284,13 @@ struct TokenizerIo {
     if (has_ema) {
       t.rvq_.ema_counts() = Eigen::Map<const Vector<S>>(counts.data(), Index(counts.size()));
       t.rvq_.ema_sums() = Eigen::Map<const Vector<S>>(sums.data(), Index(sums.size()));
+    } else {
+      t.rvq_.ema_counts().setOnes();
+      t.rvq_.ema_sums() = t.rvq_.codebooks();
+      info.fresh_ema_state = t.config().rvq.update == CodebookUpdate::ema;
     }
     t.rvq_.set_initialized(true);
+    if (report) *report = std::move(info);
     return t;
   }
 

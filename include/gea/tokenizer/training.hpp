@@ -78,6 +78,13 @@ struct TrainStats {
 };
 
 /// GEA's action tokenizer with training: a TokenizerModelT plus what training needs.
+/// Statistics of a batch without training: what train_step() reports before its update.
+struct EvalStats {
+  double reconstruction_mse = 0;  ///< over all rows, normalised units (each row over its own dims unless mse_includes_padding)
+  double commitment_loss = 0;     ///< beta * sum_q mean((e_q - r_q)^2)
+  std::map<std::string, double> mse_per_embodiment;  ///< as validation_mse()
+};
+
 template <class Scalar>
 class ActionTokenizerT : public TokenizerModelT<Scalar> {
   using Base = TokenizerModelT<Scalar>;
@@ -92,9 +99,22 @@ class ActionTokenizerT : public TokenizerModelT<Scalar> {
 
   /// Reads a checkpoint to train on (or for inference; TokenizerModel::load
   /// holds less memory). Needs gea/tokenizer/io.hpp.
+  /// A field missing from gea.config takes GEA's default and `report` lists
+  /// it. A file without EMA tensors gets a fresh EMA state: counts 1 and sums
+  /// equal to the codes, so that the first EMA update moves every code only by
+  /// its share of the batch (with counts 0, every code unused by that batch
+  /// would be set to zero).
   template <class Io = detail::TokenizerIo>
-  static ActionTokenizerT load(const std::string& path) {
-    return Io::template load<ActionTokenizerT>(path, "gea::ActionTokenizer::load()");
+  static ActionTokenizerT load(const std::string& path, TokenizerLoadReport* report = nullptr) {
+    return Io::template load<ActionTokenizerT>(path, "gea::ActionTokenizer::load()", nullptr, report);
+  }
+  /// A plain state_dict (gea's tensor names, no gea.config needed) with the
+  /// caller's config; every tensor's shape is checked against it, and a
+  /// gea.config in the file is ignored.
+  template <class Io = detail::TokenizerIo>
+  static ActionTokenizerT load(const std::string& path, const TokenizerConfig& config,
+                               TokenizerLoadReport* report = nullptr) {
+    return Io::template load<ActionTokenizerT>(path, "gea::ActionTokenizer::load()", &config, report);
   }
 
   // ---- training -------------------------------------------------------------
@@ -220,6 +240,72 @@ class ActionTokenizerT : public TokenizerModelT<Scalar> {
     for (const auto& kv : sum) out[kv.first] = kv.second / double(count[kv.first]);
     return out;
   }
+
+  // ---- mixed-embodiment batches -------------------------------------------
+
+  /// Every row of `batch` (its parts in order, any embodiments) -> rows() x Q token ids.
+  IndexMatrix encode(const ActionBatchT<Scalar>& batch) const {
+    static constexpr const char* where = "gea::ActionTokenizer::encode()";
+    if (batch.rows() == 0) detail::fail<value_error>(where, ": the batch is empty");
+    IndexMatrix ids(batch.rows(), config_.rvq.levels);
+    typename Base::Workspace ws;
+    Index row = 0;
+    for (const auto& part : batch.parts()) {
+      Base::encode(part.actions, part.embodiment, ids.middleRows(row, part.actions.rows()), ws);
+      row += part.actions.rows();
+    }
+    return ids;
+  }
+
+  /// rows() x Q ids of rows laid out as `layout` (its parts' embodiments and
+  /// row counts; its actions are not read) -> a batch of the same parts holding
+  /// the decoded actions.
+  ActionBatchT<Scalar> decode(const Eigen::Ref<const IndexMatrix>& ids, const ActionBatchT<Scalar>& layout) const {
+    static constexpr const char* where = "gea::ActionTokenizer::decode()";
+    if (ids.rows() != layout.rows())
+      detail::fail<shape_error>(where, ": ", ids.rows(), " rows of ids for a batch of ", layout.rows(), " rows");
+    ActionBatchT<Scalar> out;
+    Index row = 0;
+    for (const auto& part : layout.parts()) {
+      const Index n = part.actions.rows();
+      out.add(part.embodiment, Base::decode(ids.middleRows(row, n), part.embodiment));
+      row += n;
+    }
+    return out;
+  }
+  using Base::decode;
+  using Base::encode;
+
+  /// Reconstruction MSE, commitment loss and per-embodiment MSE of `batch`
+  /// through encode -> decode, without training (weights and codebooks unchanged).
+  EvalStats evaluate(const ActionBatchT<Scalar>& batch) {
+    static constexpr const char* where = "gea::ActionTokenizer::evaluate()";
+    this->require_ready(where);
+    assemble(batch, where);
+    const Matrix z = encoder_.forward(x_);
+    const IndexMatrix codes = rvq_.encode(z);
+    EvalStats st;
+    // Commitment: each level's residual against its code, as forward_train() computes it.
+    Matrix r = z;
+    const Index q = config_.rvq.levels, k = config_.rvq.codebook_size, d = config_.rvq.dim;
+    double commit = 0;
+    for (Index level = 0; level < q; ++level) {
+      const Eigen::Map<const Matrix> book(rvq_.codebooks().data() + level * k * d, k, d);
+      double sq = 0;
+      for (Index i = 0; i < r.rows(); ++i) {
+        sq += double((book.row(codes(i, level)) - r.row(i)).squaredNorm());
+        r.row(i) -= book.row(codes(i, level));
+      }
+      commit += sq / double(r.rows() * d);
+    }
+    st.commitment_loss = config_.rvq.beta * commit;
+    st.reconstruction_mse = reconstruction(this->decode_padded(codes), &grad_out_);
+    st.mse_per_embodiment = validation_mse(batch);
+    return st;
+  }
+
+  /// The commitment loss of `batch` without training (evaluate().commitment_loss).
+  double commitment_loss(const ActionBatchT<Scalar>& batch) { return evaluate(batch).commitment_loss; }
 
  private:
   AdamWT<Scalar> make_optimizer(const MlpT<Scalar>& mlp) const {
