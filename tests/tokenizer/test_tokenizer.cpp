@@ -366,3 +366,79 @@ TEST_CASE("the GEA-size tokenizer encodes, decodes and trains a step", "[tokeniz
   REQUIRE((ids.array() < 30512).all());
   REQUIRE(t.decode(ids, "calvin").cols() == 7);
 }
+
+TEST_CASE("sizes past gea's limits are errors before anything is allocated", "[tokenizer][errors][limits]") {
+  auto expect_config = [](auto change, const std::string& fragment) {
+    INFO(fragment);
+    gea::TokenizerConfig c;
+    change(c);
+    GEA_REQUIRE_THROWS(gea::TokenizerModel(c), gea::value_error, Catch::Contains(fragment));
+  };
+  expect_config([](gea::TokenizerConfig& c) { c.hidden = gea::Index(1) << 20; },
+                "hidden must be in [1, 65536], got 1048576 (gea::max_tokenizer_width)");
+  expect_config([](gea::TokenizerConfig& c) { c.layers = 100000; },
+                "layers must be in [1, 64], got 100000 (gea::max_tokenizer_layers)");
+  expect_config([](gea::TokenizerConfig& c) { c.padded_dim = 0; }, "padded_dim must be in [1, 65536], got 0");
+  expect_config([](gea::TokenizerConfig& c) { c.latent = -5; }, "latent must be in [1, 65536], got -5");
+  expect_config([](gea::TokenizerConfig& c) { c.hidden = 65536; }, "(gea::max_tokenizer_parameters)");
+  expect_config([](gea::TokenizerConfig& c) { c.rvq.codebook_size = gea::Index(1) << 21; },
+                "codebook_size must be in [1, 1048576], got 2097152 (gea::max_codebook_size)");
+  expect_config([](gea::TokenizerConfig& c) { c.rvq.levels = 1000; }, "(gea::max_codebook_levels)");
+  expect_config([](gea::TokenizerConfig& c) { c.rvq.codebook_size = gea::Index(1) << 19; },
+                "(gea::max_codebook_values)");
+  expect_config(
+      [](gea::TokenizerConfig& c) {
+        c.rvq.codebook_size = 1 << 16;
+        c.hidden = 64;
+        c.latent = 4;
+        c.rvq.levels = 64;
+        c.token_layout = gea::TokenLayout::per_level;
+        c.token_offset = 2147000000;
+      },
+      "token ids run past int32: offset 2147000000 + 4194304 ids");
+  // Q x K in 64 bits: 4096 x 2^20 ids wrapped to 0 in int32 and passed.
+  const gea::TokenMap wide{0, 1 << 20, 4096, gea::TokenLayout::per_level};
+  REQUIRE(wide.id_count64() == std::int64_t(1) << 32);
+  GEA_REQUIRE_THROWS(wide.validate("check"), gea::value_error, Catch::Contains("ids run past int32"));
+
+  // The same sizes from a checkpoint's gea.config: format_errors naming the
+  // JSON pointer, raised before a normaliser or a layer list is sized by them.
+  const auto t = small_tokenizer(3);
+  auto expect_file = [&](const char* name, auto change, const std::string& fragment) {
+    INFO(fragment);
+    const std::string path = write_modified(t, name, [&](gea::SafetensorsWriter& w, nlohmann::json& c, const gea::SafetensorsFile& f) {
+      copy_all_but(w, f, "");
+      change(c);
+    });
+    GEA_REQUIRE_THROWS(gea::TokenizerModel::load(path), gea::format_error, Catch::Contains(fragment));
+    std::remove(path.c_str());
+  };
+  expect_file("layers.st", [](nlohmann::json& c) { c["layers"] = 1000000000; },
+              "/layers: expected an integer in [1, 64], got 1000000000");
+  expect_file("hidden.st", [](nlohmann::json& c) { c["hidden"] = 2147483647; },
+              "/hidden: expected an integer in [1, 65536], got 2147483647");
+  expect_file("dim.st", [](nlohmann::json& c) { c["embodiments"][0]["dim"] = 2147483647; },
+              "/embodiments/0/dim: expected an integer in [1, 21], got 2147483647");
+  expect_file("levels.st", [](nlohmann::json& c) { c["rvq"]["levels"] = 0; },
+              "/rvq/levels: expected an integer in [1, 64], got 0");
+  expect_file("codes.st", [](nlohmann::json& c) { c["rvq"]["codebook_size"] = 1099511627776; },
+              "/rvq/codebook_size: expected an integer in [1, 1048576]");
+}
+
+TEST_CASE("a checkpoint loads from bytes in memory", "[tokenizer]") {
+  const auto t = small_tokenizer(4);
+  const std::string path = gea_test::temp_path("bytes.st");
+  t.save(path);
+  std::ifstream in(path, std::ios::binary);
+  std::vector<unsigned char> bytes((std::istreambuf_iterator<char>(in)), {});
+  std::remove(path.c_str());
+  const auto f = gea::SafetensorsFile::parse(bytes, "tokenizer bytes");
+  const auto m = gea::TokenizerModel::load(f);
+  REQUIRE(m.rvq().codebooks() == t.rvq().codebooks());
+  REQUIRE(m.decoder().parameters() == t.decoder().parameters());
+  const gea::TokenizerConfig c = t.config();
+  REQUIRE(gea::ActionTokenizer::load(f, &c).encoder().parameters() == t.encoder().parameters());
+  bytes.resize(bytes.size() / 2);
+  GEA_REQUIRE_THROWS(gea::TokenizerModel::load(gea::SafetensorsFile::parse(bytes, "half")), gea::format_error,
+                     Catch::Contains("half"));
+}

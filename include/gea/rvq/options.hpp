@@ -49,6 +49,27 @@ inline CodebookInit codebook_init_from_string(std::string_view s) {
   return detail::enum_from_string(s, detail::codebook_init_names, "gea::codebook_init_from_string()", "init");
 }
 
+namespace detail {
+/// A size must be in [1, limit]; the value_error names gea's limit variable.
+inline void require_size(const char* where, const char* name, Index v, Index limit, const char* limit_name) {
+  if (v < 1 || v > limit)
+    fail<value_error>(where, ": ", name, " must be in [1, ", limit, "], got ", v, " (gea::", limit_name, ")");
+}
+}  // namespace detail
+
+// gea's limits on a quantiser's sizes, checked by RvqOptions::validate()
+// before the codebooks are allocated: a value_error naming the field and the
+// limit. GEA's sizes (2 x 512 x 1024) are far inside them; raise them for a
+// larger quantiser.
+/// Levels Q (GEA: 2).
+inline Index max_codebook_levels = 64;
+/// Codes per level K (GEA: 512).
+inline Index max_codebook_size = Index(1) << 20;
+/// Code dimension D (GEA: 1024).
+inline Index max_codebook_dim = Index(1) << 16;
+/// Q * K * D, the values of the codebooks (and of the EMA sums); 2^28 floats are 1 GB.
+inline std::int64_t max_codebook_values = std::int64_t(1) << 28;
+
 struct RvqOptions {
   Index levels = 2;           // Q (GEA: 2)
   Index codebook_size = 512;  // K (GEA: 512)
@@ -66,10 +87,14 @@ struct RvqOptions {
     auto bad = [&](const char* name, double v, const char* range) {
       detail::fail<value_error>(where, ": ", name, " must be ", range, ", got ", v);
     };
-    if (levels < 1) bad("levels", double(levels), ">= 1");
-    if (codebook_size < 1 || codebook_size > std::numeric_limits<std::int32_t>::max())
-      bad("codebook_size", double(codebook_size), "in [1, 2^31)");
-    if (dim < 1) bad("dim", double(dim), ">= 1");
+    detail::require_size(where, "levels", levels, max_codebook_levels, "max_codebook_levels");
+    detail::require_size(where, "codebook_size", codebook_size, max_codebook_size, "max_codebook_size");
+    detail::require_size(where, "dim", dim, max_codebook_dim, "max_codebook_dim");
+    // Each factor is at most 2^20 here, so the product fits in 64 bits.
+    const std::int64_t values = std::int64_t(levels) * std::int64_t(codebook_size) * std::int64_t(dim);
+    if (values > max_codebook_values)
+      detail::fail<value_error>(where, ": levels x codebook_size x dim = ", values, " values, more than ",
+                                max_codebook_values, " (gea::max_codebook_values)");
     if (!(beta >= 0.0) || !std::isfinite(beta)) bad("beta", beta, "finite and >= 0");
     if (!(ema_decay >= 0.0 && ema_decay < 1.0)) bad("ema_decay", ema_decay, "in [0, 1)");
     if (!(ema_eps > 0.0) || !std::isfinite(ema_eps)) bad("ema_eps", ema_eps, "finite and > 0");

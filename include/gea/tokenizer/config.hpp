@@ -22,6 +22,21 @@
 
 namespace gea {
 
+// gea's limits on a tokenizer's sizes, checked by TokenizerConfig::validate()
+// (and so by every constructor and load()) before anything is allocated. A
+// config or checkpoint past one is a value_error (format_error from a file)
+// naming the field and the limit. GEA's own sizes are far inside them; a user
+// with a larger model may raise them (they are variables for that reason).
+// The codebooks' own limits are in gea/rvq/options.hpp (max_codebook_levels,
+// max_codebook_size, max_codebook_dim, max_codebook_values).
+/// padded_dim, hidden and latent (GEA: 21, 4096, 1024).
+inline Index max_tokenizer_width = Index(1) << 16;
+/// Linear layers in each of the encoder and decoder (GEA: 4).
+inline Index max_tokenizer_layers = 64;
+/// Values in the encoder, decoder and codebooks together (GEA: about 77
+/// million); 2^30 floats are 4 GB.
+inline std::int64_t max_tokenizer_parameters = std::int64_t(1) << 30;
+
 /// Everything that fixes the tokenizer's shape and behaviour. The defaults are
 /// GEA's sizes; the activation is not given in the paper (relu here).
 struct TokenizerConfig {
@@ -53,19 +68,32 @@ struct TokenizerConfig {
     return TokenMap{token_offset, std::int32_t(rvq.codebook_size), std::int32_t(rvq.levels), token_layout};
   }
 
+  /// Values in the encoder, decoder and codebooks, in 64 bits (call after
+  /// the sizes are checked against the limits, which keep it from overflowing).
+  std::int64_t parameter_count() const {
+    std::int64_t n = 0;
+    for (const auto& w : {encoder_widths(), decoder_widths()})
+      for (std::size_t l = 0; l + 1 < w.size(); ++l) n += std::int64_t(w[l + 1]) * (std::int64_t(w[l]) + 1);
+    return n + std::int64_t(rvq.levels) * std::int64_t(rvq.codebook_size) * std::int64_t(latent);
+  }
+
   void validate(const char* where) const {
-    auto positive = [&](const char* name, Index v) {
-      if (v < 1) detail::fail<value_error>(where, ": ", name, " must be >= 1, got ", v);
-    };
-    positive("padded_dim", padded_dim);
-    positive("hidden", hidden);
-    positive("layers", layers);
-    positive("latent", latent);
+    detail::require_size(where, "padded_dim", padded_dim, max_tokenizer_width, "max_tokenizer_width");
+    detail::require_size(where, "hidden", hidden, max_tokenizer_width, "max_tokenizer_width");
+    detail::require_size(where, "layers", layers, max_tokenizer_layers, "max_tokenizer_layers");
+    detail::require_size(where, "latent", latent, max_tokenizer_width, "max_tokenizer_width");
     if (rvq.dim != latent)
       detail::fail<value_error>(where, ": rvq.dim (", rvq.dim, ") must equal latent (", latent, ")");
     rvq.validate(where);
-    if (rvq.codebook_size > INT32_MAX || rvq.levels > INT32_MAX)
-      detail::fail<value_error>(where, ": codebook too large for int32 token ids");
+    const std::int64_t params = parameter_count();
+    if (params > max_tokenizer_parameters)
+      detail::fail<value_error>(where, ": the sizes make ", params, " parameters, more than ",
+                                max_tokenizer_parameters, " (gea::max_tokenizer_parameters)");
+    if (token_offset < 0) detail::fail<value_error>(where, ": tokens.offset must be >= 0, got ", token_offset);
+    const std::int64_t ids = std::int64_t(rvq.codebook_size) *
+                             (token_layout == TokenLayout::per_level ? std::int64_t(rvq.levels) : 1);
+    if (std::int64_t(token_offset) + ids > INT32_MAX)
+      detail::fail<value_error>(where, ": token ids run past int32: offset ", token_offset, " + ", ids, " ids");
     token_map().validate(where);
     for (const auto& name : embodiments.names())
       if (embodiments.get(name).dim > padded_dim)

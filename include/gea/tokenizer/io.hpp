@@ -101,26 +101,28 @@ inline TokenizerConfig tokenizer_config_from_json(const nlohmann::json& j, const
     if (defaulted && obj.is_object() && !obj.contains(key)) return no_fields;
     return r.member(obj, path, key);
   };
+  // An integer in [lo, hi]; the sizes are bounded by gea's limits here, so that
+  // nothing below is sized by a hostile value before validate() runs.
   const auto count = [&](const nlohmann::json& obj, const std::string& path, const char* key, Index fallback,
-                         std::int64_t lo) {
-    return defaults(obj, path, key) ? fallback : Index(r.integer(obj, path, key, lo, index_max));
+                         std::int64_t lo, std::int64_t hi) {
+    return defaults(obj, path, key) ? fallback : Index(r.integer(obj, path, key, lo, hi));
   };
   const auto real = [&](const nlohmann::json& obj, const std::string& path, const char* key, double fallback) {
     return defaults(obj, path, key) ? fallback : r.number(obj, path, key);
   };
   TokenizerConfig c;
-  c.padded_dim = count(j, "", "padded_dim", gea_default.padded_dim, 1);
-  c.hidden = count(j, "", "hidden", gea_default.hidden, 1);
-  c.layers = count(j, "", "layers", gea_default.layers, 1);
-  c.latent = count(j, "", "latent", gea_default.latent, 1);
+  c.padded_dim = count(j, "", "padded_dim", gea_default.padded_dim, 1, max_tokenizer_width);
+  c.hidden = count(j, "", "hidden", gea_default.hidden, 1, max_tokenizer_width);
+  c.layers = count(j, "", "layers", gea_default.layers, 1, max_tokenizer_layers);
+  c.latent = count(j, "", "latent", gea_default.latent, 1, max_tokenizer_width);
   if (!defaults(j, "", "activation"))
     c.activation = r.convert("/activation", [&] { return activation_from_string(r.string(j, "", "activation")); });
   const auto& q = section(j, "", "rvq");
   r.only_keys(q, "/rvq", {"levels", "codebook_size", "beta", "update", "ema_decay", "ema_eps",
                           "dead_code_threshold", "init", "kmeans_iters"});
   const RvqOptions& dq = gea_default.rvq;
-  c.rvq.levels = count(q, "/rvq", "levels", dq.levels, 1);
-  c.rvq.codebook_size = count(q, "/rvq", "codebook_size", dq.codebook_size, 1);
+  c.rvq.levels = count(q, "/rvq", "levels", dq.levels, 1, max_codebook_levels);
+  c.rvq.codebook_size = count(q, "/rvq", "codebook_size", dq.codebook_size, 1, max_codebook_size);
   c.rvq.dim = c.latent;
   c.rvq.beta = real(q, "/rvq", "beta", dq.beta);
   if (!defaults(q, "/rvq", "update"))
@@ -130,10 +132,10 @@ inline TokenizerConfig tokenizer_config_from_json(const nlohmann::json& j, const
   c.rvq.dead_code_threshold = real(q, "/rvq", "dead_code_threshold", dq.dead_code_threshold);
   if (!defaults(q, "/rvq", "init"))
     c.rvq.init = r.convert("/rvq/init", [&] { return codebook_init_from_string(r.string(q, "/rvq", "init")); });
-  c.rvq.kmeans_iters = count(q, "/rvq", "kmeans_iters", dq.kmeans_iters, 0);
+  c.rvq.kmeans_iters = count(q, "/rvq", "kmeans_iters", dq.kmeans_iters, 0, index_max);
   const auto& t = section(j, "", "tokens");
   r.only_keys(t, "/tokens", {"offset", "layout"});
-  c.token_offset = std::int32_t(count(t, "/tokens", "offset", gea_default.token_offset, 0));
+  c.token_offset = std::int32_t(count(t, "/tokens", "offset", gea_default.token_offset, 0, index_max));
   if (!defaults(t, "/tokens", "layout"))
     c.token_layout = r.convert("/tokens/layout", [&] { return token_layout_from_string(r.string(t, "/tokens", "layout")); });
   if (!defaults(j, "", "mse_includes_padding")) c.mse_includes_padding = r.boolean(j, "", "mse_includes_padding");
@@ -145,7 +147,7 @@ inline TokenizerConfig tokenizer_config_from_json(const nlohmann::json& j, const
     const auto& e = emb[i];
     r.only_keys(e, p, {"name", "dim", "normalizer"});
     const std::string name = r.string(e, p, "name");
-    const Index dim = Index(r.integer(e, p, "dim", 1, index_max));
+    const Index dim = Index(r.integer(e, p, "dim", 1, c.padded_dim));  // before a normaliser is sized by it
     static const nlohmann::json no_normalizer = {{"kind", "none"}, {"passthrough", nlohmann::json::array()}};
     const auto& nj = defaults(e, p, "normalizer") ? no_normalizer : r.member(e, p, "normalizer");
     const std::string np = json_child(p, "normalizer");
@@ -215,9 +217,16 @@ struct TokenizerIo {
   template <class Model>
   static Model load(const std::string& path, const char* entry, const TokenizerConfig* given,
                     TokenizerLoadReport* report) {
+    return load<Model>(SafetensorsFile::load(path), entry, given, report);
+  }
+
+  /// load() of a file already read (or parsed from memory); f.path() names it.
+  template <class Model>
+  static Model load(const SafetensorsFile& f, const char* entry, const TokenizerConfig* given,
+                    TokenizerLoadReport* report) {
     using S = typename Model::Matrix::Scalar;
+    const std::string& path = f.path();
     const std::string where = std::string(entry) + ": '" + path + "'";
-    const SafetensorsFile f = SafetensorsFile::load(path);
     TokenizerLoadReport info;
     TokenizerConfig config;
     if (given) {

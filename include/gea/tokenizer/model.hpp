@@ -30,6 +30,8 @@
 
 namespace gea {
 
+class SafetensorsFile;  // gea/safetensors.hpp, needed only by the load() that takes one
+
 namespace detail {
 /// Checkpoint save and load, defined in gea/tokenizer/io.hpp: save() and
 /// load() need that header, and without it they fail to compile.
@@ -233,6 +235,13 @@ class TokenizerModelT {
   static TokenizerModelT load(const std::string& path, const TokenizerConfig& config,
                               TokenizerLoadReport* report = nullptr) {
     return Io::template load<TokenizerModelT>(path, "gea::TokenizerModel::load()", &config, report);
+  }
+  /// load() of a safetensors file already in memory (SafetensorsFile::parse()
+  /// of bytes from elsewhere); with `config`, as load(path, config).
+  template <class Io = detail::TokenizerIo>
+  static TokenizerModelT load(const SafetensorsFile& file, const TokenizerConfig* config = nullptr,
+                              TokenizerLoadReport* report = nullptr) {
+    return Io::template load<TokenizerModelT>(file, "gea::TokenizerModel::load()", config, report);
   }
 
  protected:

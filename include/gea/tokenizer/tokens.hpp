@@ -44,15 +44,19 @@ struct TokenMap {
     if (codebook_size <= 0) detail::fail<value_error>(where, ": codebook_size must be positive, got ", codebook_size);
     if (levels <= 0) detail::fail<value_error>(where, ": levels must be positive, got ", levels);
     if (offset < 0) detail::fail<value_error>(where, ": offset must be >= 0, got ", offset);
-    const std::int64_t span = std::int64_t(id_count());
+    const std::int64_t span = id_count64();
     if (std::int64_t(offset) + span > INT32_MAX)
       detail::fail<value_error>(where, ": ids run past int32 (offset ", offset, " + ", span, ")");
   }
 
-  /// How many distinct ids the map uses: K (shared) or Q*K (per_level).
-  std::int32_t id_count() const {
-    return layout == TokenLayout::shared ? codebook_size : codebook_size * levels;
+  /// How many distinct ids the map uses: K (shared) or Q*K (per_level), in 64
+  /// bits so that a map validate() rejects cannot overflow computing it.
+  std::int64_t id_count64() const {
+    return layout == TokenLayout::shared ? std::int64_t(codebook_size)
+                                         : std::int64_t(codebook_size) * std::int64_t(levels);
   }
+  /// id_count64() of a validated map (which fits in int32).
+  std::int32_t id_count() const { return std::int32_t(id_count64()); }
   /// The id range [first_id(), end_id()).
   std::int32_t first_id() const { return offset; }
   std::int32_t end_id() const { return offset + id_count(); }

@@ -116,6 +116,12 @@ class ActionTokenizerT : public TokenizerModelT<Scalar> {
                                TokenizerLoadReport* report = nullptr) {
     return Io::template load<ActionTokenizerT>(path, "gea::ActionTokenizer::load()", &config, report);
   }
+  /// load() of a safetensors file already in memory; with `config`, as load(path, config).
+  template <class Io = detail::TokenizerIo>
+  static ActionTokenizerT load(const SafetensorsFile& file, const TokenizerConfig* config = nullptr,
+                               TokenizerLoadReport* report = nullptr) {
+    return Io::template load<ActionTokenizerT>(file, "gea::ActionTokenizer::load()", config, report);
+  }
 
   // ---- training -------------------------------------------------------------
 
