@@ -13,6 +13,7 @@
 #include <cmath>
 #include <cstdint>
 #include <initializer_list>
+#include <limits>
 #include <vector>
 
 #include "gea/error.hpp"
@@ -100,34 +101,15 @@ class AdamWT {
   /// (single-tensor path): p *= 1 - lr*wd; m = lerp(m, g, 1 - b1);
   /// v = b2*v + (1 - b2)*g*g; p -= lr/(1 - b1^t) * m / (sqrt(v)/sqrt(1 - b2^t) + eps).
   void step(Eigen::Ref<VectorType> params, const Eigen::Ref<const VectorType>& grads, double lr) {
-    static constexpr const char* where = "gea::AdamW::step()";
-    if (params.size() != size() || grads.size() != size())
-      detail::fail<shape_error>(where, ": expected ", size(), " parameters and gradients, got ",
-                                params.size(), " and ", grads.size());
-    if (!(lr >= 0.0) || !std::isfinite(lr))
-      detail::fail<value_error>(where, ": lr must be finite and >= 0, got ", lr);
-    ++step_;
-    const double b1 = options_.beta1, b2 = options_.beta2;
-    const double bias1 = 1.0 - std::pow(b1, double(step_));
-    const double bias2_sqrt = std::sqrt(1.0 - std::pow(b2, double(step_)));
-    const auto step_size = Scalar(lr / bias1);
-    const auto w1 = Scalar(1.0 - b1), s2 = Scalar(b2), w2 = Scalar(1.0 - b2);
-    const auto bc2 = Scalar(bias2_sqrt), eps = Scalar(options_.eps);
-    for (const Group& grp : groups_) {
-      Scalar* p = params.data() + grp.offset;
-      const Scalar* g = grads.data() + grp.offset;
-      Scalar* m = m_.data() + grp.offset;
-      Scalar* v = v_.data() + grp.offset;
-      const auto shrink = Scalar(1.0 - lr * grp.decay);
-      const bool decay = grp.decay != 0.0;
-      for (Index i = 0; i < grp.count; ++i) {
-        if (decay) p[i] *= shrink;
-        m[i] += w1 * (g[i] - m[i]);  // torch's lerp with weight < 0.5
-        v[i] = v[i] * s2 + w2 * g[i] * g[i];
-        const Scalar denom = std::sqrt(v[i]) / bc2 + eps;
-        p[i] += -step_size * (m[i] / denom);
-      }
-    }
+    update<true>(params, grads, lr, "gea::AdamW::step()");
+  }
+
+  /// The largest |p| step(params, grads, lr) would leave, with the same
+  /// arithmetic, changing nothing (infinity if any value would be non-finite):
+  /// a caller can refuse an update before it happens.
+  double max_abs_after_step(const Eigen::Ref<const VectorType>& params, const Eigen::Ref<const VectorType>& grads,
+                            double lr) const {
+    return const_cast<AdamWT*>(this)->template update<false>(params, grads, lr, "gea::AdamW::max_abs_after_step()");
   }
 
   /// The moments and step count, for checkpoints.
@@ -152,6 +134,49 @@ class AdamWT {
   }
 
  private:
+  // step() (Write) or its dry run: returns max |p'| over every parameter,
+  // infinity if one would be non-finite. The dry run writes nothing (the
+  // const_cast above never reaches a store).
+  template <bool Write, class Params>
+  double update(Params& params, const Eigen::Ref<const VectorType>& grads, double lr, const char* where) {
+    if (params.size() != size() || grads.size() != size())
+      detail::fail<shape_error>(where, ": expected ", size(), " parameters and gradients, got ",
+                                params.size(), " and ", grads.size());
+    if (!(lr >= 0.0) || !std::isfinite(lr))
+      detail::fail<value_error>(where, ": lr must be finite and >= 0, got ", lr);
+    const std::int64_t t = step_ + 1;
+    if (Write) step_ = t;
+    const double b1 = options_.beta1, b2 = options_.beta2;
+    const double bias1 = 1.0 - std::pow(b1, double(t));
+    const double bias2_sqrt = std::sqrt(1.0 - std::pow(b2, double(t)));
+    const auto step_size = Scalar(lr / bias1);
+    const auto w1 = Scalar(1.0 - b1), s2 = Scalar(b2), w2 = Scalar(1.0 - b2);
+    const auto bc2 = Scalar(bias2_sqrt), eps = Scalar(options_.eps);
+    Scalar max_abs(0);
+    bool finite = true;
+    for (const Group& grp : groups_) {
+      const auto shrink = Scalar(1.0 - lr * grp.decay);
+      const bool decay = grp.decay != 0.0;
+      for (Index i = grp.offset; i < grp.offset + grp.count; ++i) {
+        Scalar p = params.data()[i], m = m_[i], v = v_[i];
+        const Scalar g = grads[i];
+        if (decay) p *= shrink;
+        m += w1 * (g - m);  // torch's lerp with weight < 0.5
+        v = v * s2 + w2 * g * g;
+        const Scalar denom = std::sqrt(v) / bc2 + eps;
+        p += -step_size * (m / denom);
+        if constexpr (Write) {
+          params.data()[i] = p;
+          m_[i] = m;
+          v_[i] = v;
+        }
+        if (!std::isfinite(p)) finite = false;
+        max_abs = std::max(max_abs, std::abs(p));
+      }
+    }
+    return finite ? double(max_abs) : std::numeric_limits<double>::infinity();
+  }
+
   struct Group {
     Index offset, count;
     double decay;

@@ -163,3 +163,122 @@ TEST_CASE("ActionTokenizerT<double> and <float> train to the same numbers closel
   REQUIRE(gea_test::rel_err(tf.encoder().parameters(), td.encoder().parameters()) < 1e-4);
   REQUIRE(tf.encode(a.cast<float>(), "arm5") == td.encode(a, "arm5"));
 }
+
+namespace {
+
+// Everything a training step may change, to compare before and after.
+struct TrainedState {
+  gea::Vector<float> encoder, decoder, codebooks, counts, sums;
+  std::int64_t steps;
+  bool operator==(const TrainedState& o) const {
+    return encoder == o.encoder && decoder == o.decoder && codebooks == o.codebooks && counts == o.counts &&
+           sums == o.sums && steps == o.steps;
+  }
+};
+
+TrainedState state_of(const gea::ActionTokenizer& t) {
+  return {t.encoder().parameters(), t.decoder().parameters(), t.rvq().codebooks(), t.rvq().ema_counts(),
+          t.rvq().ema_sums(), t.steps_done()};
+}
+
+gea::ActionTokenizer trained_small(gea::CodebookUpdate update) {
+  gea::TokenizerConfig c;
+  c.hidden = 16;
+  c.latent = 8;
+  c.rvq.codebook_size = 4;
+  c.rvq.update = update;
+  c.rvq.init = gea::CodebookInit::kmeans;
+  c.embodiments.add({"arm4", 4});
+  gea::ActionTokenizer t(c, 2);
+  gea::ActionBatch b;
+  b.add("arm4", gea::RowMatrix<float>::Random(16, 4));
+  for (int i = 0; i < 3; ++i) t.train_step(b);
+  return t;
+}
+
+}  // namespace
+
+TEST_CASE("a step that would train a parameter to an absurd or non-finite value changes nothing",
+          "[tokenizer][errors]") {
+  for (auto update : {gea::CodebookUpdate::ema, gea::CodebookUpdate::gradient}) {
+    INFO(gea::to_string(update));
+    gea::ActionTokenizer t = trained_small(update);
+    gea::ActionBatch huge;  // finite, but 1e12 left unnormalised
+    huge.add("arm4", gea::RowMatrix<float>::Constant(16, 4, 1e12f));
+    const TrainedState before = state_of(t);
+    GEA_REQUIRE_THROWS(t.train_step(huge), gea::value_error,
+                       Catch::Contains("step 3 refused: ") && Catch::Contains("state are unchanged"));
+    REQUIRE(state_of(t) == before);
+    if (update == gea::CodebookUpdate::ema) {
+      // Finite gradients and a sane MLP update, but the EMA would move a code
+      // to about 1e9 in this one step.
+      gea::ActionBatch large;
+      large.add("arm4", gea::RowMatrix<float>::Constant(16, 4, 1e9f));
+      GEA_REQUIRE_THROWS(t.train_step(large), gea::value_error,
+                         Catch::Contains("step 3 refused: the update would leave a code at |") &&
+                             Catch::Contains("gea::max_tokenizer_value"));
+      REQUIRE(state_of(t) == before);
+    }
+    // An absurd learning rate: every finite gradient gives a parameter near 1e30.
+    gea::TrainOptions o = t.train_options();
+    o.peak_lr = 1e30;
+    o.warmup_fraction = 0;
+    t.set_train_options(o);
+    gea::ActionBatch ok;
+    ok.add("arm4", gea::RowMatrix<float>::Random(8, 4));
+    const TrainedState reset = state_of(t);
+    GEA_REQUIRE_THROWS(t.train_step(ok), gea::value_error,
+                       Catch::Contains("refused: the update would leave an encoder or decoder parameter"));
+    REQUIRE(state_of(t) == reset);
+    // Opting into skipped steps: the same refusal, reported in the stats.
+    o.skip_bad_steps = true;
+    t.set_train_options(o);
+    const gea::TrainStats s = t.train_step(ok);
+    REQUIRE(s.skipped);
+    REQUIRE_THAT(s.skip_reason, Catch::Contains("encoder or decoder parameter"));
+    REQUIRE(state_of(t) == reset);
+    // Non-finite gradients: actions near float's limit overflow the backward pass.
+    gea::ActionBatch overflow;
+    overflow.add("arm4", gea::RowMatrix<float>::Constant(4, 4, 3e38f));
+    const gea::TrainStats s2 = t.train_step(overflow);
+    REQUIRE(s2.skipped);
+    REQUIRE_THAT(s2.skip_reason, Catch::Contains("not finite") || Catch::Contains("is inf") ||
+                                     Catch::Contains("is nan") || Catch::Contains("gea::max_tokenizer_value"));
+    REQUIRE(state_of(t) == reset);
+    // A good step still trains.
+    o.peak_lr = 1e-3;
+    t.set_train_options(o);
+    REQUIRE_FALSE(t.train_step(ok).skipped);
+    REQUIRE_FALSE(state_of(t) == reset);
+  }
+}
+
+TEST_CASE("a refused first step leaves the codebooks uninitialised", "[tokenizer][errors]") {
+  gea::TokenizerConfig c;
+  c.hidden = 16;
+  c.latent = 8;
+  c.rvq.codebook_size = 4;
+  c.rvq.init = gea::CodebookInit::kmeans;
+  c.embodiments.add({"arm4", 4});
+  gea::ActionTokenizer t(c, 2);
+  gea::ActionBatch huge;
+  huge.add("arm4", gea::RowMatrix<float>::Constant(8, 4, 1e12f));
+  REQUIRE_THROWS_AS(t.train_step(huge), gea::value_error);
+  REQUIRE_FALSE(t.rvq().initialized());
+  REQUIRE(t.rvq().codebooks().isZero());
+}
+
+TEST_CASE("AdamW's dry run predicts the step exactly and changes nothing", "[optim]") {
+  gea::AdamW opt(5, {});
+  gea::Vector<float> p = gea::Vector<float>::Random(5), g = gea::Vector<float>::Random(5);
+  for (int i = 0; i < 3; ++i) {
+    const gea::Vector<float> m = opt.first_moment();
+    const double predicted = opt.max_abs_after_step(p, g, 0.1);
+    REQUIRE(opt.first_moment() == m);
+    opt.step(p, g, 0.1);
+    REQUIRE(predicted == double(p.cwiseAbs().maxCoeff()));
+    g = gea::Vector<float>::Random(5);
+  }
+  g(2) = std::numeric_limits<float>::infinity();
+  REQUIRE(std::isinf(opt.max_abs_after_step(p, g, 0.1)));
+}

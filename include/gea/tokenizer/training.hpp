@@ -35,7 +35,20 @@ struct TrainOptions {
   AdamWOptions adamw{};  ///< lr is taken from the schedule
   bool decay_biases = false;
   double max_grad_norm = 0.0;  ///< global L2 clip over all trained parameters; 0 = off
+  /// A step that would go wrong (see train_step()) leaves every parameter,
+  /// the optimiser and the EMA state as they were, and then: false (the
+  /// default) throws a value_error, so that a broken batch or learning rate
+  /// cannot go unnoticed; true returns TrainStats with skipped set, for a
+  /// caller that counts skipped steps and goes on.
+  bool skip_bad_steps = false;
 };
+
+/// gea's bound on a trained value: a training step that would leave a weight,
+/// bias or code with |value| above it (or non-finite) is refused. Normalised
+/// actions are of order 1, so a value this large means the batch or the
+/// learning rate is wrong (a batch of 1e12 left unnormalised, say), not that
+/// training is going well. Raise it for a model that needs larger values.
+inline double max_tokenizer_value = 1e6;
 
 /// A training or validation batch: actions of one or more embodiments.
 template <class Scalar>
@@ -75,6 +88,8 @@ struct TrainStats {
   std::vector<RvqLevelStats> levels;
   Index distinct_tuples = 0;
   Index restarted_codes = 0;
+  bool skipped = false;     ///< the step was refused (TrainOptions::skip_bad_steps) and changed nothing
+  std::string skip_reason;  ///< why, when skipped
 };
 
 /// GEA's action tokenizer with training: a TokenizerModelT plus what training needs.
@@ -169,19 +184,46 @@ class ActionTokenizerT : public TokenizerModelT<Scalar> {
   /// One update: forward, reconstruction + commitment loss, backward, AdamW on
   /// the MLPs (and the codebooks in gradient mode) at the scheduled rate, then
   /// the EMA codebook update with this step's assignments.
+  ///
+  /// A step is refused, changing no parameter, optimiser or EMA state (nor
+  /// the codebooks a first step initialises), when its loss or gradient norm
+  /// is not finite, or when its update would leave a weight, bias or code
+  /// non-finite or larger in magnitude than gea::max_tokenizer_value, or an
+  /// EMA count or sum non-finite. Then it throws a value_error, or with
+  /// TrainOptions::skip_bad_steps returns stats with skipped set; steps_done()
+  /// does not advance.
   TrainStats train_step(const ActionBatchT<Scalar>& batch) {
     static constexpr const char* where = "gea::ActionTokenizer::train_step()";
-    if (!rvq_.initialized()) {
-      if (config_.rvq.init == CodebookInit::kmeans && batch.rows() < config_.rvq.codebook_size)
-        detail::fail<value_error>(where, ": the codebooks are not initialised and k-means needs at least ",
-                                  config_.rvq.codebook_size, " actions; call init_codebooks() with more data first");
-      init_codebooks(batch);
-    }
+    // Shape errors come before anything changes.
     assemble(batch, where);
-    this->clear_detokenizer();
+    if (!rvq_.initialized() && config_.rvq.init == CodebookInit::kmeans && batch.rows() < config_.rvq.codebook_size)
+      detail::fail<value_error>(where, ": the codebooks are not initialised and k-means needs at least ",
+                                config_.rvq.codebook_size, " actions; call init_codebooks() with more data first");
+    // The quantiser's state, restored if the step is refused (Q*K*D values,
+    // small next to the MLPs, whose updates are checked before they happen).
+    const typename Base::Quantizer::VectorType books = rvq_.codebooks(), counts = rvq_.ema_counts(),
+                                               sums = rvq_.ema_sums();
+    const bool was_initialized = rvq_.initialized();
     TrainStats stats;
     stats.step = step_;
     stats.lr = schedule_.lr(step_);
+    const bool grad_codebooks = config_.rvq.update == CodebookUpdate::gradient;
+    typename Base::Quantizer::VectorType book_m, book_v;
+    std::int64_t book_steps = 0;
+    const auto refuse = [&](const std::string& reason) {
+      rvq_.codebooks() = books;
+      rvq_.ema_counts() = counts;
+      rvq_.ema_sums() = sums;
+      rvq_.set_initialized(was_initialized);
+      if (book_m.size()) opt_codebooks_.restore(book_m, book_v, book_steps);
+      if (!train_.skip_bad_steps)
+        detail::fail<value_error>(where, ": step ", step_, " refused: ", reason,
+                                  "; parameters, optimiser and EMA state are unchanged");
+      stats.skipped = true;
+      stats.skip_reason = reason;
+      return stats;
+    };
+    if (!rvq_.initialized()) init_codebooks(batch);  // assembles x_ again, from the same batch
 
     encoder_.set_training(true);
     decoder_.set_training(true);
@@ -189,24 +231,26 @@ class ActionTokenizerT : public TokenizerModelT<Scalar> {
     decoder_.zero_grad();
     rvq_.zero_grad();
     const Matrix& z = encoder_.forward(x_);
+    if (!z.allFinite()) return refuse("the encoder output is not finite");
     const Matrix& zq = rvq_.forward_train(z);
     const Matrix& xhat = decoder_.forward(zq);
     stats.reconstruction_mse = reconstruction(xhat, &grad_out_);
     stats.commitment_loss = rvq_.commitment_loss();
-    stats.codebook_loss = config_.rvq.update == CodebookUpdate::gradient ? rvq_.codebook_loss() : 0.0;
+    stats.codebook_loss = grad_codebooks ? rvq_.codebook_loss() : 0.0;
     stats.loss = stats.reconstruction_mse + stats.commitment_loss + stats.codebook_loss;
-    if (!std::isfinite(stats.loss))
-      detail::fail<value_error>(where, ": the loss is ", stats.loss, " at step ", step_, "; lower the learning rate");
+    if (!std::isfinite(stats.loss)) return refuse(detail::cat("the loss is ", stats.loss, "; lower the learning rate"));
 
     const Matrix& d_zq = decoder_.backward(grad_out_);
+    if (!d_zq.allFinite()) return refuse("the gradient is not finite");
     encoder_.backward(rvq_.backward(d_zq, 1.0, 1.0));
 
-    const bool grad_codebooks = config_.rvq.update == CodebookUpdate::gradient;
     // torch's clip_grad_norm_ over every trained parameter; an infinite bound only measures.
     const double bound = train_.max_grad_norm > 0 ? train_.max_grad_norm : std::numeric_limits<double>::infinity();
     stats.grad_norm = grad_codebooks ? clip_grad_norm<Scalar>({&encoder_.gradients(), &decoder_.gradients(),
                                                                &rvq_.codebook_gradients()}, bound)
                                      : clip_grad_norm<Scalar>({&encoder_.gradients(), &decoder_.gradients()}, bound);
+    if (!std::isfinite(stats.grad_norm))
+      return refuse(detail::cat("the gradient norm is ", stats.grad_norm));
     if (!optimizers_ready_) {
       opt_encoder_ = make_optimizer(encoder_);
       opt_decoder_ = make_optimizer(decoder_);
@@ -214,14 +258,34 @@ class ActionTokenizerT : public TokenizerModelT<Scalar> {
       opt_codebooks_.set_weight_decay(0, opt_codebooks_.size(), 0.0);  // codes are not weights to shrink
       optimizers_ready_ = true;
     }
-    opt_encoder_.step(encoder_.parameters(), encoder_.gradients(), stats.lr);
-    opt_decoder_.step(decoder_.parameters(), decoder_.gradients(), stats.lr);
-    if (grad_codebooks) opt_codebooks_.step(rvq_.codebooks(), rvq_.codebook_gradients(), stats.lr);
-
+    // Every update is checked before any is applied.
+    const double limit = max_tokenizer_value;
+    const auto too_large = [&](double v) { return !(v <= limit); };
+    const double enc_after = opt_encoder_.max_abs_after_step(encoder_.parameters(), encoder_.gradients(), stats.lr);
+    const double dec_after = opt_decoder_.max_abs_after_step(decoder_.parameters(), decoder_.gradients(), stats.lr);
+    if (too_large(enc_after) || too_large(dec_after))
+      return refuse(detail::cat("the update would leave an encoder or decoder parameter at |", std::max(enc_after, dec_after),
+                                "| (limit gea::max_tokenizer_value = ", limit, ")"));
+    if (grad_codebooks) {
+      book_m = opt_codebooks_.first_moment();
+      book_v = opt_codebooks_.second_moment();
+      book_steps = opt_codebooks_.steps();
+      opt_codebooks_.step(rvq_.codebooks(), rvq_.codebook_gradients(), stats.lr);
+    }
     stats.levels = rvq_.level_stats();
     stats.distinct_tuples = rvq_.distinct_tuples();
     if (config_.rvq.update == CodebookUpdate::ema)
       stats.restarted_codes = rvq_.update_codebooks(seed_ * 1000003 + std::uint64_t(step_));
+    const double books_after = rvq_.codebooks().size() ? double(rvq_.codebooks().cwiseAbs().maxCoeff()) : 0.0;
+    if (!rvq_.codebooks().allFinite() || too_large(books_after))
+      return refuse(detail::cat("the update would leave a code at |", books_after, "| (limit gea::max_tokenizer_value = ",
+                                limit, ")"));
+    if (!rvq_.ema_counts().allFinite() || !rvq_.ema_sums().allFinite())
+      return refuse("the update would leave a non-finite EMA count or sum");
+
+    opt_encoder_.step(encoder_.parameters(), encoder_.gradients(), stats.lr);
+    opt_decoder_.step(decoder_.parameters(), decoder_.gradients(), stats.lr);
+    this->clear_detokenizer();
     ++step_;
     return stats;
   }
