@@ -109,3 +109,37 @@ TEST_CASE("the embodiment registry validates and names what it knows", "[action]
   REQUIRE_THROWS_AS(reg.add({"", 3}), gea::value_error);
   REQUIRE_THROWS_AS(reg.add(gea::Embodiment{"mismatch", 3, gea::Normalizer::none(4)}), gea::shape_error);
 }
+
+TEST_CASE("a binary dim keeps both values through fitted min-max bounds", "[action]") {
+  // A +-1 gripper closed in 0.5% of the rows, next to a continuous dim.
+  gea::RowMatrix<double> data(1000, 2);
+  for (int i = 0; i < 1000; ++i) {
+    data(i, 0) = i < 5 ? -1.0 : 1.0;
+    data(i, 1) = 0.01 * i;
+  }
+  const auto n = gea::Normalizer::fit_min_max(data);
+  REQUIRE(n.first()(0) == -1.0);
+  REQUIRE(n.second()(0) == 1.0);
+  REQUIRE(n.first()(1) == Approx(0.0999));  // the continuous dim keeps its percentiles
+  gea::RowMatrix<double> grip(2, 2);
+  grip << -1.0, 5.0, 1.0, 5.0;
+  const gea::RowMatrix<double> y = n.normalize(grip);
+  REQUIRE(y(0, 0) == -1.0);
+  REQUIRE(y(1, 0) == 1.0);
+  const gea::RowMatrix<double> back = n.denormalize(y);
+  REQUIRE(back(0, 0) == -1.0);
+  REQUIRE(back(1, 0) == 1.0);
+  // Two other values (0 / 1) map to -1 / +1 the same way.
+  data.col(0) = (data.col(0).array() + 1.0) / 2.0;
+  const auto n01 = gea::Normalizer::fit_min_max(data);
+  REQUIRE(n01.first()(0) == 0.0);
+  REQUIRE(n01.second()(0) == 1.0);
+  // Opting out gives the percentiles: the dim collapses to the majority side.
+  const auto pct = gea::Normalizer::fit_min_max(data, 1.0, 99.0, gea::OutOfRange::clip, false);
+  REQUIRE(pct.first()(0) == pct.second()(0));
+  // A constant dim, and one of three values, keep the percentiles.
+  gea::RowMatrix<double> three(200, 1);
+  for (int i = 0; i < 200; ++i) three(i, 0) = i == 0 ? -1.0 : i == 1 ? 0.0 : 1.0;
+  REQUIRE(gea::Normalizer::fit_min_max(three).first()(0) > -1.0);
+  REQUIRE(gea::Normalizer::fit_min_max(gea::RowMatrix<double>::Ones(10, 1)).first()(0) == 1.0);
+}

@@ -56,7 +56,8 @@ struct ActionStatistics {
   template <class Derived>
   static ActionStatistics compute(const Eigen::MatrixBase<Derived>& actions, std::int64_t trajectories = -1) {
     ActionStatistics s;
-    const Normalizer q = Normalizer::fit_min_max(actions, 1.0, 99.0);  // checks the data too
+    // True percentiles, binary dims included (fit_min_max's default would give them min and max).
+    const Normalizer q = Normalizer::fit_min_max(actions, 1.0, 99.0, OutOfRange::clip, false);  // checks the data too
     const Normalizer m = Normalizer::fit_mean_std(actions);
     const Eigen::MatrixXd x = actions.template cast<double>();
     s.q01 = q.first();

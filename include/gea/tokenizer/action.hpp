@@ -122,9 +122,18 @@ class Normalizer {
 
   /// Bounds from the lo_pct-th and hi_pct-th percentiles of `data` (N x d),
   /// linear interpolation between order statistics (numpy's default).
+  ///
+  /// A binary dim (exactly two distinct values in `data`, e.g. a +-1 gripper)
+  /// takes its two values as bounds instead, so that they map to -1 and +1
+  /// and decode back exactly: with percentiles, a value held by fewer than
+  /// lo_pct% (or 100 - hi_pct%) of the rows would fall outside the bounds, and
+  /// a minority under 1% would make the dim constant, decoding always to the
+  /// majority side. keep_binary = false takes percentiles for every dim. (gea's
+  /// choice; OpenVLA's statistics have no such rule.)
   template <class Derived>
   static Normalizer fit_min_max(const Eigen::MatrixBase<Derived>& data, double lo_pct = 1.0,
-                                double hi_pct = 99.0, OutOfRange policy = OutOfRange::clip) {
+                                double hi_pct = 99.0, OutOfRange policy = OutOfRange::clip,
+                                bool keep_binary = true) {
     static constexpr const char* where = "gea::Normalizer::fit_min_max()";
     if (!(lo_pct >= 0.0 && lo_pct < hi_pct && hi_pct <= 100.0))
       detail::fail<value_error>(where, ": need 0 <= lo_pct < hi_pct <= 100, got ", lo_pct, " and ", hi_pct);
@@ -134,8 +143,10 @@ class Normalizer {
     for (Index j = 0; j < data.cols(); ++j) {
       for (Index i = 0; i < data.rows(); ++i) col[std::size_t(i)] = double(data(i, j));
       std::sort(col.begin(), col.end());
-      low(j) = percentile(col, lo_pct);
-      high(j) = percentile(col, hi_pct);
+      const auto second = std::upper_bound(col.begin(), col.end(), col.front());
+      const bool binary = second != col.end() && *second == col.back();
+      low(j) = keep_binary && binary ? col.front() : percentile(col, lo_pct);
+      high(j) = keep_binary && binary ? col.back() : percentile(col, hi_pct);
     }
     return min_max(low, high, policy);
   }
