@@ -1,5 +1,8 @@
 #include <catch2/catch.hpp>
 
+#include <cmath>
+#include <limits>
+
 #include <gea/optim.hpp>
 #include <gea/safetensors.hpp>
 
@@ -128,4 +131,19 @@ TEST_CASE("AdamW weight-decay groups can overlap and split", "[optim]") {
   const double expected[10] = {0.1, 0.1, 0.0, 0.0, 0.3, 0.3, 0.3, 0.3, 0.1, 0.5};
   for (int i = 0; i < 10; ++i) REQUIRE(opt.weight_decay(i) == expected[i]);
   REQUIRE_THROWS_AS(opt.weight_decay(10), gea::value_error);
+}
+
+TEST_CASE("AdamW's dry run predicts the step exactly and changes nothing", "[optim]") {
+  gea::AdamW opt(5, {});
+  gea::Vector<float> p = gea::Vector<float>::Random(5), g = gea::Vector<float>::Random(5);
+  for (int i = 0; i < 3; ++i) {
+    const gea::Vector<float> m = opt.first_moment();
+    const double predicted = opt.max_abs_after_step(p, g, 0.1);
+    REQUIRE(opt.first_moment() == m);
+    opt.step(p, g, 0.1);
+    REQUIRE(predicted == double(p.cwiseAbs().maxCoeff()));
+    g = gea::Vector<float>::Random(5);
+  }
+  g(2) = std::numeric_limits<float>::infinity();
+  REQUIRE(std::isinf(opt.max_abs_after_step(p, g, 0.1)));
 }

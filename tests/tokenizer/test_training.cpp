@@ -267,18 +267,3 @@ TEST_CASE("a refused first step leaves the codebooks uninitialised", "[tokenizer
   REQUIRE_FALSE(t.rvq().initialized());
   REQUIRE(t.rvq().codebooks().isZero());
 }
-
-TEST_CASE("AdamW's dry run predicts the step exactly and changes nothing", "[optim]") {
-  gea::AdamW opt(5, {});
-  gea::Vector<float> p = gea::Vector<float>::Random(5), g = gea::Vector<float>::Random(5);
-  for (int i = 0; i < 3; ++i) {
-    const gea::Vector<float> m = opt.first_moment();
-    const double predicted = opt.max_abs_after_step(p, g, 0.1);
-    REQUIRE(opt.first_moment() == m);
-    opt.step(p, g, 0.1);
-    REQUIRE(predicted == double(p.cwiseAbs().maxCoeff()));
-    g = gea::Vector<float>::Random(5);
-  }
-  g(2) = std::numeric_limits<float>::infinity();
-  REQUIRE(std::isinf(opt.max_abs_after_step(p, g, 0.1)));
-}
