@@ -231,8 +231,16 @@ class ActionTokenizerT : public TokenizerModelT<Scalar> {
   /// does not advance.
   TrainStats train_step(const ActionBatchT<Scalar>& batch) {
     static constexpr const char* where = "gea::ActionTokenizer::train_step()";
-    // Shape errors come before anything changes.
-    assemble(batch, where);
+    // Shape errors come before anything changes; data-parallel, this rank's
+    // error waits for the loss reduction below, where the other ranks learn of
+    // it (a rank that threw here would leave them in a collective).
+    std::exception_ptr failure;
+    try {
+      assemble(batch, where);
+    } catch (...) {
+      if (!distributed()) throw;
+      failure = std::current_exception();
+    }
     if (!rvq_.initialized() && !distributed() && config_.rvq.init == CodebookInit::kmeans &&
         batch.rows() < config_.rvq.codebook_size)
       detail::fail<value_error>(where, ": the codebooks are not initialised and k-means needs at least ",
@@ -266,13 +274,14 @@ class ActionTokenizerT : public TokenizerModelT<Scalar> {
     // The forward and backward pass on this rank's rows; data-parallel, every
     // rank learns in the loss reduction whether another one failed or had a
     // non-finite loss or gradient, so that all of them refuse the same steps.
-    std::exception_ptr failure;
     std::string bad;
-    try {
-      bad = forward_backward(stats);
-    } catch (...) {
-      if (!distributed()) throw;
-      failure = std::current_exception();
+    if (!failure) {
+      try {
+        bad = forward_backward(stats);
+      } catch (...) {
+        if (!distributed()) throw;
+        failure = std::current_exception();
+      }
     }
     const double rows = failure ? 0.0 : double(x_.rows());
     if (distributed()) {
