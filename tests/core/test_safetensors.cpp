@@ -162,11 +162,11 @@ TEST_CASE("safetensors rejects malformed files with a format_error", "[safetenso
   }
 }
 
-TEST_CASE("a header with many tensors is checked in linear time", "[safetensors]") {
+TEST_CASE("a header of 100,000 tensors parses with every name kept", "[safetensors]") {
   gea::SafetensorsWriter w;
   const gea::Vector<float> one = gea::Vector<float>::Zero(1);
   for (int i = 0; i < 100000; ++i) w.add_tensor<float>("t" + std::to_string(i), {1}, one.data());
-  const auto f = gea::SafetensorsFile::parse(w.serialize(), "many.st");  // seconds before the SAX check
+  const auto f = gea::SafetensorsFile::parse(w.serialize(), "many.st");  // its speed is a benchmark matter, not asserted here
   REQUIRE(f.names().size() == 100000);
 }
 
