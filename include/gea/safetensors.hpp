@@ -468,8 +468,7 @@ class SafetensorsWriter {
     if (name.empty() || name == "__metadata__")
       detail::fail<value_error>(where, ": '", name, "' is not a valid tensor name");
     require_utf8(name, where, "tensor name");
-    for (const auto& e : entries_)
-      if (e.name == name) detail::fail<value_error>(where, ": tensor '", name, "' was already added");
+    if (names_.count(name)) detail::fail<value_error>(where, ": tensor '", name, "' was already added");
     std::size_t count = 1;
     for (auto d : shape) {
       if (d < 0) detail::fail<shape_error>(where, ": '", name, "' has a negative dimension");
@@ -478,6 +477,7 @@ class SafetensorsWriter {
     Entry e{name, detail::dtype_of<S>(), std::move(shape), {}};
     e.bytes.resize(count * sizeof(S));
     if (count) std::memcpy(e.bytes.data(), data, e.bytes.size());
+    names_.insert(e.name);
     entries_.push_back(std::move(e));
   }
 
@@ -543,6 +543,7 @@ class SafetensorsWriter {
     std::vector<unsigned char> bytes;
   };
   std::vector<Entry> entries_;
+  std::set<std::string> names_;  // entries_' names: a duplicate is found in log time, not by a scan
   std::map<std::string, std::string> metadata_;
 };
 
