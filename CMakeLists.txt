@@ -92,6 +92,11 @@ if(GEA_HAVE_MPI)
   set(GEA_MPIRUN_ENV OMPI_ALLOW_RUN_AS_ROOT=1 OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1
                      OMPI_MCA_rmaps_base_oversubscribe=1
                      ASAN_OPTIONS=detect_leaks=0)
+  # A program linked with MPI and started without mpirun is an MPI singleton:
+  # MPI_Init still loads Open MPI's components, whose allocations outlive
+  # MPI_Finalize in the same way, so its CTest runs get the same leave.
+  # gea's own code is leak-checked by the unit tests, which do not link MPI.
+  set(GEA_MPI_SINGLETON_ENV ASAN_OPTIONS=detect_leaks=0)
 endif()
 
 if(GEA_BUILD_TESTS)

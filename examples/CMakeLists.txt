@@ -26,6 +26,7 @@ function(gea_example_setup target)
              COMMAND ${CMAKE_COMMAND} "-DCOMMAND=$<TARGET_FILE:${target}>;--no-such-flag" -DEXIT=2
                      "-DOUTPUT_MATCH=unknown option --no-such-flag" -P ${GEA_EXPECT_EXIT})
     if(EX_MPI_ARGS AND TARGET gea::mpi)
+      set_tests_properties(example_${target} PROPERTIES ENVIRONMENT "${GEA_MPI_SINGLETON_ENV}")
       add_test(NAME example_${target}_mpi
                COMMAND ${MPIEXEC_EXECUTABLE} ${MPIEXEC_NUMPROC_FLAG} 2 ${MPIEXEC_PREFLAGS} $<TARGET_FILE:${target}>
                        ${EX_MPI_ARGS} ${MPIEXEC_POSTFLAGS}

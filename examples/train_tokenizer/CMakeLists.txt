@@ -38,4 +38,7 @@ if(COMMAND gea_example_setup AND GEA_BUILD_TESTS AND TARGET gea::hdf5 AND TARGET
                    --stats-in ${train_tokenizer_data}/openvla_dataset_statistics.json
                    --stats-out ci_dataset_statistics.json --out ci_datasets_tokenizer.safetensors
            WORKING_DIRECTORY ${CMAKE_CURRENT_BINARY_DIR})
+  if(TARGET gea::mpi)
+    set_tests_properties(example_train_tokenizer_datasets PROPERTIES ENVIRONMENT "${GEA_MPI_SINGLETON_ENV}")
+  endif()
 endif()
