@@ -1,6 +1,10 @@
 #include <catch2/catch.hpp>
 
 #include <gea/detail/gemm.hpp>
+#include <gea/threads.hpp>
+
+#include <thread>
+#include <vector>
 
 #include "gea_test.hpp"
 
@@ -33,4 +37,70 @@ TEST_CASE("GemmPlan with beta 0 ignores NaN in C, as BLAS does", "[gemm]") {
   gea::RowMatrix<double> c = gea::RowMatrix<double>::Constant(2, 2, std::nan(""));
   plan.run(false, false, 2, 2, 3, 1.0, a.data(), 3, b.data(), 2, 0.0, c.data(), 2);
   REQUIRE(c.isApproxToConstant(3.0));
+}
+
+namespace {
+// Restores the program's thread count when a test ends.
+struct ThreadCount {
+  int saved = gea::num_threads();
+  ~ThreadCount() { gea::set_num_threads(saved); }
+};
+}  // namespace
+
+// Sizes large enough to be cut into slices (rows, columns, or the outputs of a
+// one-row product), and uneven ones whose last slice is short: the result is
+// the same, bit for bit, at 1, 2 and 3 threads, and matches double.
+TEST_CASE("GemmPlan gives the same bits at every thread count", "[gemm][threads]") {
+  ThreadCount restore;
+  struct Shape { gea::Index m, n, k; };
+  for (const Shape s : {Shape{1, 4096, 1024}, Shape{1, 1000, 777}, Shape{32, 4096, 1024}, Shape{300, 150, 513},
+                        Shape{1000, 70, 700}, Shape{129, 1025, 64}}) {
+    for (int t = 0; t < 4; ++t) {
+      const bool ta = t & 1, tb = t & 2;
+      INFO("m " << s.m << " n " << s.n << " k " << s.k << " transA " << ta << " transB " << tb);
+      const gea::RowMatrix<float> a = gea::RowMatrix<float>::Random(ta ? s.k : s.m, ta ? s.m : s.k);
+      const gea::RowMatrix<float> b = gea::RowMatrix<float>::Random(tb ? s.n : s.k, tb ? s.k : s.n);
+      const gea::RowMatrix<float> c0 = gea::RowMatrix<float>::Random(s.m, s.n);
+      std::vector<gea::RowMatrix<float>> out;
+      for (int threads : {1, 2, 3}) {
+        gea::set_num_threads(threads);
+        gea::detail::GemmPlan<float> plan;
+        gea::RowMatrix<float> c = c0;
+        plan.run(ta, tb, s.m, s.n, s.k, 0.75f, a.data(), a.cols(), b.data(), b.cols(), 1.0f, c.data(), s.n);
+        out.push_back(c);
+      }
+      REQUIRE((out[0].array() == out[1].array()).all());
+      REQUIRE((out[0].array() == out[2].array()).all());
+      const Eigen::MatrixXd opa = ta ? Eigen::MatrixXd(a.cast<double>().transpose()) : Eigen::MatrixXd(a.cast<double>());
+      const Eigen::MatrixXd opb = tb ? Eigen::MatrixXd(b.cast<double>().transpose()) : Eigen::MatrixXd(b.cast<double>());
+      REQUIRE(gea_test::rel_err(out[1], 0.75 * opa * opb + c0.cast<double>()) < 1e-5);
+    }
+  }
+}
+
+TEST_CASE("gea::set_num_threads rejects a count below 1", "[gemm][threads]") {
+  ThreadCount restore;
+  REQUIRE_THROWS_AS(gea::set_num_threads(0), gea::value_error);
+  REQUIRE_THROWS_WITH(gea::set_num_threads(-2), Catch::Contains("gea::set_num_threads(): need at least 1 thread, got -2"));
+  gea::set_num_threads(2);
+  REQUIRE(gea::num_threads() == 2);
+}
+
+// Several callers at once: one holds the pool, the others run in their own
+// thread, and every result is right.
+TEST_CASE("GemmPlan from several threads at once", "[gemm][threads]") {
+  ThreadCount restore;
+  gea::set_num_threads(2);
+  const gea::RowMatrix<float> a = gea::RowMatrix<float>::Random(64, 512), b = gea::RowMatrix<float>::Random(512, 512);
+  const gea::RowMatrix<float> expected = a * b;
+  std::vector<gea::RowMatrix<float>> out(4, gea::RowMatrix<float>::Zero(64, 512));
+  std::vector<std::thread> callers;
+  for (std::size_t i = 0; i < out.size(); ++i)
+    callers.emplace_back([&, i] {
+      gea::detail::GemmPlan<float> plan;
+      for (int rep = 0; rep < 20; ++rep)
+        plan.run(false, false, 64, 512, 512, 1.0f, a.data(), 512, b.data(), 512, 0.0f, out[i].data(), 512);
+    });
+  for (auto& t : callers) t.join();
+  for (const auto& c : out) REQUIRE(gea_test::rel_err(c, expected.cast<double>()) < 1e-5);
 }

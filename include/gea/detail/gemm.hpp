@@ -6,12 +6,20 @@
 // operator* allocates its packing buffers on every call). Defining
 // GEA_USE_CBLAS (the CMake option of the same name sets it on gea::gea for the
 // whole program) routes the products to cblas_?gemm instead, e.g. OpenBLAS.
+//
+// Large products are cut into slices of C, one per thread of gea's pool
+// (gea/threads.hpp): whole 64-row or 64-column blocks for a GEMM, output
+// slices for a one-row product. Every slice is packed with the depth blocking
+// of the whole product, so the thread count does not change the numbers.
 #pragma once
 
 #include <Eigen/Core>
+#include <algorithm>
 #include <memory>
 #include <type_traits>
+#include <vector>
 
+#include "gea/detail/thread_pool.hpp"
 #include "gea/matrix.hpp"
 
 #ifdef GEA_USE_CBLAS
@@ -55,24 +63,34 @@ class GemmPlan {
     scale_output(m, n, beta, c, ldc);
     if (k == 0) return;
     if (m == 1) {
-      // One row: a matrix-vector product, which needs no packing of op(B).
-      using VecMap = Eigen::Map<const Eigen::Matrix<Scalar, Eigen::Dynamic, 1>, 0, Eigen::InnerStride<>>;
-      using OutMap = Eigen::Map<Eigen::Matrix<Scalar, Eigen::Dynamic, 1>>;
-      const VecMap x(a, k, Eigen::InnerStride<>(TransA ? lda : 1));
-      OutMap y(c, n);
-      if constexpr (TransB) {
-        Eigen::Map<const RowMatrix<Scalar>, 0, Eigen::OuterStride<>> bt(b, n, k, Eigen::OuterStride<>(ldb));
-        y.noalias() += alpha * (bt * x);
-      } else {
-        Eigen::Map<const RowMatrix<Scalar>, 0, Eigen::OuterStride<>> bm(b, k, n, Eigen::OuterStride<>(ldb));
-        y.noalias() += alpha * (bm.transpose() * x);
-      }
+      gemv<TransA, TransB>(n, k, alpha, a, lda, b, ldb, c);
       return;
     }
-    prepare(m, n, k);
-    // op(A) of a row-major buffer is row-major; its transpose is column-major.
+    // The larger side of C is cut into slices, one per thread, each an
+    // independent product. The cuts fall on the boundaries of Eigen's own
+    // blocks of that side (or of its register blocks when one block spans it),
+    // so every entry of C goes through the same kernel path as unsplit.
+    const bool by_rows = m > n;
+    const Index side = by_rows ? m : n;
+    prepare(m, n, k, 1);
+    // The blocking is for the transposed, column-major product Eigen runs:
+    // its mc() cuts our columns and its nc() our rows.
+    const Index block = by_rows ? blocking_[0]->nc() : blocking_[0]->mc();
+    using Traits = Eigen::internal::gebp_traits<Scalar, Scalar>;
+    const Index grain = block < side ? block : Index(by_rows ? Traits::nr : Traits::mr) * 4;
+    const int parts = split(double(m) * double(n) * double(k), side, grain, min_macs_per_part);
+    prepare(m, n, k, parts);
     constexpr int R = Eigen::RowMajor, C = Eigen::ColMajor;
-    product<TransA ? C : R, TransB ? C : R>(m, n, k, a, lda, b, ldb, c, ldc, alpha);
+    ThreadPool::instance().parallel_for(parts, [&](int p) {
+      const Index begin = slice_begin(side, parts, p, grain), len = slice_begin(side, parts, p + 1, grain) - begin;
+      // op(A) of a row-major buffer is row-major; its transpose is column-major.
+      if (by_rows)
+        product<TransA ? C : R, TransB ? C : R>(len, n, k, a + (TransA ? begin : begin * lda), lda, b,
+                                                ldb, c + begin * ldc, ldc, alpha, *blocking_[std::size_t(p)]);
+      else
+        product<TransA ? C : R, TransB ? C : R>(m, len, k, a, lda, b + (TransB ? begin * ldb : begin),
+                                                ldb, c + begin, ldc, alpha, *blocking_[std::size_t(p)]);
+    });
   }
 
   /// run<TransA, TransB>() with the transposes chosen at run time.
@@ -102,26 +120,76 @@ class GemmPlan {
       out *= beta;
   }
 
-  void prepare(Index m, Index n, Index k) {
-    if (blocking_ && m == m_ && n == n_ && k == k_) return;
-    blocking_ = std::make_unique<Blocking>(m, n, k, 1, true);
-    blocking_->allocateAll();
+  // Below these sizes a product stays in one thread: the hand-off to a worker
+  // costs a few microseconds.
+  static constexpr double min_macs_per_part = double(1 << 21);
+  static constexpr double min_gemv_values_per_part = double(1 << 16);
+  // A one-row product is cut at multiples of 64 outputs (Eigen's kernels take
+  // rows of a matrix-vector product 8 or 4 at a time).
+  static constexpr Index gemv_grain = 64;
+
+  // Threads for `work`, at most one per `grain` entries of the side that is cut.
+  static int split(double work, Index side, Index grain, double min_per_part) {
+    const int threads = ThreadPool::instance().threads();
+    if (threads <= 1 || work < 2 * min_per_part) return 1;
+    const double by_work = work / min_per_part, by_side = double((side + grain - 1) / grain);
+    return int(std::max(1.0, std::min({double(threads), by_work, by_side})));
+  }
+  // Slice p of [0, side) in `parts`, on `grain`-entry boundaries.
+  static Index slice_begin(Index side, int parts, int p, Index grain) {
+    const Index grains = (side + grain - 1) / grain;
+    return std::min(side, grains * Index(p) / Index(parts) * grain);
+  }
+
+  // One row: a matrix-vector product, which needs no packing of op(B); its
+  // outputs are cut into slices, one per thread.
+  template <bool TransA, bool TransB>
+  static void gemv(Index n, Index k, Scalar alpha, const Scalar* a, Index lda, const Scalar* b, Index ldb,
+                   Scalar* c) {
+    using VecMap = Eigen::Map<const Eigen::Matrix<Scalar, Eigen::Dynamic, 1>, 0, Eigen::InnerStride<>>;
+    using OutMap = Eigen::Map<Eigen::Matrix<Scalar, Eigen::Dynamic, 1>>;
+    const VecMap x(a, k, Eigen::InnerStride<>(TransA ? lda : 1));
+    const int parts = split(double(n) * double(k), n, gemv_grain, min_gemv_values_per_part);
+    ThreadPool::instance().parallel_for(parts, [&](int p) {
+      const Index begin = slice_begin(n, parts, p, gemv_grain), len = slice_begin(n, parts, p + 1, gemv_grain) - begin;
+      OutMap y(c + begin, len);
+      if constexpr (TransB) {
+        Eigen::Map<const RowMatrix<Scalar>, 0, Eigen::OuterStride<>> bt(b + begin * ldb, len, k,
+                                                                       Eigen::OuterStride<>(ldb));
+        y.noalias() += alpha * (bt * x);
+      } else {
+        Eigen::Map<const RowMatrix<Scalar>, 0, Eigen::OuterStride<>> bm(b + begin, k, len, Eigen::OuterStride<>(ldb));
+        y.noalias() += alpha * (bm.transpose() * x);
+      }
+    });
+  }
+
+  // One packing workspace per thread, each sized for the whole product so
+  // that every slice uses the depth blocking (kc) of the unsplit product: the
+  // order of each sum over k is the same at any thread count.
+  void prepare(Index m, Index n, Index k, int parts) {
+    if (m == m_ && n == n_ && k == k_ && Index(blocking_.size()) >= parts) return;
+    if (m != m_ || n != n_ || k != k_) blocking_.clear();
+    while (Index(blocking_.size()) < parts) {
+      blocking_.push_back(std::make_unique<Blocking>(m, n, k, 1, true));
+      blocking_.back()->allocateAll();
+    }
     m_ = m;
     n_ = n;
     k_ = k;
   }
 
   template <int OrderA, int OrderB>
-  void product(Index m, Index n, Index k, const Scalar* a, Index lda, const Scalar* b, Index ldb,
-               Scalar* c, Index ldc, Scalar alpha) {
+  static void product(Index m, Index n, Index k, const Scalar* a, Index lda, const Scalar* b, Index ldb,
+                      Scalar* c, Index ldc, Scalar alpha, Blocking& blocking) {
     Eigen::internal::general_matrix_matrix_product<Index, Scalar, OrderA, false, Scalar, OrderB,
                                                    false, Eigen::RowMajor, 1>::run(m, n, k, a, lda,
                                                                                    b, ldb, c, 1,
                                                                                    ldc, alpha,
-                                                                                   *blocking_);
+                                                                                   blocking);
   }
 
-  std::unique_ptr<Blocking> blocking_;
+  std::vector<std::unique_ptr<Blocking>> blocking_;
   Index m_ = -1, n_ = -1, k_ = -1;
 };
 

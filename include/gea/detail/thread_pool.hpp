@@ -1,0 +1,176 @@
+// gea/detail/thread_pool.hpp: the worker pool behind gea/threads.hpp.
+//
+// One pool per program, started on the first parallel call. parallel_for(parts,
+// f) runs f(0) ... f(parts - 1), part 0 in the caller and the rest on workers,
+// and returns when all are done. The job is passed by reference (no
+// std::function, nothing allocated per call). If the pool is busy with another
+// caller, or the caller is one of its workers, every part runs in the caller,
+// in order: the result is the same, only slower.
+#pragma once
+
+#include <algorithm>
+#include <atomic>
+#include <condition_variable>
+#include <cstdlib>
+#include <memory>
+#include <mutex>
+#include <thread>
+#include <vector>
+
+#include "gea/error.hpp"
+
+#if defined(GEA_USE_CBLAS) && defined(__GNUC__)
+// OpenBLAS's own setter, when the program is linked with OpenBLAS (weak: a
+// null address when it is not).
+extern "C" void openblas_set_num_threads(int) __attribute__((weak));
+#endif
+
+namespace gea {
+namespace detail {
+
+class ThreadPool {
+ public:
+  static ThreadPool& instance() {
+    static ThreadPool pool;
+    return pool;
+  }
+
+  int threads() const { return threads_.load(std::memory_order_relaxed); }
+
+  void set_threads(int n) {
+    if (n < 1) fail<value_error>("gea::set_num_threads(): need at least 1 thread, got ", n);
+    std::lock_guard<std::mutex> busy(run_mutex_);  // never resize under a running job
+    if (n != threads()) stop_workers();
+    threads_.store(n, std::memory_order_relaxed);
+  }
+
+  /// f(part) for part in [0, parts), spread over the pool. f must not throw.
+  template <class F>
+  void parallel_for(int parts, const F& f) {
+    if (parts <= 1 || in_worker()) {
+      for (int p = 0; p < parts; ++p) f(p);
+      return;
+    }
+    std::unique_lock<std::mutex> busy(run_mutex_, std::try_to_lock);
+    if (!busy.owns_lock()) {
+      for (int p = 0; p < parts; ++p) f(p);
+      return;
+    }
+    const int helpers = std::min(parts, threads()) - 1;
+    if (helpers <= 0) {
+      for (int p = 0; p < parts; ++p) f(p);
+      return;
+    }
+    start_workers(helpers);
+    Job job{&f, [](const void* fn, int part) { (*static_cast<const F*>(fn))(part); }, parts};
+    job.next.store(1, std::memory_order_relaxed);
+    {
+      std::lock_guard<std::mutex> lock(mutex_);
+      job_ = &job;
+      ++generation_;
+      pending_ = int(workers_.size());
+    }
+    wake_.notify_all();
+    work(job);  // the caller takes parts too; part 0 is always its own
+    std::unique_lock<std::mutex> lock(mutex_);
+    done_.wait(lock, [&] { return pending_ == 0; });
+    job_ = nullptr;
+  }
+
+  ~ThreadPool() { stop_workers(); }
+
+ private:
+  struct Job {
+    const void* fn;
+    void (*call)(const void*, int);
+    int parts;
+    std::atomic<int> next{0};
+  };
+
+  ThreadPool() : threads_(initial_threads()) {}
+
+  static int initial_threads() {
+    if (const char* env = std::getenv("GEA_NUM_THREADS")) {
+      char* end = nullptr;
+      const long n = std::strtol(env, &end, 10);
+      if (end != env && *end == '\0' && n >= 1 && n <= 4096) return int(n);
+      fail<value_error>("gea: GEA_NUM_THREADS must be a whole number in [1, 4096], got '", env, "'");
+    }
+    return int(std::max(1u, std::thread::hardware_concurrency()));
+  }
+
+  static bool& in_worker() {
+    thread_local bool flag = false;
+    return flag;
+  }
+
+  void work(Job& job) {
+    // Part 0 first, in the caller; the rest go to whoever is free.
+    if (!in_worker()) job.call(job.fn, 0);
+    for (int p; (p = job.next.fetch_add(1, std::memory_order_relaxed)) < job.parts;) job.call(job.fn, p);
+  }
+
+  void start_workers(int helpers) {
+    if (int(workers_.size()) >= helpers) return;
+    stop_workers();
+    stopping_ = false;
+    // No job runs now (the caller holds run_mutex_), so generation_ is still:
+    // a worker that starts late still sees the next job as new.
+    const unsigned long seen = generation_;
+    for (int i = 0; i < helpers; ++i) workers_.emplace_back([this, seen] { worker_loop(seen); });
+  }
+
+  void stop_workers() {
+    {
+      std::lock_guard<std::mutex> lock(mutex_);
+      stopping_ = true;
+    }
+    wake_.notify_all();
+    for (auto& t : workers_) t.join();
+    workers_.clear();
+  }
+
+  void worker_loop(unsigned long seen) {
+    in_worker() = true;
+    for (;;) {
+      Job* job = nullptr;
+      {
+        std::unique_lock<std::mutex> lock(mutex_);
+        wake_.wait(lock, [&] { return stopping_ || generation_ != seen; });
+        if (stopping_) return;
+        seen = generation_;
+        job = job_;
+      }
+      work(*job);
+      {
+        std::lock_guard<std::mutex> lock(mutex_);
+        if (--pending_ == 0) done_.notify_one();
+      }
+    }
+  }
+
+  std::atomic<int> threads_;
+  std::mutex run_mutex_;  // held by the one caller whose job the pool runs
+  std::mutex mutex_;      // guards the fields below
+  std::condition_variable wake_, done_;
+  Job* job_ = nullptr;
+  unsigned long generation_ = 0;
+  int pending_ = 0;
+  bool stopping_ = false;
+  std::vector<std::thread> workers_;
+};
+
+}  // namespace detail
+
+/// Sets how many threads gea's large products use (gea/threads.hpp).
+inline void set_num_threads(int n) {
+  detail::ThreadPool::instance().set_threads(n);
+#if defined(GEA_USE_CBLAS) && defined(__GNUC__)
+  if (openblas_set_num_threads) openblas_set_num_threads(n);
+#endif
+}
+
+/// How many threads gea's large products use.
+inline int num_threads() { return detail::ThreadPool::instance().threads(); }
+
+}  // namespace gea
