@@ -16,6 +16,7 @@
 #include <limits>
 #include <vector>
 
+#include "gea/detail/thread_pool.hpp"
 #include "gea/error.hpp"
 #include "gea/matrix.hpp"
 
@@ -149,32 +150,74 @@ class AdamWT {
     const double b1 = options_.beta1, b2 = options_.beta2;
     const double bias1 = 1.0 - std::pow(b1, double(t));
     const double bias2_sqrt = std::sqrt(1.0 - std::pow(b2, double(t)));
-    const auto step_size = Scalar(lr / bias1);
-    const auto w1 = Scalar(1.0 - b1), s2 = Scalar(b2), w2 = Scalar(1.0 - b2);
-    const auto bc2 = Scalar(bias2_sqrt), eps = Scalar(options_.eps);
+    Constants k;
+    k.step_size = Scalar(lr / bias1);
+    k.w1 = Scalar(1.0 - b1);
+    k.s2 = Scalar(b2);
+    k.w2 = Scalar(1.0 - b2);
+    k.bc2 = Scalar(bias2_sqrt);
+    k.eps = Scalar(options_.eps);
+    // Elementwise, so the values are cut into fixed runs spread over gea's
+    // pool (gea/threads.hpp); only the max and finiteness are combined, which
+    // the order does not change.
     Scalar max_abs(0);
     bool finite = true;
     for (const Group& grp : groups_) {
-      const auto shrink = Scalar(1.0 - lr * grp.decay);
-      const bool decay = grp.decay != 0.0;
-      for (Index i = grp.offset; i < grp.offset + grp.count; ++i) {
-        Scalar p = params.data()[i], m = m_[i], v = v_[i];
-        const Scalar g = grads[i];
-        if (decay) p *= shrink;
-        m += w1 * (g - m);  // torch's lerp with weight < 0.5
-        v = v * s2 + w2 * g * g;
-        const Scalar denom = std::sqrt(v) / bc2 + eps;
-        p += -step_size * (m / denom);
-        if constexpr (Write) {
-          params.data()[i] = p;
-          m_[i] = m;
-          v_[i] = v;
+      k.shrink = Scalar(1.0 - lr * grp.decay);
+      k.decay = grp.decay != 0.0;
+      const int parts = int(std::min<Index>(max_parts, (grp.count + run_length - 1) / run_length));
+      Scalar part_max[max_parts];
+      bool part_finite[max_parts];
+      Scalar* p = const_cast<Scalar*>(params.data());  // written only when Write
+      const Scalar* g = grads.data();
+      detail::ThreadPool::instance().parallel_for(parts, [&](int part) {
+        const Index begin = grp.offset + grp.count * part / parts, end = grp.offset + grp.count * (part + 1) / parts;
+        part_max[part] = Scalar(0);
+        part_finite[part] = true;
+        for (Index b = begin; b < end; b += block) {
+          const Index n = std::min<Index>(block, end - b);
+          run_block<Write>(k, p + b, g + b, m_.data() + b, v_.data() + b, n, part_max[part], part_finite[part]);
         }
-        if (!std::isfinite(p)) finite = false;
-        max_abs = std::max(max_abs, std::abs(p));
+      });
+      for (int i = 0; i < parts; ++i) {
+        max_abs = std::max(max_abs, part_max[i]);
+        finite = finite && part_finite[i];
       }
     }
     return finite ? double(max_abs) : std::numeric_limits<double>::infinity();
+  }
+
+  struct Constants {
+    Scalar step_size, w1, s2, w2, bc2, eps, shrink;
+    bool decay;
+  };
+  // Values per thread at least, at most this many threads, and the block
+  // worked on in registers and on the stack.
+  static constexpr Index run_length = Index(1) << 16;
+  static constexpr int max_parts = 64;
+  static constexpr Index block = 256;
+
+  // The update of n <= block values, vectorised; the same arithmetic, in the
+  // same order, for the dry run and for step().
+  template <bool Write>
+  static void run_block(const Constants& k, Scalar* params, const Scalar* grads, Scalar* m_buf, Scalar* v_buf,
+                        Index n, Scalar& max_abs, bool& finite) {
+    using Arr = Eigen::Array<Scalar, Eigen::Dynamic, 1, Eigen::ColMajor, block, 1>;
+    using Map = Eigen::Map<const Eigen::Array<Scalar, Eigen::Dynamic, 1>>;
+    const Map g(grads, n);
+    Arr p = Map(params, n), m = Map(m_buf, n), v = Map(v_buf, n);
+    if (k.decay) p *= k.shrink;
+    m += k.w1 * (g - m);  // torch's lerp with weight < 0.5
+    v = v * k.s2 + k.w2 * g * g;
+    p += -k.step_size * (m / (v.sqrt() / k.bc2 + k.eps));
+    if constexpr (Write) {
+      using Out = Eigen::Map<Eigen::Array<Scalar, Eigen::Dynamic, 1>>;
+      Out(params, n) = p;
+      Out(m_buf, n) = m;
+      Out(v_buf, n) = v;
+    }
+    if (!p.allFinite()) finite = false;
+    max_abs = std::max(max_abs, p.abs().maxCoeff());
   }
 
   struct Group {
