@@ -255,6 +255,18 @@ class MlpT {
     return run(x.data(), x.outerStride(), x.rows(), ws);
   }
 
+  /// Layers [first, num_layers()) on X, the activated input of layer `first`
+  /// (N x widths()[first]), with the scratch in `ws`: for a caller that ran
+  /// the earlier layers its own way. forward_from(0, x, ws) is forward(x, ws).
+  const Matrix& forward_from(Index first, const Eigen::Ref<const Matrix>& x, Workspace& ws) const {
+    static constexpr const char* where = "gea::Mlp::forward_from()";
+    if (num_layers() == 0) detail::fail<logic_error>(where, ": the MLP has no layers");
+    if (first < 0 || first >= num_layers())
+      detail::fail<value_error>(where, ": first layer ", first, " is outside [0, ", num_layers(), ")");
+    detail::require_cols(x, widths_[std::size_t(first)], where, "input");
+    return run(x.data(), x.outerStride(), x.rows(), ws, first);
+  }
+
   /// Given dL/dY for the last training-mode forward(), accumulates parameter
   /// gradients into gradients() and returns dL/dX (valid until the next call).
   const Matrix& backward(const Eigen::Ref<const Matrix>& dy) {
@@ -302,8 +314,8 @@ class MlpT {
     detail::require_cols(x, in_features(), where, "input");
   }
 
-  // The layers on n rows at x (row stride ldx), into ws; returns the output.
-  const Matrix& run(const Scalar* x, Index ldx, Index n, Workspace& ws) const {
+  // Layers [first, L) on n rows at x (row stride ldx), into ws; returns the output.
+  const Matrix& run(const Scalar* x, Index ldx, Index n, Workspace& ws, Index first = 0) const {
     const Index L = num_layers();
     if (Index(ws.pre.size()) != L) {
       ws.pre.resize(std::size_t(L));
@@ -312,7 +324,7 @@ class MlpT {
     }
     const Scalar* in = x;
     Index ld = ldx;
-    for (Index l = 0; l < L; ++l) {
+    for (Index l = first; l < L; ++l) {
       Matrix& pre = ws.pre[std::size_t(l)];
       pre.resize(n, widths_[l + 1]);
       // pre = in * W^T + b: one GEMM on contiguous row-major buffers.

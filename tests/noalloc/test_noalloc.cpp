@@ -59,11 +59,12 @@ TEST_CASE("TokenizerModel encode and decode with a workspace allocate nothing af
   b.add("arm7", gea::RowMatrix<float>::Random(16, 7));
   tok.init_codebooks(b);
   const std::string arm7 = "arm7";
-  for (bool table : {false, true}) {
-    if (table) tok.compile_detokenizer();
+  for (int path : {0, 1, 2}) {
+    if (path == 1) tok.compile_decoder_input();
+    if (path == 2) tok.compile_detokenizer();
     const gea::TokenizerModel& model = tok;
     for (gea::Index batch : {1, 12}) {
-      INFO((table ? "table" : "MLP") << ", batch " << batch);
+      INFO((path == 0 ? "MLP" : path == 1 ? "first layer precomputed" : "table") << ", batch " << batch);
       const gea::RowMatrix<float> a = gea::RowMatrix<float>::Random(batch, 7);
       gea::IndexMatrix ids(batch, 2);
       gea::RowMatrix<float> back(batch, 7);

@@ -163,6 +163,55 @@ TEST_CASE("the compiled detokenizer equals the MLP path", "[tokenizer]") {
   REQUIRE_FALSE(t.detokenizer_compiled());
 }
 
+// b1 + W1 c1 + W1 c2 against W1 (c1 + c2) + b1: the same sum in another
+// order, so equal up to float rounding, on every code pair and at batch 1.
+TEST_CASE("the precomputed first decoder layer equals the MLP path", "[tokenizer]") {
+  auto t = small_tokenizer(5);
+  gea::IndexMatrix all(64, 2);
+  for (int i = 0; i < 64; ++i) {
+    all(i, 0) = i / 8;
+    all(i, 1) = i % 8;
+  }
+  const gea::RowMatrix<float> mlp = t.decode_codes(all, "arm7");
+  REQUIRE_FALSE(t.decoder_input_compiled());
+  t.compile_decoder_input();
+  REQUIRE(t.decoder_input_compiled());
+  const gea::RowMatrix<float> fast = t.decode_codes(all, "arm7");
+  REQUIRE(gea_test::rel_err(fast, mlp) < 1e-5);
+  REQUIRE(fast.row(9) == t.decode_codes(all.row(9), "arm7"));
+  gea::TokenizerWorkspace ws;
+  gea::RowMatrix<float> one(1, 7);
+  t.decode_codes(all.row(63), "arm7", one, ws);
+  REQUIRE(one == fast.row(63));
+  for (int bad_code : {-1, 8}) {
+    gea::IndexMatrix bad(2, 2);
+    bad << 0, 1, bad_code, 2;
+    REQUIRE_THROWS_WITH(t.decode_codes(bad, "arm7"),
+                        Catch::Contains("code " + std::to_string(bad_code) + " at row 1, level 0 is outside [0, 8)"));
+  }
+  gea::ActionBatch b;
+  b.add("arm4", gea::RowMatrix<float>::Random(8, 4));
+  t.train_step(b);  // training invalidates the precomputed layer
+  REQUIRE_FALSE(t.decoder_input_compiled());
+  t.compile_decoder_input();
+  t.clear_detokenizer();
+  REQUIRE_FALSE(t.decoder_input_compiled());
+}
+
+TEST_CASE("Mlp::forward_from runs the later layers on a given input", "[tokenizer][mlp]") {
+  const gea::Mlp mlp({3, 5, 4, 2}, gea::Activation::gelu, 7);
+  const gea::RowMatrix<float> x = gea::RowMatrix<float>::Random(6, 3);
+  gea::Mlp::Workspace ws, ws2;
+  const gea::RowMatrix<float> full = mlp.forward(x, ws);
+  REQUIRE(mlp.forward_from(0, x, ws2) == full);
+  gea::RowMatrix<float> h = (x * mlp.weight(0).transpose()).rowwise() + mlp.bias(0).transpose();
+  gea::RowMatrix<float> act(h.rows(), h.cols());
+  gea::detail::activate(gea::Activation::gelu, h.data(), act.data(), h.size());
+  REQUIRE(gea_test::rel_err(mlp.forward_from(1, act, ws2), full.cast<double>()) < 1e-6);
+  REQUIRE_THROWS_WITH(mlp.forward_from(3, act, ws2), Catch::Contains("first layer 3 is outside [0, 3)"));
+  REQUIRE_THROWS_WITH(mlp.forward_from(1, x, ws2), Catch::Contains("gea::Mlp::forward_from(): input must have 5 columns"));
+}
+
 TEST_CASE("training reduces the reconstruction error and keeps codes in use", "[tokenizer]") {
   gea::TokenizerConfig c = golden_config();
   c.rvq.init = gea::CodebookInit::kmeans;

@@ -20,6 +20,7 @@
 #include <utility>
 #include <vector>
 
+#include "gea/detail/gemm.hpp"
 #include "gea/error.hpp"
 #include "gea/matrix.hpp"
 #include "gea/mlp.hpp"
@@ -55,7 +56,7 @@ class TokenizerModelT {
     friend class TokenizerModelT;
     typename MlpType::Workspace encoder, decoder;
     typename Quantizer::Workspace rvq;
-    Matrix padded_input, code_sum, padded_output;
+    Matrix padded_input, code_sum, padded_output, first_layer;
     IndexMatrix codes;
   };
 
@@ -125,13 +126,17 @@ class TokenizerModelT {
     require_ready(where);
     detail::require_cols(codes, config_.rvq.levels, where, "codes");
     detail::require_shape(out, codes.rows(), config_.padded_dim, where, "output");
-    if (!table_.size()) {
-      ws.code_sum.resize(codes.rows(), config_.latent);
-      rvq_.decode_into(codes, ws.code_sum);
-      out = decoder_.forward(ws.code_sum, ws.decoder);
+    if (table_.size()) {
+      for (Index i = 0; i < codes.rows(); ++i) out.row(i) = table_.row(table_index(codes.row(i), where));
       return;
     }
-    for (Index i = 0; i < codes.rows(); ++i) out.row(i) = table_.row(table_index(codes.row(i), where));
+    if (input_table_.size()) {
+      decode_with_input_table(codes, out, ws, where);
+      return;
+    }
+    ws.code_sum.resize(codes.rows(), config_.latent);
+    rvq_.decode_into(codes, ws.code_sum);
+    out = decoder_.forward(ws.code_sum, ws.decoder);
   }
   /// Codes -> the decoder's padded output in normalised units (N x padded_dim).
   Matrix decode_padded(const Eigen::Ref<const IndexMatrix>& codes) const {
@@ -212,7 +217,35 @@ class TokenizerModelT {
     table_ = std::move(table);
   }
   bool detokenizer_compiled() const { return table_.size() != 0; }
-  void clear_detokenizer() { table_.resize(0, 0); }
+
+  /// Precomputes the decoder's first layer on every code of every level,
+  /// W1 c for each of the Q x K codes (Q*K x hidden; 1024 x 4096 floats,
+  /// 16.8 MB, for GEA), so that decoding reads Q rows of it instead of the
+  /// latent x hidden weight: b1 + W1 c1 + W1 c2 in place of W1 (c1 + c2) + b1
+  /// (gea's option; the decoder's input is a sum of codes, so the two are
+  /// equal up to float rounding: tests/tokenizer measures the difference).
+  /// Decoding at batch 1 then reads 11% fewer bytes at GEA's size. Dropped,
+  /// with the compiled table, by any training step or clear_detokenizer().
+  void compile_decoder_input() {
+    static constexpr const char* where = "gea::TokenizerModel::compile_decoder_input()";
+    require_ready(where);
+    const Index k = config_.rvq.codebook_size, q = config_.rvq.levels;
+    Matrix table(q * k, decoder_.widths()[1]);
+    detail::GemmPlan<Scalar> plan;
+    for (Index level = 0; level < q; ++level)
+      plan.template run<false, true>(k, table.cols(), config_.latent, Scalar(1),
+                                     rvq_.codebooks().data() + level * k * config_.latent, config_.latent,
+                                     decoder_.weight(0).data(), config_.latent, Scalar(0),
+                                     table.data() + level * k * table.cols(), table.cols());
+    input_table_ = std::move(table);
+  }
+  bool decoder_input_compiled() const { return input_table_.size() != 0; }
+
+  /// Drops the compiled table and the precomputed first layer.
+  void clear_detokenizer() {
+    table_.resize(0, 0);
+    input_table_.resize(0, 0);
+  }
 
   // ---- checkpoints (gea/tokenizer/io.hpp) -----------------------------------------
 
@@ -284,11 +317,34 @@ class TokenizerModelT {
     return t;
   }
 
+  // Decoding through the precomputed first layer (compile_decoder_input()).
+  void decode_with_input_table(const Eigen::Ref<const IndexMatrix>& codes, Eigen::Ref<Matrix> out, Workspace& ws,
+                               const char* where) const {
+    const Index k = config_.rvq.codebook_size, n = codes.rows();
+    for (Index i = 0; i < n; ++i)
+      for (Index level = 0; level < codes.cols(); ++level)
+        if (codes(i, level) < 0 || codes(i, level) >= k)
+          detail::fail<value_error>(where, ": code ", codes(i, level), " at row ", i, ", level ", level,
+                                    " is outside [0, ", k, ")");
+    Matrix& first = ws.first_layer;
+    first.resize(n, input_table_.cols());
+    first.rowwise() = decoder_.bias(0).transpose();
+    for (Index i = 0; i < n; ++i)
+      for (Index level = 0; level < codes.cols(); ++level) first.row(i) += input_table_.row(level * k + codes(i, level));
+    if (decoder_.num_layers() == 1) {
+      out = first;
+      return;
+    }
+    detail::activate(decoder_.activation(), first.data(), first.data(), first.size());
+    out = decoder_.forward_from(1, first, ws.decoder);
+  }
+
   TokenizerConfig config_;
   TokenMap tokens_;
   MlpType encoder_, decoder_;
   Quantizer rvq_;
   Matrix table_;
+  Matrix input_table_;  // compile_decoder_input(): level * K + code -> W1 code
 };
 
 using TokenizerModel = TokenizerModelT<float>;

@@ -1,8 +1,9 @@
 // decode() of a small fixed tokenizer on token-id sequences from the bytes
-// (any count): the flat-run overload, the N x Q overload and the compiled
-// detokenizer. The first byte picks the embodiment and the path; then every 4
-// bytes give one id, mostly near the action-token range so that valid runs
-// are common, or (top bit set) any int32.
+// (any count): the flat-run overload, the N x Q overload, the compiled
+// detokenizer and the precomputed first decoder layer. The first byte picks
+// the embodiment and the path; then every 4 bytes give one id, mostly near
+// the action-token range so that valid runs are common, or (top bit set) any
+// int32.
 #include <cstring>
 #include <gea/tokenizer.hpp>
 
@@ -10,7 +11,10 @@
 
 namespace {
 
-gea::TokenizerModel make_model(bool compiled) {
+enum class Path { mlp, first_layer, table };
+
+gea::TokenizerModel make_model(Path path) {
+  const bool compiled = path == Path::table;
   gea::TokenizerConfig c;
   c.hidden = 16;
   c.latent = 8;
@@ -23,6 +27,7 @@ gea::TokenizerModel make_model(bool compiled) {
   gea::TokenizerModel m(c, 5);
   m.rvq().codebooks().setRandom();
   m.rvq().set_initialized(true);
+  if (path == Path::first_layer) m.compile_decoder_input();
   if (compiled) m.compile_detokenizer();
   return m;
 }
@@ -30,10 +35,11 @@ gea::TokenizerModel make_model(bool compiled) {
 }  // namespace
 
 extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size) {
-  static const gea::TokenizerModel shared = make_model(false), compiled = make_model(true);
+  static const gea::TokenizerModel shared = make_model(Path::mlp), first_layer = make_model(Path::first_layer),
+                                   compiled = make_model(Path::table);
   if (size == 0) return 0;
   const std::uint8_t mode = data[0];
-  const gea::TokenizerModel& m = (mode & 1) ? compiled : shared;
+  const gea::TokenizerModel& m = (mode & 1) ? compiled : (mode & 16) ? first_layer : shared;
   const char* embodiment = (mode & 2) ? "nav2" : (mode & 4) ? "unknown" : "arm4";
   std::vector<std::int32_t> ids;
   for (std::size_t i = 1; i + 4 <= size; i += 4) {
