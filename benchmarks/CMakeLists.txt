@@ -17,12 +17,14 @@ if(faiss_FOUND)
 else()
   message(STATUS "gea_bench: FAISS not found (apt-get install libfaiss-dev), peer cases skipped")
 endif()
-# gea_bench_cblas is the same program with gea's products routed to CBLAS.
+# gea_bench_cblas is the same program with gea's products routed to CBLAS; it
+# doubles the compile time, so only an explicit target (benchmarks/run with
+# CBLAS=1) builds it.
 find_package(BLAS QUIET)
 
 file(GLOB bench_sources CONFIGURE_DEPENDS "${CMAKE_CURRENT_SOURCE_DIR}/*.cpp")
 function(gea_bench_binary target)
-  add_executable(${target} ${bench_sources})
+  add_executable(${target} ${ARGN} ${bench_sources})
   target_link_libraries(${target} PRIVATE gea::gea benchmark::benchmark)
   if(TARGET gea::vision)
     target_link_libraries(${target} PRIVATE gea::vision)
@@ -43,7 +45,7 @@ endfunction()
 
 gea_bench_binary(gea_bench)
 if(BLAS_FOUND AND NOT GEA_USE_CBLAS)
-  gea_bench_binary(gea_bench_cblas)
+  gea_bench_binary(gea_bench_cblas EXCLUDE_FROM_ALL)
   target_compile_definitions(gea_bench_cblas PRIVATE GEA_USE_CBLAS)
   target_link_libraries(gea_bench_cblas PRIVATE BLAS::BLAS)
 endif()

@@ -1,8 +1,10 @@
 // What a training example costs to assemble: the sequence builder on GEA's
 // layout (196 tokens per image) and the mixture sampler on GEA's weights. The
 // tokenizer is a stand-in that returns precomputed ids, so the figures are the
-// builder's own cost, not a tokenizer's.
-#include <benchmark/benchmark.h>
+// builder's own cost, not a tokenizer's. gea only: neither has a peer.
+//   sequence_build/gea/<steps>  one example from <steps> steps of context;
+//   mixture_sample/gea/1        one draw of (dataset, example).
+#include "bench_support.hpp"
 
 #include <gea/prompt/builtin_domains.hpp>
 #include <gea/prompt/prompt.hpp>
@@ -15,8 +17,8 @@
 namespace {
 
 // Steps of context; GEA's SFT uses 3, its LangR RL 16.
-void BM_SequenceBuild(benchmark::State& state) {
-  const auto context = std::size_t(state.range(0));
+void sequence_build(benchmark::State& state, std::int64_t steps_of_context) {
+  const auto context = std::size_t(steps_of_context);
   const gea::Domain& calvin = gea::builtin_domains().at("calvin");
   const std::string prompt = gea::PromptFormatter().render(calvin, "open the drawer");
   const std::vector<std::int32_t> prompt_ids(60, 7);  // about the length of a GEA prompt
@@ -35,9 +37,7 @@ void BM_SequenceBuild(benchmark::State& state) {
   state.counters["tokens/s"] =
       benchmark::Counter(double(tokens) * double(state.iterations()), benchmark::Counter::kIsRate);
 }
-BENCHMARK(BM_SequenceBuild)->Arg(3)->Arg(16);
-
-void BM_MixtureSample(benchmark::State& state) {
+void mixture_sample(benchmark::State& state, std::int64_t) {
   std::vector<gea::MixtureDataset> datasets;
   for (const char* name : {"meta_world", "calvin", "maniskill", "habitat_pick", "habitat_place",
                            "habitat_nav", "babyai", "langr", "procgen", "atari",
@@ -48,6 +48,10 @@ void BM_MixtureSample(benchmark::State& state) {
   for (auto _ : state) benchmark::DoNotOptimize(sampler.sample(rng));
   state.SetItemsProcessed(std::int64_t(state.iterations()));
 }
-BENCHMARK(BM_MixtureSample);
+const bool registered = [] {
+  gea_bench::add("sequence_build", "gea", {3, 16}, sequence_build, benchmark::kMicrosecond);
+  gea_bench::add("mixture_sample", "gea", {1}, mixture_sample, benchmark::kNanosecond);
+  return true;
+}();
 
 }  // namespace
