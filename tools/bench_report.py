@@ -1,0 +1,358 @@
+#!/usr/bin/python3
+"""Writes docs/benchmarks.md (and its plots) from gea_bench's Google Benchmark JSON.
+
+    python3 tools/bench_report.py benchmarks/results.json docs/benchmarks.md
+
+Cases are named <case>/<impl>/<batch> (impl gea, torch or faiss); the tables
+use the _median aggregates of a run with --benchmark_repetitions. The limits
+the counters are set against come from the same run: the machine_sgemm GFLOPS
+and the machine_read GBps rows. A results file that lacks some cases gives a
+report of what is there and a list of what is missing. Standard library only;
+the plots need gnuplot and are left out (with a note) without it.
+"""
+import json
+import os
+import re
+import shutil
+import subprocess
+import sys
+
+PEERS = ("torch", "faiss")
+
+# What each case measures, in the order the report lists them.
+CASES = {
+    "machine_sgemm": "the machine's single-precision GEMM rate (the GFLOPS limit below)",
+    "machine_read": "the machine's memory read bandwidth (the GBps limit below)",
+    "mlp_forward": "an MLP forward pass (batch: rows)",
+    "mlp_train_step": "an MLP training step: forward, backward, optimiser (batch: rows)",
+    "tokenize": "action tokenization (batch: actions)",
+    "detokenize": "action detokenization (batch: actions)",
+    "detokenize_latency": "detokenization latency, p50 and p99 of single calls (batch: actions)",
+    "detokenize_table": "detokenization through a lookup table (batch: actions)",
+    "train_step": "a tokenizer training step (batch: rows)",
+    "rvq_encode": "greedy residual-VQ encode, 2 levels x 512 codes x 1024 dims; gea and FAISS codes "
+                  "compared in setup, the case stops if any row differs (batch: vectors)",
+    "rvq_encode_beam8": "residual-VQ encode by beam search of width 8 (FAISS: ResidualQuantizer with "
+                        "max_beam_size = 8); codes compared as for rvq_encode (batch: vectors)",
+    "rvq_decode": "residual-VQ decode: the sum of each vector's codes (batch: vectors)",
+    "rvq_train_step": "residual-VQ training step: forward, backward, EMA codebook update (batch: vectors)",
+    "lora_forward_backward": "LoRA r = 128 on a 4096 x 4096 Linear, forward + backward (batch: rows)",
+    "ppo_loss": "clipped PPO loss and its gradient to the token log-probs, 2 tokens per step "
+                "(batch: tokens)",
+    "gae": "GAE over a 1024 x 1024 (T x E) rollout; torch: a loop over T of vector ops over E "
+           "(batch: T x E)",
+    "token_head": "masked log-softmax over a 152,064-id vocabulary with 512 allowed ids and the taken "
+                  "ids' log-probs; torch: masked_fill, log_softmax, gather (batch: rows)",
+    "token_head_grad": "log-softmax, log-prob, entropy and their gradient over a 512-id action slice "
+                       "(batch: rows)",
+    "token_pool": "bilinear pooling of 27 x 27 x 1152 visual tokens to 14 x 14; torch: LLaVA-OneVision's "
+                  "get_2dPool (batch: frames)",
+    "mean_pool": "mean of each frame's 196 visual tokens (batch: frames)",
+    "preprocess_bilinear": "preprocessing of a 1080 x 1920 screen to 384 x 384, bilinear",
+    "preprocess_bicubic": "preprocessing of a 1080 x 1920 screen to 384 x 384, bicubic",
+    "preprocess_area": "preprocessing of a 1080 x 1920 screen to 384 x 384, area",
+    "sequence_build": "one training example's token sequence (batch: steps of context)",
+    "mixture_sample": "one draw from the training mixture",
+}
+
+NAME = re.compile(r"^(?P<case>[^/]+)/(?P<impl>gea|torch|faiss)/(?P<batch>\d+)(?:/.*)?$")
+TO_NS = {"ns": 1.0, "us": 1e3, "ms": 1e6, "s": 1e9}
+
+
+def fmt_time(ns):
+    if ns is None:
+        return ""
+    for unit, scale in (("s", 1e9), ("ms", 1e6), ("us", 1e3)):
+        if ns >= scale:
+            return "%.3g %s" % (ns / scale, unit)
+    return "%.3g ns" % ns
+
+
+def fmt_num(x, digits=3):
+    return "" if x is None else "%.*g" % (digits, x)
+
+
+def load(path):
+    """(context, {case: {impl: {batch: row}}}, errors) from the JSON at path."""
+    with open(path) as f:
+        data = json.load(f)
+    cases, errors = {}, []
+    for b in data.get("benchmarks", []):
+        m = NAME.match(b.get("run_name", b.get("name", "")))
+        if not m:
+            continue
+        key = (m["case"], m["impl"], int(m["batch"]))
+        if b.get("error_occurred"):
+            errors.append((key, b.get("error_message", "")))
+            continue
+        # The median of the repetitions, or the single run of a run without them.
+        if b.get("run_type") == "aggregate" and b.get("aggregate_name") != "median":
+            continue
+        slot = cases.setdefault(key[0], {}).setdefault(key[1], {})
+        if b.get("run_type") == "aggregate" or key[2] not in slot:
+            slot[key[2]] = b
+    ctx = dict(data.get("context", {}))
+    ctx["repetitions"] = max((b.get("repetitions", 1) for b in data.get("benchmarks", [])), default=None)
+    return ctx, cases, errors
+
+
+def real_ns(row):
+    return row["real_time"] * TO_NS.get(row.get("time_unit", "ns"), 1.0)
+
+
+def cpuinfo():
+    model, cores = None, set()
+    try:
+        with open("/proc/cpuinfo") as f:
+            phys = None
+            for line in f:
+                k, _, v = line.partition(":")
+                k, v = k.strip(), v.strip()
+                if k == "model name" and model is None:
+                    model = v
+                elif k == "physical id":
+                    phys = v
+                elif k == "core id":
+                    cores.add((phys, v))
+    except OSError:
+        pass
+    return model, len(cores) or None
+
+
+def header_define(path, names):
+    """The values of the #defines `names` in a header, None when it is absent."""
+    try:
+        with open(path) as f:
+            text = f.read()
+    except OSError:
+        return None
+    values = []
+    for n in names:
+        m = re.search(r"#define\s+%s\s+(\d+)" % n, text)
+        if not m:
+            return None
+        values.append(m.group(1))
+    return ".".join(values)
+
+
+def limits(cases):
+    """(peak GFLOPS, read GBps) from the machine_* rows, None where absent."""
+    def best(case, counter):
+        values = [r.get(counter) for impls in [cases.get(case, {})] for rows in impls.values()
+                  for r in rows.values() if r.get(counter)]
+        return max(values) if values else None
+    return best("machine_sgemm", "GFLOPS"), best("machine_read", "GBps")
+
+
+def fraction(row, peak_gflops, read_gbps):
+    if row is None:
+        return ""
+    if row.get("GFLOPS") and peak_gflops:
+        return "%.0f%% of GEMM peak" % (100.0 * row["GFLOPS"] / peak_gflops)
+    if row.get("GBps") and read_gbps:
+        return "%.0f%% of read BW" % (100.0 * row["GBps"] / read_gbps)
+    return ""
+
+
+def counters(row):
+    if row is None:
+        return ""
+    parts = []
+    for name, unit in (("GFLOPS", " GFLOPS"), ("GBps", " GB/s"), ("p50_us", " us p50"), ("p99_us", " us p99")):
+        if row.get(name) is not None:
+            parts.append(fmt_num(row[name]) + unit)
+    return ", ".join(parts)
+
+
+def case_table(case, impls, peak, bw):
+    peer = next((p for p in PEERS if p in impls), None)
+    gea = impls.get("gea", {})
+    other = impls.get(peer, {}) if peer else {}
+    out = []
+    head = ["batch", "gea median"]
+    if peer:
+        head += [peer + " median", "ratio (%s / gea)" % peer]
+    head += ["gea counters", "gea vs limit"]
+    if peer:
+        head += [peer + " counters", peer + " vs limit"]
+    out.append("| " + " | ".join(head) + " |")
+    out.append("|" + "---|" * len(head))
+    for batch in sorted(set(gea) | set(other)):
+        g, p = gea.get(batch), other.get(batch)
+        cells = [str(batch), fmt_time(real_ns(g)) if g else "-"]
+        if peer:
+            ratio = "%.2f" % (real_ns(p) / real_ns(g)) if g and p else ""
+            cells += [fmt_time(real_ns(p)) if p else "-", ratio]
+        cells += [counters(g), fraction(g, peak, bw)]
+        if peer:
+            cells += [counters(p), fraction(p, peak, bw)]
+        out.append("| " + " | ".join(cells) + " |")
+    return out
+
+
+def gnuplot_terminal():
+    """The first PNG terminal this gnuplot has, or None."""
+    exe = shutil.which("gnuplot")
+    if not exe:
+        return None
+    try:
+        listing = subprocess.run([exe, "-e", "set terminal"], capture_output=True, text=True, timeout=30)
+    except (OSError, subprocess.SubprocessError):
+        return None
+    text = listing.stdout + listing.stderr
+    for term in ("pngcairo", "png"):
+        if re.search(r"^\s*%s\s" % term, text, re.M):
+            return term
+    return None
+
+
+def plot(term, png, title, ylabel, series):
+    """series: [(label, [(batch, y)])]; True when the PNG was written."""
+    series = [(label, pts) for label, pts in series if pts]
+    if not series:
+        return False
+    data_dir = os.path.dirname(png)
+    data_files, plots = [], []
+    for i, (label, pts) in enumerate(series):
+        path = "%s.%d.dat" % (png, i)
+        with open(path, "w") as f:
+            for x, y in sorted(pts):
+                f.write("%d %.9g\n" % (x, y))
+        data_files.append(path)
+        plots.append("'%s' using 1:2 with linespoints title '%s'" % (path, label))
+    script = "\n".join([
+        "set terminal %s size 800,500" % term,
+        "set output '%s'" % png,
+        "set title '%s'" % title,
+        "set xlabel 'batch size'",
+        "set ylabel '%s'" % ylabel,
+        "set logscale xy",
+        "set grid",
+        "set key left top",
+        "plot " + ", ".join(plots),
+    ])
+    try:
+        subprocess.run(["gnuplot"], input=script, text=True, check=True, capture_output=True, timeout=60)
+        ok = os.path.exists(png)
+    except (OSError, subprocess.SubprocessError):
+        ok = False
+    for path in data_files:
+        os.remove(path)
+    return ok and os.path.isdir(data_dir)
+
+
+def plots(cases, md_path):
+    """Markdown lines for the detokenize and tokenize plots."""
+    term = gnuplot_terminal()
+    wanted = [
+        ("detokenize", "detokenize_time.png", "detokenize: time per call", "median time per call (us)",
+         lambda r: real_ns(r) / 1e3),
+        ("tokenize", "tokenize_throughput.png", "tokenize: throughput", "actions per second",
+         lambda r: r.get("items_per_second")),
+    ]
+    lines = []
+    plot_dir = os.path.join(os.path.dirname(md_path) or ".", "benchmarks")
+    for case, name, title, ylabel, value in wanted:
+        impls = cases.get(case)
+        if not impls:
+            lines.append("- %s: no results in this run, no plot." % case)
+            continue
+        if term is None:
+            lines.append("- %s: gnuplot with a PNG terminal not found, no plot." % case)
+            continue
+        os.makedirs(plot_dir, exist_ok=True)
+        png = os.path.join(plot_dir, name)
+        series = [(impl, [(b, value(r)) for b, r in sorted(rows.items()) if value(r)])
+                  for impl, rows in sorted(impls.items())]
+        if plot(term, png, title, ylabel, series):
+            lines.append("![%s](benchmarks/%s)" % (title, name))
+        else:
+            lines.append("- %s: gnuplot failed, no plot." % case)
+    return lines
+
+
+def torch_blas(config):
+    m = re.search(r"BLAS_INFO=([^,\s]+)", config or "")
+    return m.group(1) if m else None
+
+
+def main(argv):
+    if len(argv) != 3:
+        sys.stderr.write("usage: bench_report.py RESULTS.json OUT.md\n")
+        return 2
+    results, md_path = argv[1], argv[2]
+    ctx, cases, errors = load(results)
+    peak, bw = limits(cases)
+    model, cores = cpuinfo()
+    libblas = os.path.realpath("/usr/lib/x86_64-linux-gnu/libblas.so.3")
+    faiss = header_define("/usr/include/faiss/Index.h",
+                          ["FAISS_VERSION_MAJOR", "FAISS_VERSION_MINOR", "FAISS_VERSION_PATCH"])
+    eigen = header_define("/usr/include/eigen3/Eigen/src/Core/util/Macros.h",
+                          ["EIGEN_WORLD_VERSION", "EIGEN_MAJOR_VERSION", "EIGEN_MINOR_VERSION"])
+
+    md = ["# gea benchmarks", "",
+          "Generated by `tools/bench_report.py` from `%s` (written by `benchmarks/run`)." % results,
+          "Each case is `<case>/<impl>/<batch>`; times are the median of %s repetitions of wall-clock time,"
+          % (ctx.get("repetitions") or "the"),
+          "every implementation at %s threads. Ratio is peer time / gea time (above 1: gea took less time)."
+          % ctx.get("threads", "?"), ""]
+    md += ["## Machine", ""]
+    md.append("- CPU: %s (%s logical CPUs%s, %s MHz per CPU as Google Benchmark read it)"
+              % (model or "unknown", ctx.get("num_cpus", "?"),
+                 ", %d physical cores" % cores if cores else "", fmt_num(ctx.get("mhz_per_cpu"), 4)))
+    caches = ctx.get("caches", [])
+    if caches:
+        md.append("- Caches: " + "; ".join(
+            "L%d %s %d KiB (shared by %d)" % (c["level"], c["type"].lower(), c["size"] // 1024, c["num_sharing"])
+            for c in caches))
+    if ctx.get("load_avg"):
+        md.append("- Load average at the start of the run: " + ", ".join("%.2f" % x for x in ctx["load_avg"]))
+    md.append("- Run on %s, Google Benchmark library built as %s" % (ctx.get("date", "?"),
+                                                                    ctx.get("library_build_type", "?")))
+    md += ["", "## Libraries", ""]
+    md.append("- Eigen %s (headers at /usr/include/eigen3)" % (eigen or "3.4"))
+    md.append("- %s" % ctx.get("torch", "libtorch: not in this run"))
+    md.append("- FAISS %s (headers at /usr/include/faiss)" % faiss if faiss else "- FAISS: version unknown")
+    md.append("- OpenBLAS: %s" % ctx.get("openblas", "not reported"))
+    md += ["", "Which BLAS each side used:", ""]
+    md.append("- gea: %s" % ctx.get("gea_gemm", "not reported"))
+    tb = torch_blas(ctx.get("torch_config"))
+    if tb:
+        md.append("- libtorch: BLAS_INFO=%s in its build configuration%s" %
+                  (tb, "; its BLAS calls go to libblas.so.3, here %s" % libblas if tb == "generic" else ""))
+    md.append("- FAISS: libblas.so.3, here %s" % libblas)
+    md.append("")
+
+    if peak or bw:
+        md.append("Limits from this run: GEMM peak %s GFLOPS (machine_sgemm), read bandwidth %s GB/s "
+                  "(machine_read)." % (fmt_num(peak) or "not measured", fmt_num(bw) or "not measured"))
+    else:
+        md.append("This run has no machine_sgemm or machine_read rows: no fractions of the limits.")
+    md.append("")
+
+    md += ["## Results", ""]
+    order = [c for c in CASES if c in cases] + sorted(c for c in cases if c not in CASES)
+    for case in order:
+        md += ["### %s" % case, ""]
+        if case in CASES:
+            md += [CASES[case][0].upper() + CASES[case][1:] + ".", ""]
+        md += case_table(case, cases[case], peak, bw) + [""]
+
+    if errors:
+        md += ["## Cases that stopped", ""]
+        for (case, impl, batch), msg in errors:
+            md.append("- `%s/%s/%d`: %s" % (case, impl, batch, msg))
+        md.append("")
+    missing = [c for c in CASES if c not in cases and not any(e[0][0] == c for e in errors)]
+    if missing:
+        md += ["## Not in this run", "", ", ".join("`%s`" % c for c in missing), ""]
+
+    md += ["## Plots", ""] + plots(cases, md_path) + [""]
+    os.makedirs(os.path.dirname(md_path) or ".", exist_ok=True)
+    with open(md_path, "w") as f:
+        f.write("\n".join(md))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv))
