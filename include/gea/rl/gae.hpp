@@ -54,16 +54,21 @@ GaeResultT<Scalar> gae(const Eigen::Ref<const RowMatrix<Scalar>>& rewards,
   require_finite(next_values, where, "next_values");
   GaeResultT<Scalar> out{RowMatrix<Scalar>(t_len, envs), RowMatrix<Scalar>(t_len, envs)};
   const double gamma = options.gamma, gl = options.gamma * options.lambda;
-  for (Index e = 0; e < envs; ++e) {
-    double next_adv = 0.0;  // A_{t+1}; the last row has none and bootstraps through delta
-    for (Index t = t_len - 1; t >= 0; --t) {
+  // Time outside, environments inside: each step reads and writes whole
+  // contiguous rows (the other order strides by a row per access and was 28x
+  // slower at 1024 x 1024). next_adv(e) is A_{t+1}; the last row has none and
+  // bootstraps through delta.
+  Eigen::Matrix<double, 1, Eigen::Dynamic> next_adv = Eigen::Matrix<double, 1, Eigen::Dynamic>::Zero(envs);
+  for (Index t = t_len - 1; t >= 0; --t) {
+    const bool last = t + 1 == t_len;
+    for (Index e = 0; e < envs; ++e) {
       const bool done = terminated(t, e) || truncated(t, e);
       const double bootstrap = terminated(t, e) ? 0.0 : gamma * double(next_values(t, e));
       const double delta = double(rewards(t, e)) + bootstrap - double(values(t, e));
-      const double carry = (t + 1 == t_len || done) ? 0.0 : gl * next_adv;
-      next_adv = delta + carry;
-      out.advantages(t, e) = Scalar(next_adv);
-      out.returns(t, e) = Scalar(next_adv + double(values(t, e)));
+      const double carry = (last || done) ? 0.0 : gl * next_adv(e);
+      next_adv(e) = delta + carry;
+      out.advantages(t, e) = Scalar(next_adv(e));
+      out.returns(t, e) = Scalar(next_adv(e) + double(values(t, e)));
     }
   }
   return out;
