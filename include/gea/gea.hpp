@@ -24,6 +24,7 @@
 #include "gea/sampling.hpp"
 #include "gea/scores.hpp"
 #include "gea/sequence.hpp"
+#include "gea/threads.hpp"
 #include "gea/tokenizer.hpp"
 #include "gea/tokens.hpp"
 #include "gea/visual_tokens.hpp"

@@ -3,6 +3,9 @@
 #include <gea/detail/gemm.hpp>
 #include <gea/threads.hpp>
 
+#include <sys/wait.h>
+#include <unistd.h>
+
 #include <thread>
 #include <vector>
 
@@ -103,4 +106,26 @@ TEST_CASE("GemmPlan from several threads at once", "[gemm][threads]") {
     });
   for (auto& t : callers) t.join();
   for (const auto& c : out) REQUIRE(gea_test::rel_err(c, expected.cast<double>()) < 1e-5);
+}
+
+// A child of fork() has none of the parent's workers: its products run in the
+// calling thread and finish.
+TEST_CASE("GemmPlan in a child of fork()", "[gemm][threads]") {
+  ThreadCount restore;
+  gea::set_num_threads(2);
+  const gea::RowMatrix<float> a = gea::RowMatrix<float>::Random(256, 512), b = gea::RowMatrix<float>::Random(512, 512);
+  gea::RowMatrix<float> c(256, 512);
+  gea::detail::GemmPlan<float> plan;
+  plan.run(false, false, 256, 512, 512, 1.0f, a.data(), 512, b.data(), 512, 0.0f, c.data(), 512);  // workers started
+  const pid_t child = fork();
+  REQUIRE(child >= 0);
+  if (child == 0) {
+    gea::RowMatrix<float> d(256, 512);
+    plan.run(false, false, 256, 512, 512, 1.0f, a.data(), 512, b.data(), 512, 0.0f, d.data(), 512);
+    _exit((d.array() == c.array()).all() ? 0 : 1);
+  }
+  int status = 0;
+  REQUIRE(waitpid(child, &status, 0) == child);
+  REQUIRE(WIFEXITED(status));
+  REQUIRE(WEXITSTATUS(status) == 0);
 }

@@ -19,6 +19,10 @@
 
 #include "gea/error.hpp"
 
+#if defined(__unix__)
+#include <unistd.h>
+#endif
+
 #if defined(GEA_USE_CBLAS) && defined(__GNUC__)
 // OpenBLAS's own setter, when the program is linked with OpenBLAS (weak: a
 // null address when it is not).
@@ -52,7 +56,7 @@ class ThreadPool {
       return;
     }
     std::unique_lock<std::mutex> busy(run_mutex_, std::try_to_lock);
-    if (!busy.owns_lock()) {
+    if (!busy.owns_lock() || forked()) {
       for (int p = 0; p < parts; ++p) f(p);
       return;
     }
@@ -99,6 +103,16 @@ class ThreadPool {
     return int(std::max(1u, std::thread::hardware_concurrency()));
   }
 
+  // A child of fork() has none of its parent's workers: it runs every part
+  // itself rather than wait for threads that do not exist.
+  bool forked() const {
+#if defined(__unix__)
+    return !workers_.empty() && ::getpid() != owner_pid_;
+#else
+    return false;
+#endif
+  }
+
   static bool& in_worker() {
     thread_local bool flag = false;
     return flag;
@@ -118,9 +132,21 @@ class ThreadPool {
     // a worker that starts late still sees the next job as new.
     const unsigned long seen = generation_;
     for (int i = 0; i < helpers; ++i) workers_.emplace_back([this, seen] { worker_loop(seen); });
+#if defined(__unix__)
+    owner_pid_ = ::getpid();
+#endif
   }
 
   void stop_workers() {
+#if defined(__unix__)
+    if (!workers_.empty() && ::getpid() != owner_pid_) {
+      // In a child of fork() the threads are not there to join: their
+      // handles are let go instead.
+      for (auto& t : workers_) t.detach();
+      workers_.clear();
+      return;
+    }
+#endif
     {
       std::lock_guard<std::mutex> lock(mutex_);
       stopping_ = true;
@@ -158,6 +184,9 @@ class ThreadPool {
   int pending_ = 0;
   bool stopping_ = false;
   std::vector<std::thread> workers_;
+#if defined(__unix__)
+  pid_t owner_pid_ = 0;
+#endif
 };
 
 }  // namespace detail
