@@ -28,6 +28,7 @@ struct RvqBeamScratch {
   Vector<Scalar> beam_score, next_score, cand_score, norms;
   IndexMatrix beam_codes, next_codes;
   std::vector<Index> cand;
+  static constexpr int max_parts = 64;  // threads whose candidate scratch is kept
 };
 
 /// N x Q codes of z by beam search of width `beam` over the Q codebooks of K
@@ -59,8 +60,6 @@ void rvq_beam_encode(const Scalar* codebooks, Index Q, Index K, Index D,
   fit(ws.next_codes, max_rows, Q);
   fit(ws.beam_score, max_rows, 1);
   fit(ws.next_score, max_rows, 1);
-  fit(ws.cand_score, widest * K, 1);
-  if (ws.cand.size() < std::size_t(widest * K)) ws.cand.resize(std::size_t(widest * K));
   ws.beam_plans.resize(std::size_t(Q));
   fit(ws.norms, K, 1);
 
@@ -79,33 +78,52 @@ void rvq_beam_encode(const Scalar* codebooks, Index Q, Index K, Index D,
     const Eigen::Map<const Matrix> c(codebooks + q * K * D, K, D);
     rvq_partial_distances(c, q, res, N * width, ws.beam_dist.data(), ws.norms.data(),
                           ws.beam_plans[std::size_t(q)], where);
-    const Scalar* s = ws.cand_score.data();
-    for (Index n = 0; n < N; ++n) {
-      for (Index b = 0; b < width; ++b)
-        for (Index k = 0; k < K; ++k)
-          ws.cand_score(b * K + k) = score[n * width + b] + ws.beam_dist(n * width + b, k);
-      for (Index i = 0; i < candidates; ++i) ws.cand[std::size_t(i)] = i;
-      std::partial_sort(ws.cand.begin(), ws.cand.begin() + next_width, ws.cand.begin() + candidates,
-                        [s](Index a, Index b) { return s[a] < s[b] || (s[a] == s[b] && a < b); });
-      for (Index j = 0; j < next_width; ++j) {
-        const Index pick = ws.cand[std::size_t(j)], b = pick / K, k = pick % K;
-        const Index from = n * width + b, to = n * next_width + j;
-        if (!std::isfinite(double(s[pick])))
-          fail<value_error>(where, ": the distances overflowed (inputs or codes too large)");
-        std::copy(bcodes + from * Q, bcodes + from * Q + q, ncodes + to * Q);
-        ncodes[to * Q + q] = std::int32_t(k);
-        next_score[to] = s[pick];
-        if (last) continue;
-        Eigen::Map<VectorType> r_new(next_res + to * D, D);
-        r_new = Eigen::Map<const VectorType>(res + from * D, D) - c.row(k).transpose();
-        // Rescore from the residual itself so that rounding cannot pile up.
-        next_score[to] = r_new.squaredNorm();
+    // Samples are independent: they are spread over gea's pool, each part
+    // with its own candidate scratch. Only the best tuple of the last level
+    // is returned, so there the search keeps one beam (the first of the
+    // sorted order the other levels keep).
+    const Index kept = last ? 1 : next_width;
+    const int parts = int(std::min<Index>({Index(ThreadPool::instance().threads()), N,
+                                           Index(RvqBeamScratch<Scalar>::max_parts)}));
+    fit(ws.cand_score, parts * widest * K, 1);
+    if (ws.cand.size() < std::size_t(parts * widest * K)) ws.cand.resize(std::size_t(parts * widest * K));
+    bool overflow[RvqBeamScratch<Scalar>::max_parts] = {};
+    ThreadPool::instance().parallel_for(parts, [&](int part) {
+      Scalar* s = ws.cand_score.data() + part * widest * K;
+      Index* cand = ws.cand.data() + std::size_t(part * widest * K);
+      const auto before = [s](Index a, Index b) { return s[a] < s[b] || (s[a] == s[b] && a < b); };
+      for (Index n = N * part / parts; n < N * (part + 1) / parts; ++n) {
+        for (Index b = 0; b < width; ++b)
+          for (Index k = 0; k < K; ++k) s[b * K + k] = score[n * width + b] + ws.beam_dist(n * width + b, k);
+        for (Index i = 0; i < candidates; ++i) cand[i] = i;
+        if (kept == 1)
+          std::iter_swap(cand, std::min_element(cand, cand + candidates, before));
+        else
+          std::partial_sort(cand, cand + kept, cand + candidates, before);
+        for (Index j = 0; j < kept; ++j) {
+          const Index pick = cand[j], b = pick / K, k = pick % K;
+          const Index from = n * width + b, to = n * kept + j;
+          if (!std::isfinite(double(s[pick]))) {
+            overflow[part] = true;
+            break;
+          }
+          std::copy(bcodes + from * Q, bcodes + from * Q + q, ncodes + to * Q);
+          ncodes[to * Q + q] = std::int32_t(k);
+          next_score[to] = s[pick];
+          if (last) continue;
+          Eigen::Map<VectorType> r_new(next_res + to * D, D);
+          r_new = Eigen::Map<const VectorType>(res + from * D, D) - c.row(k).transpose();
+          // Rescore from the residual itself so that rounding cannot pile up.
+          next_score[to] = r_new.squaredNorm();
+        }
       }
-    }
+    });
+    for (int part = 0; part < parts; ++part)
+      if (overflow[part]) fail<value_error>(where, ": the distances overflowed (inputs or codes too large)");
     std::swap(res, next_res);
     std::swap(bcodes, ncodes);
     std::swap(score, next_score);
-    width = next_width;
+    width = last ? 1 : next_width;
   }
   for (Index n = 0; n < N; ++n)
     for (Index q = 0; q < Q; ++q) codes(n, q) = bcodes[n * width * Q + q];
