@@ -71,13 +71,19 @@ class ThreadPool {
     {
       std::lock_guard<std::mutex> lock(mutex_);
       job_ = &job;
-      ++generation_;
-      pending_ = int(workers_.size());
+      pending_.store(int(workers_.size()), std::memory_order_relaxed);
+      generation_.fetch_add(1, std::memory_order_release);
     }
     wake_.notify_all();
     work(job);  // the caller takes parts too; part 0 is always its own
-    std::unique_lock<std::mutex> lock(mutex_);
-    done_.wait(lock, [&] { return pending_ == 0; });
+    // The workers usually finish within microseconds of the caller: spin a
+    // little before sleeping, so a chain of products (an MLP's layers) does
+    // not pay a sleep and a wake-up per layer.
+    for (int i = 0; i < spin_rounds && pending_.load(std::memory_order_acquire) != 0; ++i) pause();
+    if (pending_.load(std::memory_order_acquire) != 0) {
+      std::unique_lock<std::mutex> lock(mutex_);
+      done_.wait(lock, [&] { return pending_.load(std::memory_order_acquire) == 0; });
+    }
     job_ = nullptr;
   }
 
@@ -113,6 +119,15 @@ class ThreadPool {
 #endif
   }
 
+  static constexpr int spin_rounds = 1 << 14;
+  static void pause() {
+#if defined(__x86_64__) || defined(__i386__)
+    __builtin_ia32_pause();
+#else
+    std::this_thread::yield();
+#endif
+  }
+
   static bool& in_worker() {
     thread_local bool flag = false;
     return flag;
@@ -130,7 +145,7 @@ class ThreadPool {
     stopping_ = false;
     // No job runs now (the caller holds run_mutex_), so generation_ is still:
     // a worker that starts late still sees the next job as new.
-    const unsigned long seen = generation_;
+    const unsigned long seen = generation_.load(std::memory_order_relaxed);
     for (int i = 0; i < helpers; ++i) workers_.emplace_back([this, seen] { worker_loop(seen); });
 #if defined(__unix__)
     owner_pid_ = ::getpid();
@@ -159,18 +174,21 @@ class ThreadPool {
   void worker_loop(unsigned long seen) {
     in_worker() = true;
     for (;;) {
+      // Spin for the next job for a while (about a third of a millisecond)
+      // before sleeping on the condition variable.
+      for (int i = 0; i < spin_rounds && generation_.load(std::memory_order_acquire) == seen; ++i) pause();
       Job* job = nullptr;
       {
         std::unique_lock<std::mutex> lock(mutex_);
-        wake_.wait(lock, [&] { return stopping_ || generation_ != seen; });
+        wake_.wait(lock, [&] { return stopping_ || generation_.load(std::memory_order_relaxed) != seen; });
         if (stopping_) return;
-        seen = generation_;
+        seen = generation_.load(std::memory_order_relaxed);
         job = job_;
       }
       work(*job);
-      {
-        std::lock_guard<std::mutex> lock(mutex_);
-        if (--pending_ == 0) done_.notify_one();
+      if (pending_.fetch_sub(1, std::memory_order_acq_rel) == 1) {
+        std::lock_guard<std::mutex> lock(mutex_);  // orders the notify after the caller's check
+        done_.notify_one();
       }
     }
   }
@@ -180,8 +198,8 @@ class ThreadPool {
   std::mutex mutex_;      // guards the fields below
   std::condition_variable wake_, done_;
   Job* job_ = nullptr;
-  unsigned long generation_ = 0;
-  int pending_ = 0;
+  std::atomic<unsigned long> generation_{0};  // written under mutex_, read by spinning workers too
+  std::atomic<int> pending_{0};               // workers still in the current job
   bool stopping_ = false;
   std::vector<std::thread> workers_;
 #if defined(__unix__)
