@@ -1,0 +1,142 @@
+// gea/bf16.hpp: gea::MlpBf16, an inference copy of a gea::Mlp whose Linear
+// weights are stored as bfloat16.
+//
+// This is gea's option, not something the paper states: GEA's action decoder
+// {1024, 4096, 4096, 4096, 21} (gea/mlp.hpp) at batch 1 is a chain of
+// matrix-vector products whose time is its weight bytes (151 MB in float32)
+// over memory bandwidth, and bfloat16 halves those bytes. Only the weights
+// are rounded (to nearest even, as torch's Tensor.bfloat16()); biases,
+// activations and every sum stay float32, so the outputs differ from the
+// float32 MLP by the weight rounding alone (relative 2^-9 per weight) plus
+// float summation order. The kernel and its summation order are in
+// gea/detail/bf16.hpp.
+#pragma once
+
+#include <Eigen/Core>
+#include <cstdint>
+#include <vector>
+
+#include "gea/detail/bf16.hpp"
+#include "gea/error.hpp"
+#include "gea/matrix.hpp"
+#include "gea/mlp.hpp"
+
+namespace gea {
+
+/// A float32 MLP's layers with bfloat16 weights, for inference: const, so one
+/// copy serves several threads, each with its own Workspace.
+class MlpBf16 {
+ public:
+  using Matrix = RowMatrix<float>;
+
+  /// Scratch of one forward pass, owned by the caller: the input and each
+  /// hidden layer's output, rows padded to the kernel's multiple of 16.
+  class Workspace {
+    friend class MlpBf16;
+    Matrix input, out;
+    std::vector<Matrix> hidden;
+  };
+
+  MlpBf16() = default;
+
+  /// Rounds every weight of `mlp` to bfloat16; copies the biases, widths and
+  /// activation.
+  explicit MlpBf16(const Mlp& mlp) : widths_(mlp.widths()), activation_(mlp.activation()) {
+    const Index L = num_layers();
+    w_offsets_.resize(std::size_t(L));
+    Index total = 0;
+    for (Index l = 0; l < L; ++l) {
+      w_offsets_[std::size_t(l)] = total;
+      total += widths_[l + 1] * stride(l);
+    }
+    weights_.assign(std::size_t(total), 0);  // the row padding stays 0
+    biases_.resize(std::size_t(L));
+    for (Index l = 0; l < L; ++l) {
+      const auto w = mlp.weight(l);
+      std::uint16_t* dst = weights_.data() + w_offsets_[std::size_t(l)];
+      for (Index o = 0; o < w.rows(); ++o)
+        for (Index i = 0; i < w.cols(); ++i) dst[o * stride(l) + i] = detail::bf16::round(w(o, i));
+      biases_[std::size_t(l)] = mlp.bias(l);
+    }
+  }
+
+  Index num_layers() const { return widths_.empty() ? 0 : static_cast<Index>(widths_.size()) - 1; }
+  const std::vector<Index>& widths() const { return widths_; }
+  Index in_features() const { return widths_.front(); }
+  Index out_features() const { return widths_.back(); }
+  Activation activation() const { return activation_; }
+
+  /// Bytes of bfloat16 weights held, the zero padding of each row to a
+  /// multiple of 16 included (none when every input width is one).
+  std::size_t bytes() const { return weights_.size() * sizeof(std::uint16_t); }
+
+  /// Layer l's weight [out x in] as the float32 values its bfloat16 hold.
+  Matrix weight(Index l) const {
+    check_layer(l);
+    Matrix w(widths_[l + 1], widths_[l]);
+    const std::uint16_t* src = weights_.data() + w_offsets_[std::size_t(l)];
+    for (Index o = 0; o < w.rows(); ++o)
+      for (Index i = 0; i < w.cols(); ++i) w(o, i) = detail::bf16::widen(src[o * stride(l) + i]);
+    return w;
+  }
+  const Vector<float>& bias(Index l) const { return biases_[std::size_t(check_layer(l))]; }
+
+  /// Y = MLP(X) for X of N x in_features(), with the scratch in `ws`. The
+  /// returned reference lives in `ws` until its next use. Allocation-free
+  /// after the first call at a batch size.
+  const Matrix& forward(const Eigen::Ref<const Matrix>& x, Workspace& ws) const {
+    static constexpr const char* where = "gea::MlpBf16::forward()";
+    if (num_layers() == 0) detail::fail<logic_error>(where, ": the MLP has no layers");
+    detail::require_cols(x, in_features(), where, "input");
+    const Index n = x.rows(), L = num_layers();
+    const float* in = x.data();
+    Index ld = x.outerStride();
+    if (stride(0) != in_features()) {  // the kernel reads whole padded rows
+      resize_zero(ws.input, n, stride(0));
+      ws.input.leftCols(in_features()) = x;
+      in = ws.input.data();
+      ld = stride(0);
+    }
+    if (Index(ws.hidden.size()) != L - 1) ws.hidden.resize(std::size_t(L - 1));
+    for (Index l = 0; l < L; ++l) {
+      const bool last = l + 1 == L;
+      Matrix& y = last ? ws.out : ws.hidden[std::size_t(l)];
+      if (last)
+        y.resize(n, out_features());
+      else
+        resize_zero(y, n, stride(l + 1));
+      const Index out = widths_[l + 1];
+      detail::bf16::linear({weights_.data() + w_offsets_[std::size_t(l)], stride(l),
+                            biases_[std::size_t(l)].data(), out, stride(l), in, ld, n, y.data(),
+                            y.cols()});
+      if (last) break;
+      for (Index r = 0; r < n; ++r) detail::activate(activation_, y.row(r).data(), y.row(r).data(), out);
+      in = y.data();
+      ld = y.cols();
+    }
+    return ws.out;
+  }
+
+ private:
+  // Row length of layer l's stored weight and of its input rows.
+  Index stride(Index l) const { return detail::bf16::padded(widths_[l]); }
+
+  // Padding columns are never written after this, so they stay 0.
+  static void resize_zero(Matrix& m, Index rows, Index cols) {
+    if (m.rows() != rows || m.cols() != cols) m.setZero(rows, cols);
+  }
+
+  Index check_layer(Index l) const {
+    if (l < 0 || l >= num_layers())
+      detail::fail<value_error>("gea::MlpBf16: layer ", l, " is outside [0, ", num_layers(), ")");
+    return l;
+  }
+
+  std::vector<Index> widths_;
+  Activation activation_ = Activation::relu;
+  std::vector<std::uint16_t> weights_;  // layer after layer, rows padded to stride(l)
+  std::vector<Index> w_offsets_;
+  std::vector<Vector<float>> biases_;
+};
+
+}  // namespace gea

@@ -1,0 +1,231 @@
+// gea/detail/bf16.hpp: bfloat16 rounding and the product y = W x + b with W
+// stored as bfloat16, x, b and y float32, behind gea::MlpBf16.
+//
+// A bfloat16 is the top half of a float32 (sign, 8 exponent bits, 7 stored
+// mantissa bits), so widening one back to float is a 16-bit shift and costs
+// no rounding: the products and sums below are plain float32 arithmetic on
+// exactly the weights the rounding kept. The activations are never rounded to
+// bfloat16 (AVX512-BF16's vdpbf16ps would do that to both operands, which is
+// why it is not used even where it exists).
+//
+// Summation order, the same for every path, thread count and batch size: a
+// weight row is stored with its length padded to a multiple of 16 (zeros), and
+// each output keeps 16 partial sums, partial s adding w[k] * x[k] for the k
+// with k mod 16 == s in increasing k. The 16 partials are then folded in
+// halves (s + 8, then + 4, + 2, + 1) and the bias is added last. The AVX-512
+// path forms each w[k] * x[k] + partial with one fused multiply-add; the
+// portable path writes a multiply and an add, which the compiler may or may
+// not contract, so the two paths agree up to that rounding (tests/core checks
+// it) while each gives the same bits at every thread count.
+//
+// The AVX-512 path is compiled for its own functions (a target attribute, no
+// flags for the rest of the program) wherever the compiler is GCC or Clang on
+// x86-64, and chosen at run time when the processor has AVX-512F; with
+// __AVX512F__ defined by the build it is always taken.
+#pragma once
+
+#include <Eigen/Core>
+#include <algorithm>
+#include <cstdint>
+#include <cstring>
+
+#include "gea/detail/thread_pool.hpp"
+#include "gea/error.hpp"
+#include "gea/matrix.hpp"
+
+#if defined(__AVX512F__)
+#define GEA_BF16_AVX512 1
+#define GEA_BF16_AVX512_TARGET
+#elif (defined(__GNUC__) || defined(__clang__)) && defined(__x86_64__)
+#define GEA_BF16_AVX512 1
+#define GEA_BF16_AVX512_TARGET __attribute__((target("avx512f")))
+#endif
+
+#ifdef GEA_BF16_AVX512
+#include <immintrin.h>
+#endif
+
+namespace gea::detail::bf16 {
+
+/// float32 -> bfloat16 bits, rounding to nearest with ties to even, as
+/// torch's Tensor.bfloat16(); values past the largest bfloat16 round to
+/// +-inf. A NaN stays a NaN: rounding its bits as a number could carry a
+/// signalling NaN into inf. Its sign and top payload bits are kept and the
+/// quiet bit set, as the x86 conversion instruction does (torch writes 0xffff
+/// on its vectorised path and 0x7fc0 on its scalar one).
+inline std::uint16_t round(float f) {
+  std::uint32_t bits;
+  std::memcpy(&bits, &f, 4);
+  if ((bits & 0x7fffffffu) > 0x7f800000u) return std::uint16_t((bits >> 16) | 0x0040u);
+  const std::uint32_t lsb = (bits >> 16) & 1u;
+  return std::uint16_t((bits + 0x7fffu + lsb) >> 16);
+}
+
+/// bfloat16 bits -> the float32 they stand for (exact).
+inline float widen(std::uint16_t b) {
+  const std::uint32_t bits = std::uint32_t(b) << 16;
+  float f;
+  std::memcpy(&f, &bits, 4);
+  return f;
+}
+
+/// Partial sums per output, and the multiple every stored row length rounds up to.
+inline constexpr Index lanes = 16;
+inline constexpr Index padded(Index k) { return (k + lanes - 1) / lanes * lanes; }
+
+enum class Isa { portable, avx512 };
+
+inline bool has_avx512() {
+#if defined(__AVX512F__)
+  return true;
+#elif defined(GEA_BF16_AVX512)
+  static const bool yes = [] {
+    __builtin_cpu_init();  // in case this runs before the runtime's own constructors
+    return __builtin_cpu_supports("avx512f") != 0;
+  }();
+  return yes;
+#else
+  return false;
+#endif
+}
+
+inline Isa best_isa() { return has_avx512() ? Isa::avx512 : Isa::portable; }
+
+// The arguments of one product; rows of W and of x hold `depth` values
+// (a multiple of `lanes`, zero past the real length).
+struct Linear {
+  const std::uint16_t* w;
+  Index ldw;
+  const float* b;
+  Index out, depth;
+  const float* x;
+  Index ldx, n;
+  float* y;
+  Index ldy;
+};
+
+inline float fold(float* s) {
+  for (Index h = lanes / 2; h >= 1; h /= 2)
+    for (Index i = 0; i < h; ++i) s[i] += s[i + h];
+  return s[0];
+}
+
+// R input rows by C output rows, from input row r and output row j.
+template <int R, int C>
+void tile_portable(const Linear& p, Index r, Index j) {
+  float acc[R][C][lanes] = {};
+  for (Index k = 0; k < p.depth; k += lanes) {
+    float wf[C][lanes];
+    for (int c = 0; c < C; ++c)
+      for (Index s = 0; s < lanes; ++s) wf[c][s] = widen(p.w[(j + c) * p.ldw + k + s]);
+    for (int q = 0; q < R; ++q) {
+      const float* xr = p.x + (r + q) * p.ldx + k;
+      for (int c = 0; c < C; ++c)
+        for (Index s = 0; s < lanes; ++s) acc[q][c][s] += wf[c][s] * xr[s];
+    }
+  }
+  for (int q = 0; q < R; ++q)
+    for (int c = 0; c < C; ++c) p.y[(r + q) * p.ldy + j + c] = fold(acc[q][c]) + p.b[j + c];
+}
+
+#ifdef GEA_BF16_AVX512
+GEA_BF16_AVX512_TARGET inline float fold_avx512(__m512 v) {
+  // The halving order of fold(): lanes s and s + 8 first. (Zero-masked
+  // extracts, not casts: see tile_avx512.)
+  const __m512d d = _mm512_castps_pd(v);
+  const __m256 lo = _mm256_castpd_ps(_mm512_maskz_extractf64x4_pd(0xff, d, 0));
+  const __m256 hi = _mm256_castpd_ps(_mm512_maskz_extractf64x4_pd(0xff, d, 1));
+  const __m256 a8 = _mm256_add_ps(lo, hi);
+  const __m128 a4 = _mm_add_ps(_mm256_castps256_ps128(a8), _mm256_extractf128_ps(a8, 1));
+  const __m128 a2 = _mm_add_ps(a4, _mm_movehl_ps(a4, a4));
+  const __m128 a1 = _mm_add_ss(a2, _mm_shuffle_ps(a2, a2, 1));
+  return _mm_cvtss_f32(a1);
+}
+
+template <int R, int C>
+GEA_BF16_AVX512_TARGET void tile_avx512(const Linear& p, Index r, Index j) {
+  // The zero-masked forms with every lane on: GCC 12's unmasked ones read an
+  // undefined vector that -Wall reports as uninitialised.
+  constexpr __mmask16 all = 0xffff;
+  __m512 acc[R][C];
+  for (int q = 0; q < R; ++q)
+    for (int c = 0; c < C; ++c) acc[q][c] = _mm512_setzero_ps();
+  for (Index k = 0; k < p.depth; k += lanes) {
+    __m512 wf[C];
+    for (int c = 0; c < C; ++c) {
+      const __m256i h = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(p.w + (j + c) * p.ldw + k));
+      wf[c] = _mm512_castsi512_ps(_mm512_maskz_slli_epi32(all, _mm512_maskz_cvtepu16_epi32(all, h), 16));
+    }
+    for (int q = 0; q < R; ++q) {
+      const __m512 xv = _mm512_loadu_ps(p.x + (r + q) * p.ldx + k);
+      for (int c = 0; c < C; ++c) acc[q][c] = _mm512_fmadd_ps(wf[c], xv, acc[q][c]);
+    }
+  }
+  for (int q = 0; q < R; ++q)
+    for (int c = 0; c < C; ++c) p.y[(r + q) * p.ldy + j + c] = fold_avx512(acc[q][c]) + p.b[j + c];
+}
+#endif
+
+// Output rows of one block by input rows in fours, so each widened weight
+// serves up to four inputs.
+template <int R>
+void tile_rows(Isa isa, const Linear& p, Index r, Index j, Index block) {
+  constexpr int C = 4;
+  Index c = 0;
+#ifdef GEA_BF16_AVX512
+  if (isa == Isa::avx512) {
+    for (; c + C <= block; c += C) tile_avx512<R, C>(p, r, j + c);
+    for (; c < block; ++c) tile_avx512<R, 1>(p, r, j + c);
+    return;
+  }
+#endif
+  (void)isa;
+  for (; c + C <= block; c += C) tile_portable<R, C>(p, r, j + c);
+  for (; c < block; ++c) tile_portable<R, 1>(p, r, j + c);
+}
+
+// Outputs [begin, end): blocks of output rows small enough to stay in cache
+// while every input row passes over them, so W is read from memory once.
+inline void slice(Isa isa, const Linear& p, Index begin, Index end) {
+  constexpr Index block = 16;
+  for (Index j = begin; j < end; j += block) {
+    const Index len = std::min(block, end - j);
+    Index r = 0;
+    for (; r + 4 <= p.n; r += 4) tile_rows<4>(isa, p, r, j, len);
+    switch (p.n - r) {
+      case 3: tile_rows<3>(isa, p, r, j, len); break;
+      case 2: tile_rows<2>(isa, p, r, j, len); break;
+      case 1: tile_rows<1>(isa, p, r, j, len); break;
+      default: break;
+    }
+  }
+}
+
+// Below this many weights a product stays in the calling thread: the hand-off
+// to a worker costs a few microseconds.
+inline constexpr double min_weights_per_part = double(1 << 16);
+// Slices of the outputs start at multiples of this.
+inline constexpr Index grain = 64;
+
+/// y[r][j] = b[j] + sum_k W[j][k] x[r][k] for r < n, j < out, the outputs
+/// cut into slices across gea's thread pool (gea/threads.hpp). Each output's
+/// sum is formed in one thread in the order above, so the thread count never
+/// changes a bit. `isa` chooses the path; avx512 needs has_avx512().
+inline void linear(const Linear& p, Isa isa = best_isa()) {
+  GEA_ASSERT(p.depth % lanes == 0 && p.ldw >= p.depth && p.ldx >= p.depth && p.ldy >= p.out);
+  GEA_ASSERT(isa == Isa::portable || has_avx512());
+  if (p.n <= 0 || p.out <= 0) return;
+  const int threads = ThreadPool::instance().threads();
+  const double work = double(p.out) * double(p.depth);
+  int parts = 1;
+  if (threads > 1 && work >= 2 * min_weights_per_part)
+    parts = int(std::min({double(threads), work / min_weights_per_part, double((p.out + grain - 1) / grain)}));
+  const Index grains = (p.out + grain - 1) / grain;
+  auto begin = [&](int part) { return std::min(p.out, grains * Index(part) / Index(parts) * grain); };
+  ThreadPool::instance().parallel_for(parts, [&](int part) { slice(isa, p, begin(part), begin(part + 1)); });
+}
+
+}  // namespace gea::detail::bf16
+
+#undef GEA_BF16_AVX512_TARGET
+#undef GEA_BF16_AVX512
