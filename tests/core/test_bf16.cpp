@@ -35,8 +35,9 @@ struct ThreadCount {
   ~ThreadCount() { gea::set_num_threads(saved); }
 };
 
-// Unit roundoff of bfloat16 (8 significant bits) and of float32 (24).
-constexpr double u_bf16 = 1.0 / 512;
+// Unit roundoff of bfloat16 (8 significant bits, 7 stored) and of float32
+// (24): rounding to nearest moves w by at most u |w|.
+constexpr double u_bf16 = 1.0 / 256;
 constexpr double u_f32 = 1.0 / (1 << 24);
 // Higham's gamma_k: a float sum of k products is off by at most gamma_k times
 // the sum of their magnitudes, whatever the order of the sum.
@@ -170,20 +171,43 @@ TEST_CASE("MlpBf16 stays within the derived bound of the float32 MLP", "[bf16]")
   }
 }
 
-TEST_CASE("MlpBf16 on GEA's action decoder stays within the derived bound", "[bf16][large]") {
+TEST_CASE("MlpBf16 on GEA's action decoder: each layer within its bound, the whole within the rounding's spread", "[bf16][large]") {
   const gea::Mlp mlp({1024, 4096, 4096, 4096, 21}, gea::Activation::relu, 11);
   const gea::MlpBf16 bf(mlp);
   CHECK(bf.bytes() == std::size_t(mlp.num_parameters() - (3 * 4096 + 21)) * 2);
   const Matrix x = random_matrix(2, 1024, 5);
+  // Layer by layer on the float32 MLP's own activations, the worst-case bound
+  // of error_bound() is tight up to the random signs of the rounding errors.
+  Matrix a = x;
+  for (Index l = 0; l < mlp.num_layers(); ++l) {
+    INFO("layer " << l);
+    const bool last = l + 1 == mlp.num_layers();
+    gea::Mlp layer = gea::Mlp::zeros({mlp.widths()[l], mlp.widths()[l + 1]}, gea::Activation::identity);
+    layer.weight(0) = mlp.weight(l);
+    layer.bias(0) = mlp.bias(l);
+    const gea::MlpBf16 layer_bf(layer);
+    gea::Mlp::Workspace wsf;
+    gea::MlpBf16::Workspace wsb;
+    const Matrix yf = layer.forward(a, wsf);
+    const MatrixD bound = error_bound(layer, layer_bf, a);
+    const MatrixD err = (layer_bf.forward(a, wsb).cast<double>() - yf.cast<double>()).cwiseAbs();
+    CHECK((err.array() <= bound.array()).all());
+    CHECK(err.maxCoeff() > 1e-3 * bound.maxCoeff());  // and the bound is not vacuous
+    a = last ? yf : Matrix(yf.cwiseMax(0.0f));
+  }
+  // Through four layers the worst case grows with |W| and says little; the
+  // rounding errors are independent with zero mean and an rms of at most
+  // u_bf16 |w| / sqrt(3) (uniform over half an ulp), so each layer adds about
+  // that much relative rms error and L layers sqrt(L) times it: 4.5e-3 here.
+  // Measured with seeds 1 and 2 and 8 inputs: rms 3.0e-3 to 3.3e-3 of the
+  // output rms, max 2.9e-3 to 3.9e-3 of max |y|.
   gea::Mlp::Workspace wsf;
   gea::MlpBf16::Workspace wsb;
   const Matrix yf = mlp.forward(x, wsf);
   const Matrix& yb = bf.forward(x, wsb);
-  const MatrixD err = (yb.cast<double>() - yf.cast<double>()).cwiseAbs();
-  CHECK((err.array() <= error_bound(mlp, bf, x).array()).all());
-  // Measured: about 1e-3 of the largest output, where the worst case above is
-  // about 1e-2; 2^-9 / sqrt(3) per weight adds up at random signs.
-  CHECK(err.maxCoeff() < 1e-2 * yf.cwiseAbs().maxCoeff());
+  const double spread = std::sqrt(double(mlp.num_layers())) * u_bf16 / std::sqrt(3.0);
+  CHECK((yb - yf).norm() < 2 * spread * yf.norm());
+  CHECK((yb - yf).norm() > 0.1 * spread * yf.norm());
 }
 
 TEST_CASE("MlpBf16 gives the same bits at 1 and 2 threads", "[bf16][threads]") {
