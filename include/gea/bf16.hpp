@@ -7,9 +7,10 @@
 // over memory bandwidth, and bfloat16 halves those bytes. Only the weights
 // are rounded (to nearest even, as torch's Tensor.bfloat16()); biases,
 // activations and every sum stay float32, so the outputs differ from the
-// float32 MLP by the weight rounding alone (relative 2^-9 per weight) plus
-// float summation order. The kernel and its summation order are in
-// gea/detail/bf16.hpp.
+// float32 MLP by the weight rounding alone (relative 2^-8 at most per
+// weight: bfloat16 keeps 8 significant bits) plus float summation order. The
+// kernel and its summation order are in gea/detail/bf16.hpp;
+// gea/tokenizer/bf16.hpp decodes action tokens through such a decoder.
 #pragma once
 
 #include <Eigen/Core>

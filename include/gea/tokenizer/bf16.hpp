@@ -1,0 +1,104 @@
+// gea/tokenizer/bf16.hpp: action detokenization with the decoder's weights in
+// bfloat16, TokenizerDecoderBf16 (gea's option; the paper states no
+// precision for the decoder).
+//
+// At batch 1, decoding is a chain of matrix-vector products bound by the
+// weight bytes read: 151 MB in float32 for GEA's decoder, 76 MB in bfloat16.
+// The decoder is gea::MlpBf16 (gea/bf16.hpp): weights rounded to nearest
+// even, biases, activations and sums in float32. Measured on GEA's decoder
+// with torch-default weights, the outputs are within about 0.4% of the
+// largest float32 output (tests/core/test_bf16.cpp bounds it).
+//
+// The object copies what decoding needs from a TokenizerModel (codebooks,
+// token map, embodiments and the rounded decoder), so it does not refer to the
+// model afterwards: rebuild it after the model is trained further.
+#pragma once
+
+#include <cstdint>
+#include <string>
+#include <vector>
+
+#include "gea/bf16.hpp"
+#include "gea/error.hpp"
+#include "gea/matrix.hpp"
+#include "gea/tokenizer/model.hpp"
+
+namespace gea {
+
+/// Token ids -> actions, as TokenizerModel::decode(), through a bfloat16 copy
+/// of the model's decoder. Const and shareable between threads, each with its
+/// own Workspace.
+class TokenizerDecoderBf16 {
+ public:
+  using Matrix = RowMatrix<float>;
+
+  /// Scratch of decode(); allocation-free after the first call at a batch size.
+  class Workspace {
+    friend class TokenizerDecoderBf16;
+    IndexMatrix codes;
+    Matrix code_sum, padded;
+    MlpBf16::Workspace decoder;
+  };
+
+  /// Copies what decoding needs from `model`, whose codebooks must be
+  /// initialised, and rounds its decoder's weights to bfloat16.
+  explicit TokenizerDecoderBf16(const TokenizerModel& model)
+      : rvq_(checked(model).rvq()),
+        tokens_(model.token_map()),
+        embodiments_(model.embodiments()),
+        decoder_(model.decoder()) {}
+
+  const MlpBf16& decoder() const { return decoder_; }
+  const EmbodimentRegistry& embodiments() const { return embodiments_; }
+
+  /// N x Q codes -> N x d actions of `embodiment` (decoded, truncated,
+  /// denormalised) into `actions`, with `ws`.
+  void decode_codes(const Eigen::Ref<const IndexMatrix>& codes, const std::string& embodiment,
+                    Eigen::Ref<Matrix> actions, Workspace& ws) const {
+    static constexpr const char* where = "gea::TokenizerDecoderBf16::decode()";
+    const Embodiment& e = embodiments_.get(embodiment);
+    detail::require_shape(actions, codes.rows(), e.dim, where, "actions");
+    ws.code_sum.resize(codes.rows(), rvq_.options().dim);
+    rvq_.decode_into(codes, ws.code_sum);
+    const Matrix& padded = decoder_.forward(ws.code_sum, ws.decoder);
+    e.normalizer.denormalize_into(padded.leftCols(e.dim), actions);
+  }
+
+  /// N x Q token ids -> N x d actions of `embodiment` into `actions`, with `ws`.
+  void decode(const Eigen::Ref<const IndexMatrix>& ids, const std::string& embodiment, Eigen::Ref<Matrix> actions,
+              Workspace& ws) const {
+    ws.codes.resize(ids.rows(), tokens_.levels);
+    tokens_.to_codes(ids, ws.codes);
+    decode_codes(ws.codes, embodiment, actions, ws);
+  }
+  /// N x Q token ids -> N x d actions of `embodiment`.
+  Matrix decode(const Eigen::Ref<const IndexMatrix>& ids, const std::string& embodiment) const {
+    Matrix actions(ids.rows(), embodiments_.get(embodiment).dim);
+    Workspace ws;
+    decode(ids, embodiment, actions, ws);
+    return actions;
+  }
+  /// A flat run of ids, Q per action (as an LLM emits them) -> N x d actions.
+  Matrix decode(const std::vector<std::int32_t>& ids, const std::string& embodiment) const {
+    const IndexMatrix codes = tokens_.to_codes(ids);
+    Matrix actions(codes.rows(), embodiments_.get(embodiment).dim);
+    Workspace ws;
+    decode_codes(codes, embodiment, actions, ws);
+    return actions;
+  }
+
+ private:
+  static const TokenizerModel& checked(const TokenizerModel& model) {
+    if (!model.rvq().initialized())
+      detail::fail<logic_error>("gea::TokenizerDecoderBf16::TokenizerDecoderBf16(): the model's codebooks are not "
+                                "initialised (train, init_codebooks() or load() first)");
+    return model;
+  }
+
+  ResidualVQ rvq_;
+  TokenMap tokens_;
+  EmbodimentRegistry embodiments_;
+  MlpBf16 decoder_;
+};
+
+}  // namespace gea
