@@ -1,6 +1,14 @@
-// MLP forward (and a training step) at the GEA tokenizer encoder's shape
+// MLP forward and training step at the GEA tokenizer encoder's shape
 // {21, 4096, 4096, 4096, 1024}, gea against libtorch on the same weights.
+//
+// The torch side of gea's MLPs (the Linear stack with relu between layers on
+// gea's weights) is defined here once and declared in bench_tokenizer.cpp,
+// whose encoder and decoder are the same kind of stack.
 #include <gea/mlp.hpp>
+
+#include <algorithm>
+#include <cmath>
+#include <vector>
 
 #include "bench_support.hpp"
 
@@ -8,44 +16,92 @@
 #include <torch/torch.h>
 #endif
 
-namespace {
+namespace gea_bench {
 
-const std::vector<gea::Index> kEncoder = {21, 4096, 4096, 4096, 1024};
-
-double flops_per_sample(const std::vector<gea::Index>& w) {
+/// Multiply-adds x 2 of one sample through Linear layers of these widths.
+double flops_per_sample(const std::vector<gea::Index>& widths) {
   double f = 0;
-  for (std::size_t i = 0; i + 1 < w.size(); ++i) f += 2.0 * double(w[i]) * double(w[i + 1]);
+  for (std::size_t i = 0; i + 1 < widths.size(); ++i) f += 2.0 * double(widths[i]) * double(widths[i + 1]);
   return f;
 }
 
+#ifdef GEA_BENCH_HAVE_TORCH
+
+/// A copy of a row-major matrix as a torch tensor.
+torch::Tensor to_torch(const Eigen::Ref<const gea::RowMatrix<float>>& m) {
+  return torch::from_blob(const_cast<float*>(m.data()), {m.rows(), m.cols()},
+                          {m.outerStride(), 1}, torch::kFloat32)
+      .clone();
+}
+
+/// gea's layers as torch tensors: weight 0, bias 0, weight 1, ... in gea's
+/// flat order, so that the flattened gradients line up with gradients().
+std::vector<torch::Tensor> torch_layers(const gea::Mlp& mlp, bool requires_grad) {
+  std::vector<torch::Tensor> layers;
+  for (gea::Index l = 0; l < mlp.num_layers(); ++l) {
+    layers.push_back(to_torch(mlp.weight(l)).requires_grad_(requires_grad));
+    layers.push_back(to_torch(mlp.bias(l).transpose()).reshape({-1}).requires_grad_(requires_grad));
+  }
+  return layers;
+}
+
+/// torch.nn.Linear after Linear on `layers`, relu between them (gea's
+/// Activation::relu, the tokenizer's activation).
+torch::Tensor torch_mlp(const std::vector<torch::Tensor>& layers, torch::Tensor x) {
+  for (std::size_t i = 0; i < layers.size(); i += 2) {
+    x = torch::nn::functional::linear(x, layers[i], layers[i + 1]);
+    if (i + 2 < layers.size()) x = torch::relu(x);
+  }
+  return x;
+}
+
+/// max |a - b| / max |b| over n values, a torch tensor against gea's buffer.
+double relative_error(const torch::Tensor& a, const float* b, std::int64_t n) {
+  const torch::Tensor dense = a.contiguous().to(torch::kFloat32).reshape({-1});
+  if (dense.numel() != n) return INFINITY;
+  const Eigen::Map<const Eigen::VectorXf> x(dense.data_ptr<float>(), n), y(b, n);
+  return double((x - y).cwiseAbs().maxCoeff()) / std::max(1e-30, double(y.cwiseAbs().maxCoeff()));
+}
+
+/// Sets the counter rel_err to relative_error(a, b, n); past `tolerance` the case fails.
+bool check_agreement(benchmark::State& state, const torch::Tensor& a, const float* b, std::int64_t n,
+                     double tolerance) {
+  const double err = relative_error(a, b, n);
+  state.counters["rel_err"] = err;
+  if (err <= tolerance) return true;
+  state.SkipWithError("torch and gea disagree beyond the tolerance (see rel_err)");
+  return false;
+}
+#endif
+
+}  // namespace gea_bench
+
+namespace {
+
+using gea::Index;
+
+const std::vector<Index> kEncoder = {21, 4096, 4096, 4096, 1024};
+
+// The forward cases use its const forward with a workspace; the training
+// cases accumulate gradients into it without stepping, so its weights stay
+// those the torch twins copied.
 gea::Mlp& encoder() {
   static gea::Mlp mlp(kEncoder, gea::Activation::relu, 0);
   return mlp;
 }
 
-void BM_gea_mlp_forward(benchmark::State& state) {
-  const gea::Index batch = state.range(0);
-  gea::Mlp& mlp = encoder();
-  mlp.set_training(false);
-  const auto x = gea_bench::normal(batch, kEncoder.front(), 1);
-  for (auto _ : state) benchmark::DoNotOptimize(mlp.forward(x).data());
-  gea_bench::set_counters(state, batch, flops_per_sample(kEncoder));
-}
-BENCHMARK(BM_gea_mlp_forward)->Arg(1)->Arg(32)->Arg(256)->Unit(benchmark::kMillisecond)->UseRealTime();
+// A backward pass costs about twice the forward's products.
+constexpr double kTrainFlopsFactor = 3;
 
-// The const forward of a shared MLP with the caller's workspace (no input copy).
-void BM_gea_mlp_forward_workspace(benchmark::State& state) {
-  const gea::Index batch = state.range(0);
+void gea_forward(benchmark::State& state, Index batch) {
   const gea::Mlp& mlp = encoder();
   gea::Mlp::Workspace ws;
   const auto x = gea_bench::normal(batch, kEncoder.front(), 1);
   for (auto _ : state) benchmark::DoNotOptimize(mlp.forward(x, ws).data());
-  gea_bench::set_counters(state, batch, flops_per_sample(kEncoder));
+  gea_bench::set_counters(state, batch, gea_bench::flops_per_sample(kEncoder));
 }
-BENCHMARK(BM_gea_mlp_forward_workspace)->Arg(1)->Arg(32)->Arg(256)->Unit(benchmark::kMillisecond)->UseRealTime();
 
-void BM_gea_mlp_train_step(benchmark::State& state) {
-  const gea::Index batch = state.range(0);
+void gea_train_step(benchmark::State& state, Index batch) {
   gea::Mlp& mlp = encoder();
   mlp.set_training(true);
   const auto x = gea_bench::normal(batch, kEncoder.front(), 1);
@@ -55,70 +111,68 @@ void BM_gea_mlp_train_step(benchmark::State& state) {
     mlp.forward(x);
     benchmark::DoNotOptimize(mlp.backward(dy).data());
   }
-  gea_bench::set_counters(state, batch, 3 * flops_per_sample(kEncoder));
+  gea_bench::set_counters(state, batch, kTrainFlopsFactor * gea_bench::flops_per_sample(kEncoder));
 }
-BENCHMARK(BM_gea_mlp_train_step)->Arg(32)->Arg(256)->Unit(benchmark::kMillisecond)->UseRealTime();
 
 #ifdef GEA_BENCH_HAVE_TORCH
-torch::nn::Sequential torch_encoder() {
-  torch::nn::Sequential seq;
-  const gea::Mlp& g = encoder();
-  for (std::size_t i = 0; i + 1 < kEncoder.size(); ++i) {
-    torch::nn::Linear lin(kEncoder[i], kEncoder[i + 1]);
-    torch::NoGradGuard ng;
-    const auto l = gea::Index(i);
-    lin->weight.copy_(torch::from_blob(const_cast<float*>(g.weight(l).data()), {kEncoder[i + 1], kEncoder[i]}));
-    lin->bias.copy_(torch::from_blob(const_cast<float*>(g.bias(l).data()), {kEncoder[i + 1]}));
-    seq->push_back(lin);
-    if (i + 2 < kEncoder.size()) seq->push_back(torch::nn::ReLU());
-  }
-  return seq;
+const std::vector<torch::Tensor>& torch_encoder() {
+  static const std::vector<torch::Tensor> layers = gea_bench::torch_layers(encoder(), false);
+  return layers;
 }
 
-// Args: batch, torch threads.
-void BM_torch_mlp_forward(benchmark::State& state) {
-  const gea::Index batch = state.range(0);
-  torch::set_num_threads(int(state.range(1)));
-  static torch::nn::Sequential seq = torch_encoder();
-  auto x_g = gea_bench::normal(batch, kEncoder.front(), 1);
-  const auto x = torch::from_blob(x_g.data(), {batch, kEncoder.front()}).clone();
-  torch::NoGradGuard ng;
-  // Same weights, same input: the outputs agree with gea's.
-  const auto y = seq->forward(x).contiguous();
+void torch_forward(benchmark::State& state, Index batch) {
+  const auto x_g = gea_bench::normal(batch, kEncoder.front(), 1);
+  const torch::Tensor x = gea_bench::to_torch(x_g);
+  const auto& layers = torch_encoder();
+  c10::InferenceMode guard;
+  gea::Mlp::Workspace ws;
+  const auto& ref = encoder().forward(x_g, ws);
+  gea_bench::check_agreement(state, gea_bench::torch_mlp(layers, x), ref.data(), ref.size(), 1e-4);
+  for (auto _ : state) benchmark::DoNotOptimize(gea_bench::torch_mlp(layers, x).data_ptr());
+  gea_bench::set_counters(state, batch, gea_bench::flops_per_sample(kEncoder));
+}
+
+// As gea's step: gradients zeroed in place and accumulated into, and the
+// input gradient computed too.
+void torch_train_step(benchmark::State& state, Index batch) {
+  const auto x_g = gea_bench::normal(batch, kEncoder.front(), 1);
+  const auto dy_g = gea_bench::normal(batch, kEncoder.back(), 2);
+  const torch::Tensor x = gea_bench::to_torch(x_g).requires_grad_(true), dy = gea_bench::to_torch(dy_g);
+  static std::vector<torch::Tensor> layers = gea_bench::torch_layers(encoder(), true);
+  const auto step = [&] {
+    for (torch::Tensor p : layers)
+      if (p.grad().defined()) p.mutable_grad().zero_();
+    if (x.grad().defined()) x.mutable_grad().zero_();
+    gea_bench::torch_mlp(layers, x).backward(dy);
+  };
+  // Same weights, input and output gradient: the parameter gradients agree with gea's.
+  step();
   gea::Mlp& mlp = encoder();
-  mlp.set_training(false);
-  const auto& ref = mlp.forward(x_g);
-  const float err = (Eigen::Map<const gea::RowMatrix<float>>(y.data_ptr<float>(), batch, kEncoder.back()) - ref)
-                        .cwiseAbs().maxCoeff() / std::max(1e-30f, ref.cwiseAbs().maxCoeff());
-  if (err > 1e-4f) state.SkipWithError("torch and gea disagree");
-  for (auto _ : state) benchmark::DoNotOptimize(seq->forward(x).data_ptr());
-  gea_bench::set_counters(state, batch, flops_per_sample(kEncoder));
-  state.counters["threads"] = double(state.range(1));
-}
-BENCHMARK(BM_torch_mlp_forward)
-    ->ArgsProduct({{1, 32, 256}, {1, 2}})
-    ->Unit(benchmark::kMillisecond)
-    ->UseRealTime();
-
-void BM_torch_mlp_train_step(benchmark::State& state) {
-  const gea::Index batch = state.range(0);
-  torch::set_num_threads(int(state.range(1)));
-  static torch::nn::Sequential seq = torch_encoder();
-  const auto x = torch::randn({batch, kEncoder.front()});
-  const auto dy = torch::randn({batch, kEncoder.back()});
+  mlp.set_training(true);
+  mlp.zero_grad();
+  mlp.forward(x_g);
+  mlp.backward(dy_g);
+  std::vector<torch::Tensor> grads;
+  for (const auto& p : layers) grads.push_back(p.grad().reshape({-1}));
+  gea_bench::check_agreement(state, torch::cat(grads), mlp.gradients().data(), mlp.num_parameters(), 1e-3);
   for (auto _ : state) {
-    seq->zero_grad();
-    auto y = seq->forward(x);
-    y.backward(dy);
-    benchmark::DoNotOptimize(seq->parameters()[0].grad().data_ptr());
+    step();
+    benchmark::DoNotOptimize(layers.front().grad().data_ptr());
   }
-  gea_bench::set_counters(state, batch, 3 * flops_per_sample(kEncoder));
-  state.counters["threads"] = double(state.range(1));
+  gea_bench::set_counters(state, batch, kTrainFlopsFactor * gea_bench::flops_per_sample(kEncoder));
 }
-BENCHMARK(BM_torch_mlp_train_step)
-    ->ArgsProduct({{32, 256}, {1, 2}})
-    ->Unit(benchmark::kMillisecond)
-    ->UseRealTime();
 #endif
+
+const bool registered = [] {
+  gea_bench::add("mlp_forward", "gea", {1, 32, 256}, gea_forward);
+#ifdef GEA_BENCH_HAVE_TORCH
+  gea_bench::add("mlp_forward", "torch", {1, 32, 256}, torch_forward);
+#endif
+  gea_bench::add("mlp_train_step", "gea", {32, 256}, gea_train_step);
+#ifdef GEA_BENCH_HAVE_TORCH
+  gea_bench::add("mlp_train_step", "torch", {32, 256}, torch_train_step);
+#endif
+  return true;
+}();
 
 }  // namespace

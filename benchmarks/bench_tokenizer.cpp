@@ -1,0 +1,593 @@
+// GEA's action tokenizer at its own size (TokenizerConfig{}: 21-d padded
+// actions, encoder {21, 4096, 4096, 4096, 1024}, 2 codebooks x 512 codes x
+// 1024, decoder {1024, 4096, 4096, 4096, 21}) on a 7-d arm: detokenize
+// (ids -> actions), its per-call latency and its compiled table, tokenize
+// (actions -> ids) and one training step, each against libtorch doing the
+// same on the same weights, codebooks and data. Every torch case checks its
+// result against gea's in setup.
+#include <gea/tokenizer/training.hpp>
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstdint>
+#include <exception>
+#include <memory>
+#include <stdexcept>
+#include <string>
+#include <vector>
+
+#include "bench_support.hpp"
+
+#ifdef GEA_BENCH_HAVE_TORCH
+#include <torch/torch.h>
+#endif
+
+namespace gea_bench {
+// Defined in bench_mlp.cpp.
+double flops_per_sample(const std::vector<gea::Index>& widths);
+#ifdef GEA_BENCH_HAVE_TORCH
+torch::Tensor to_torch(const Eigen::Ref<const gea::RowMatrix<float>>& m);
+std::vector<torch::Tensor> torch_layers(const gea::Mlp& mlp, bool requires_grad);
+torch::Tensor torch_mlp(const std::vector<torch::Tensor>& layers, torch::Tensor x);
+double relative_error(const torch::Tensor& a, const float* b, std::int64_t n);
+bool check_agreement(benchmark::State& state, const torch::Tensor& a, const float* b, std::int64_t n,
+                     double tolerance);
+#endif
+}  // namespace gea_bench
+
+namespace {
+
+using gea::Index;
+using Matrix = gea::RowMatrix<float>;
+
+const std::string kArm = "arm";
+constexpr Index kArmDim = 7;
+constexpr Index kInitRows = 1024;  // actions whose encodings seed the k-means codebooks
+constexpr Index kTrainBatch = 256;
+
+// Bounds of the arm's min-max normaliser; any fixed ones make it do its work.
+gea::Embodiment arm() {
+  gea::Vector<double> low(kArmDim), high(kArmDim);
+  for (Index j = 0; j < kArmDim; ++j) {
+    low(j) = -0.1 * double(j + 1);
+    high(j) = 0.2 * double(j + 1);
+  }
+  return {kArm, kArmDim, gea::Normalizer::min_max(low, high)};
+}
+
+// n actions uniform inside the arm's bounds.
+Matrix arm_actions(Index n, std::uint64_t seed) {
+  const gea::Normalizer norm = arm().normalizer;
+  gea::Rng rng(seed);
+  Matrix a(n, kArmDim);
+  for (Index i = 0; i < n; ++i)
+    for (Index j = 0; j < kArmDim; ++j) a(i, j) = float(rng.uniform(norm.first()(j), norm.second()(j)));
+  return a;
+}
+
+// GEA's tokenizer with the arm, its hidden width `hidden`, codebooks from k-means.
+gea::ActionTokenizer make_tokenizer(Index hidden) {
+  gea::TokenizerConfig config;
+  config.hidden = hidden;
+  config.embodiments.add(arm(), config.padded_dim);
+  gea::ActionTokenizer t(config, 0);
+  gea::ActionBatch batch;
+  batch.add(kArm, arm_actions(kInitRows, 11));
+  t.init_codebooks(batch);
+  return t;
+}
+
+// The inference cases use it as a const TokenizerModel; the training cases train a copy.
+const gea::ActionTokenizer& gea_tokenizer() {
+  static const gea::ActionTokenizer t = make_tokenizer(gea::TokenizerConfig{}.hidden);
+  return t;
+}
+
+// n x Q token ids of uniformly drawn codes.
+gea::IndexMatrix random_ids(const gea::TokenizerModel& m, Index n, std::uint64_t seed) {
+  const gea::TokenMap& map = m.token_map();
+  gea::Rng rng(seed);
+  gea::IndexMatrix ids(n, map.levels);
+  for (Index i = 0; i < n; ++i)
+    for (std::int32_t q = 0; q < map.levels; ++q)
+      ids(i, q) = map.id(q, std::int32_t(rng.below(std::uint64_t(map.codebook_size))));
+  return ids;
+}
+
+// Per sample: the quantiser's one distance product per level (K x D).
+double search_flops(const gea::TokenizerModel& m) {
+  const gea::RvqOptions& o = m.config().rvq;
+  return 2.0 * double(o.levels * o.codebook_size * o.dim);
+}
+double encode_flops(const gea::TokenizerModel& m) {
+  return gea_bench::flops_per_sample(m.encoder().widths()) + search_flops(m);
+}
+double decode_flops(const gea::TokenizerModel& m) { return gea_bench::flops_per_sample(m.decoder().widths()); }
+// Forward and backward through both MLPs (a backward costs two forwards'
+// products) and the search.
+double train_flops(const gea::TokenizerModel& m) {
+  return 3 * (gea_bench::flops_per_sample(m.encoder().widths()) + decode_flops(m)) + search_flops(m);
+}
+
+// A case body whose setup or step may throw (a gea error, a torch error)
+// reports the error instead of ending the program.
+template <class Fn>
+auto guarded(Fn fn) {
+  return [fn](benchmark::State& state, Index batch) {
+    try {
+      fn(state, batch);
+    } catch (const std::exception& e) {
+      state.SkipWithError(e.what());
+    }
+  };
+}
+
+// ---- latency -------------------------------------------------------------------
+
+constexpr int kLatencyCalls = 1000, kLatencyWarmup = 10;
+
+// Times call(i) for i < kLatencyCalls one by one (after a few untimed calls
+// that size the scratch) and reports the median and 99th percentile.
+template <class Call>
+void time_calls(benchmark::State& state, double flops_per_call, Call call) {
+  for (int i = 0; i < kLatencyWarmup; ++i) call(i);
+  std::vector<double> us;
+  us.reserve(kLatencyCalls);
+  for (auto _ : state) {
+    us.clear();
+    for (int i = 0; i < kLatencyCalls; ++i) {
+      const auto t0 = std::chrono::steady_clock::now();
+      call(i);
+      const auto t1 = std::chrono::steady_clock::now();
+      us.push_back(std::chrono::duration<double, std::micro>(t1 - t0).count());
+    }
+  }
+  if (us.empty()) return;  // the case was skipped
+  std::sort(us.begin(), us.end());
+  const double p50 = us[us.size() / 2], p99 = us[us.size() * 99 / 100];
+  state.counters["p50_us"] = p50;
+  state.counters["p99_us"] = p99;
+  state.counters["p99_over_p50"] = p99 / p50;
+  gea_bench::set_counters(state, kLatencyCalls, flops_per_call);
+}
+
+// ---- gea -----------------------------------------------------------------------
+
+// The timed loop of m.decode(ids) into one output with one workspace (nothing
+// allocated per call); returns the nanoseconds per action.
+double time_decode(benchmark::State& state, const gea::TokenizerModel& m, const gea::IndexMatrix& ids) {
+  Matrix actions(ids.rows(), kArmDim);
+  gea::TokenizerModel::Workspace ws;
+  const auto start = std::chrono::steady_clock::now();
+  for (auto _ : state) {
+    m.decode(ids, kArm, actions, ws);
+    benchmark::DoNotOptimize(actions.data());
+    benchmark::ClobberMemory();
+  }
+  const std::chrono::duration<double, std::nano> elapsed = std::chrono::steady_clock::now() - start;
+  return elapsed.count() / (double(state.iterations()) * double(ids.rows()));
+}
+
+void gea_detokenize(benchmark::State& state, Index batch) {
+  const gea::TokenizerModel& m = gea_tokenizer();
+  time_decode(state, m, random_ids(m, batch, 21));
+  gea_bench::set_counters(state, batch, decode_flops(m));
+}
+
+void gea_detokenize_latency(benchmark::State& state, Index) {
+  const gea::TokenizerModel& m = gea_tokenizer();
+  const gea::IndexMatrix ids = random_ids(m, kLatencyCalls, 22);
+  Matrix action(1, kArmDim);
+  gea::TokenizerModel::Workspace ws;
+  time_calls(state, decode_flops(m), [&](int i) {
+    m.decode(ids.middleRows(i, 1), kArm, action, ws);
+    benchmark::DoNotOptimize(action.data());
+    benchmark::ClobberMemory();
+  });
+}
+
+// The table holds the decoded padded action of every code tuple, K^Q x
+// padded_dim, whatever the decoder's widths: a narrow decoder (hidden 64 here)
+// makes the same 262,144 x 21 table as GEA's, and its lookups cost the same,
+// while compiling GEA's own would take some 20 TFLOP (262,144 decoder passes).
+constexpr Index kTableHidden = 64;
+
+const gea::TokenizerModel& table_tokenizer() {
+  static const gea::TokenizerModel m = [] {
+    gea::TokenizerModel t = make_tokenizer(kTableHidden);
+    t.compile_detokenizer();
+    return t;
+  }();
+  return m;
+}
+
+void gea_detokenize_table(benchmark::State& state, Index batch) {
+  const gea::TokenizerModel& m = table_tokenizer();
+  const gea::IndexMatrix ids = random_ids(m, batch, 23);
+  // The table gives what the decoder gives.
+  gea::TokenizerModel plain = m;
+  plain.clear_detokenizer();
+  const Matrix ref = plain.decode(ids, kArm), got = m.decode(ids, kArm);
+  const double err = double((got - ref).cwiseAbs().maxCoeff()) / double(ref.cwiseAbs().maxCoeff());
+  state.counters["rel_err"] = err;
+  if (!(err <= 1e-4)) state.SkipWithError("the compiled table and the decoder disagree (see rel_err)");
+  state.counters["ns_per_action"] = time_decode(state, m, ids);
+  state.SetItemsProcessed(std::int64_t(state.iterations()) * batch);
+}
+
+void gea_tokenize(benchmark::State& state, Index batch) {
+  const gea::TokenizerModel& m = gea_tokenizer();
+  const Matrix actions = arm_actions(batch, 31);
+  gea::IndexMatrix ids(batch, m.config().rvq.levels);
+  gea::TokenizerModel::Workspace ws;
+  for (auto _ : state) {
+    m.encode(actions, kArm, ids, ws);
+    benchmark::DoNotOptimize(ids.data());
+    benchmark::ClobberMemory();
+  }
+  gea_bench::set_counters(state, batch, encode_flops(m));
+}
+
+// ---- training ------------------------------------------------------------------
+
+// GEA's optimiser settings (AdamW, cosine decay over 15k updates; the peak rate
+// is gea's choice) with the schedule starting at its peak instead of a warmup
+// from 0, so that the first step moves the weights and the setup check covers
+// AdamW's update too. The rate does not change a step's cost.
+gea::TrainOptions train_options() {
+  gea::TrainOptions o;
+  o.warmup_fraction = 0;
+  return o;
+}
+
+#ifdef GEA_BENCH_HAVE_TORCH
+// The arm's min-max normaliser (clip policy) in torch, as gea's Normalizer.
+struct TorchArm {
+  torch::Tensor low, scale, half_span;  // [d]: low, 2 / (high - low), (high - low) / 2
+  Index padded_dim = 0;
+
+  explicit TorchArm(const gea::TokenizerModel& m) : padded_dim(m.config().padded_dim) {
+    const gea::Normalizer& n = m.embodiments().get(kArm).normalizer;
+    if (n.kind() != gea::NormKind::min_max || n.policy() != gea::OutOfRange::clip)
+      throw std::runtime_error("the torch twin implements min-max normalisation with clipping only");
+    const Eigen::VectorXf lo = n.first().cast<float>(), span = (n.second() - n.first()).cast<float>();
+    low = torch::from_blob(const_cast<float*>(lo.data()), {lo.size()}).clone();
+    half_span = torch::from_blob(const_cast<float*>(span.data()), {span.size()}).clone() * 0.5;
+    scale = 1.0 / half_span;
+  }
+  // N x d actions -> N x padded_dim, normalised and zero-padded.
+  torch::Tensor pad_normalized(const torch::Tensor& actions) const {
+    const torch::Tensor y = ((actions - low) * scale - 1).clamp(-1, 1);
+    return torch::constant_pad_nd(y, {0, padded_dim - y.size(1)});
+  }
+  // N x padded_dim decoder output -> N x d actions.
+  torch::Tensor truncate_denormalized(const torch::Tensor& y) const {
+    return torch::addcmul(low, y.narrow(1, 0, low.size(0)).clamp(-1, 1) + 1, half_span);
+  }
+};
+
+// Level q's K x D codebook of gea's quantiser, copied.
+torch::Tensor torch_codebook(const gea::ResidualVQ& rvq, Index q) { return gea_bench::to_torch(rvq.codebook(q)); }
+
+// Inference: gea's weights, codebooks (with their squared norms, computed
+// once) and token offset in torch.
+struct TorchTokenizer {
+  std::vector<torch::Tensor> encoder, decoder, books, norms;
+  TorchArm arm;
+  std::int64_t offset;
+
+  explicit TorchTokenizer(const gea::TokenizerModel& m)
+      : encoder(gea_bench::torch_layers(m.encoder(), false)),
+        decoder(gea_bench::torch_layers(m.decoder(), false)),
+        arm(m),
+        offset(m.token_map().offset) {
+    if (m.config().activation != gea::Activation::relu || m.config().token_layout != gea::TokenLayout::shared)
+      throw std::runtime_error("the torch twin implements relu MLPs and the shared token layout only");
+    for (Index q = 0; q < m.rvq().levels(); ++q) {
+      books.push_back(torch_codebook(m.rvq(), q));
+      norms.push_back(books.back().pow(2).sum(1));
+    }
+  }
+
+  // N x d actions -> N x Q ids: the greedy residual search, one addmm per level.
+  torch::Tensor tokenize(const torch::Tensor& actions) const {
+    torch::Tensor r = gea_bench::torch_mlp(encoder, arm.pad_normalized(actions));
+    std::vector<torch::Tensor> ids;
+    for (std::size_t q = 0; q < books.size(); ++q) {
+      const torch::Tensor code = torch::addmm(norms[q], r, books[q].t(), 1, -2).argmin(1);
+      ids.push_back(code + offset);
+      if (q + 1 < books.size()) r = r - books[q].index_select(0, code);
+    }
+    return torch::stack(ids, 1);
+  }
+
+  // N x Q ids -> N x d actions.
+  torch::Tensor detokenize(const torch::Tensor& ids) const {
+    const torch::Tensor codes = ids - offset;
+    torch::Tensor sum = books[0].index_select(0, codes.select(1, 0));
+    for (std::size_t q = 1; q < books.size(); ++q) sum = sum + books[q].index_select(0, codes.select(1, q));
+    return arm.truncate_denormalized(gea_bench::torch_mlp(decoder, sum));
+  }
+};
+
+const TorchTokenizer& torch_tokenizer() {
+  static const TorchTokenizer t(gea_tokenizer());
+  return t;
+}
+
+torch::Tensor torch_ids(const gea::IndexMatrix& ids) {
+  return torch::from_blob(const_cast<std::int32_t*>(ids.data()), {ids.rows(), ids.cols()}, torch::kInt32)
+      .to(torch::kInt64);
+}
+
+void torch_detokenize(benchmark::State& state, Index batch) {
+  const gea::TokenizerModel& m = gea_tokenizer();
+  const TorchTokenizer& t = torch_tokenizer();
+  const gea::IndexMatrix ids = random_ids(m, batch, 21);
+  const torch::Tensor ids_t = torch_ids(ids);
+  c10::InferenceMode guard;
+  const Matrix ref = m.decode(ids, kArm);
+  gea_bench::check_agreement(state, t.detokenize(ids_t), ref.data(), ref.size(), 1e-4);
+  for (auto _ : state) benchmark::DoNotOptimize(t.detokenize(ids_t).data_ptr());
+  gea_bench::set_counters(state, batch, decode_flops(m));
+}
+
+void torch_detokenize_latency(benchmark::State& state, Index) {
+  const gea::TokenizerModel& m = gea_tokenizer();
+  const TorchTokenizer& t = torch_tokenizer();
+  const torch::Tensor ids = torch_ids(random_ids(m, kLatencyCalls, 22));
+  c10::InferenceMode guard;
+  time_calls(state, decode_flops(m),
+             [&](int i) { benchmark::DoNotOptimize(t.detokenize(ids.narrow(0, i, 1)).data_ptr()); });
+}
+
+// Rows of the check against gea's ids: enough to see a systematic
+// difference, a fraction of a 4096-row encode.
+constexpr Index kTokenizeCheckRows = 512;
+
+void torch_tokenize(benchmark::State& state, Index batch) {
+  const gea::TokenizerModel& m = gea_tokenizer();
+  const TorchTokenizer& t = torch_tokenizer();
+  const Matrix actions = arm_actions(batch, 31);
+  const torch::Tensor actions_t = gea_bench::to_torch(actions);
+  c10::InferenceMode guard;
+  // Rows whose ids differ from gea's: only a near-tie between two codes may
+  // differ in the last bits of a distance.
+  const Index checked = std::min(batch, kTokenizeCheckRows);
+  const gea::IndexMatrix ref = m.encode(actions.topRows(checked), kArm);
+  const torch::Tensor ids = t.tokenize(actions_t).narrow(0, 0, checked).to(torch::kInt32).contiguous();
+  const Eigen::Map<const gea::IndexMatrix> got(ids.data_ptr<std::int32_t>(), checked, ref.cols());
+  Index differing = 0;
+  for (Index i = 0; i < checked; ++i) differing += got.row(i) != ref.row(i) ? 1 : 0;
+  state.counters["mismatch"] = double(differing) / double(checked);
+  if (double(differing) > 0.01 * double(checked))
+    state.SkipWithError("torch and gea choose different codes for more than 1% of the rows (see mismatch)");
+  for (auto _ : state) benchmark::DoNotOptimize(t.tokenize(actions_t).data_ptr());
+  gea_bench::set_counters(state, batch, encode_flops(m));
+}
+
+// One ActionTokenizer::train_step in torch: the same forward (straight-through
+// greedy residual VQ, commitment on each level's residual against its code),
+// reconstruction MSE over the arm's own 7 dims plus beta x commitment, backward,
+// the global gradient norm (gea measures it; its clip is off), AdamW with the
+// same rate, betas, eps and decay (none on biases), and the EMA codebook
+// update with Laplace-smoothed counts, plus the per-level code use gea reports.
+struct TorchTrainer {
+  std::vector<torch::Tensor> encoder, decoder;
+  std::vector<torch::Tensor> books, ema_counts, ema_sums;  // per level: K x D, K, K x D
+  std::vector<torch::Tensor> codes;                        // the last step's, per level
+  TorchArm arm;
+  gea::RvqOptions rvq;
+  gea::CosineWarmupSchedule schedule;
+  std::int64_t steps = 0;
+  std::unique_ptr<torch::optim::AdamW> adamw;
+
+  struct Stats {
+    double loss, grad_norm, perplexity_sum;
+    std::int64_t distinct_tuples;
+  };
+
+  TorchTrainer(const gea::ActionTokenizer& g, const gea::TrainOptions& options)
+      : encoder(gea_bench::torch_layers(g.encoder(), true)),
+        decoder(gea_bench::torch_layers(g.decoder(), true)),
+        arm(g),
+        rvq(g.config().rvq),
+        schedule(g.schedule()) {
+    const Index K = rvq.codebook_size, D = rvq.dim;
+    for (Index q = 0; q < rvq.levels; ++q) {
+      books.push_back(torch_codebook(g.rvq(), q));
+      ema_counts.push_back(
+          torch::from_blob(const_cast<float*>(g.rvq().ema_counts().data()) + q * K, {K}).clone());
+      ema_sums.push_back(
+          torch::from_blob(const_cast<float*>(g.rvq().ema_sums().data()) + q * K * D, {K, D}).clone());
+    }
+    std::vector<torch::Tensor> weights, biases;
+    for (const auto* mlp : {&encoder, &decoder})
+      for (std::size_t i = 0; i < mlp->size(); ++i) (i % 2 ? biases : weights).push_back((*mlp)[i]);
+    const gea::AdamWOptions& a = options.adamw;
+    const auto adamw_options = [&](double decay) {
+      return std::make_unique<torch::optim::AdamWOptions>(torch::optim::AdamWOptions(options.peak_lr)
+                                                              .betas(std::make_tuple(a.beta1, a.beta2))
+                                                              .eps(a.eps)
+                                                              .weight_decay(decay));
+    };
+    std::vector<torch::optim::OptimizerParamGroup> groups;
+    groups.emplace_back(weights, adamw_options(a.weight_decay));
+    groups.emplace_back(biases, adamw_options(options.decay_biases ? a.weight_decay : 0.0));
+    adamw = std::make_unique<torch::optim::AdamW>(groups);
+  }
+
+  std::vector<torch::Tensor> parameters() const {
+    std::vector<torch::Tensor> p = encoder;
+    p.insert(p.end(), decoder.begin(), decoder.end());
+    return p;
+  }
+
+  Stats step(const torch::Tensor& actions) {
+    const double lr = schedule.lr(steps);
+    for (auto& group : adamw->param_groups()) static_cast<torch::optim::AdamWOptions&>(group.options()).lr(lr);
+    adamw->zero_grad();
+    const torch::Tensor x = arm.pad_normalized(actions);
+    const torch::Tensor z = gea_bench::torch_mlp(encoder, x);
+    const auto Q = std::size_t(rvq.levels);
+    codes.assign(Q, {});
+    std::vector<torch::Tensor> inputs(Q);  // each level's residual, for the EMA sums
+    torch::Tensor residual = z, quantized, commitment;
+    for (std::size_t q = 0; q < Q; ++q) {
+      inputs[q] = residual.detach();
+      {
+        torch::NoGradGuard no_grad;
+        codes[q] = torch::addmm(books[q].pow(2).sum(1), inputs[q], books[q].t(), 1, -2).argmin(1);
+      }
+      const torch::Tensor e = books[q].index_select(0, codes[q]);
+      const torch::Tensor level = torch::mse_loss(residual, e);
+      commitment = q == 0 ? level : commitment + level;
+      residual = residual - e;
+      quantized = q == 0 ? e : quantized + e;
+    }
+    const torch::Tensor zq = z + (quantized - z).detach();
+    const torch::Tensor xhat = gea_bench::torch_mlp(decoder, zq);
+    const Index d = arm.low.size(0);
+    const torch::Tensor loss =
+        torch::mse_loss(xhat.narrow(1, 0, d), x.narrow(1, 0, d)) + rvq.beta * commitment;
+    loss.backward();
+    std::vector<torch::Tensor> norms;
+    for (const auto& p : parameters()) norms.push_back(p.grad().norm());
+    Stats stats{loss.item<double>(), torch::stack(norms).norm().item<double>(), 0.0, 0};
+    if (!std::isfinite(stats.loss) || !std::isfinite(stats.grad_norm))
+      throw std::runtime_error("the torch twin's loss or gradient is not finite");
+    adamw->step();
+    update_codebooks(inputs, stats);
+    ++steps;
+    return stats;
+  }
+
+  void update_codebooks(const std::vector<torch::Tensor>& inputs, Stats& stats) {
+    torch::NoGradGuard no_grad;
+    const Index K = rvq.codebook_size;
+    const double g = rvq.ema_decay, eps = rvq.ema_eps;
+    for (std::size_t q = 0; q < books.size(); ++q) {
+      const torch::Tensor counts = torch::bincount(codes[q], {}, K).to(torch::kFloat32);
+      const torch::Tensor sums = torch::zeros_like(books[q]).index_add_(0, codes[q], inputs[q]);
+      ema_counts[q].mul_(g).add_(counts, 1 - g);
+      ema_sums[q].mul_(g).add_(sums, 1 - g);
+      const double total = ema_counts[q].sum().item<double>();
+      const torch::Tensor smoothed = (ema_counts[q] + eps) * (total / (total + double(K) * eps));
+      books[q].copy_(ema_sums[q] / smoothed.unsqueeze(1));
+      const torch::Tensor p = counts / counts.sum();
+      stats.perplexity_sum += torch::exp(-torch::xlogy(p, p).sum()).item<double>();
+    }
+    torch::Tensor tuple = codes[0];
+    for (std::size_t q = 1; q < codes.size(); ++q) tuple = tuple * K + codes[q];
+    stats.distinct_tuples = std::get<0>(at::_unique(tuple)).numel();
+  }
+};
+#endif
+
+// GEA's tokenizer to train, a copy of the inference cases' one, and its batch.
+gea::ActionTokenizer trainer() {
+  gea::ActionTokenizer t = gea_tokenizer();
+  t.set_train_options(train_options());
+  return t;
+}
+
+struct GeaTraining {
+  gea::ActionTokenizer tokenizer = trainer();
+  gea::ActionBatch batch;
+  GeaTraining() { batch.add(kArm, arm_actions(kTrainBatch, 41)); }
+};
+
+#ifdef GEA_BENCH_HAVE_TORCH
+// gea's and torch's trainers from one state (built together, so that the
+// first step of each starts from it), and how far apart that step left them.
+struct Training : GeaTraining {
+  torch::Tensor actions = gea_bench::to_torch(batch.parts().front().actions);
+  TorchTrainer twin{tokenizer, train_options()};
+  double loss_err = 0, grad_norm_err = 0, codebook_err = 0, update_err = 0, code_mismatch = 0;
+
+  Training() {
+    // A layer whose update is compared: its weights before the step.
+    const torch::Tensor before = twin.decoder[0].detach().clone();
+    const gea::TrainStats g = tokenizer.train_step(batch);
+    const TorchTrainer::Stats t = twin.step(actions);
+    loss_err = std::abs(t.loss - g.loss) / std::abs(g.loss);
+    grad_norm_err = std::abs(t.grad_norm - g.grad_norm) / g.grad_norm;
+    codebook_err = rms_error(torch::stack(twin.books), tokenizer.rvq().codebooks().data());
+    const Eigen::Map<const Matrix> w0(before.data_ptr<float>(), before.size(0), before.size(1));
+    const Matrix gea_update = tokenizer.decoder().weight(0) - w0;
+    update_err = rms_error(twin.decoder[0].detach() - before, gea_update.data());
+    const gea::IndexMatrix& gea_codes = tokenizer.rvq().last_codes();
+    const torch::Tensor codes = torch::stack(twin.codes, 1).to(torch::kInt32).contiguous();
+    const Eigen::Map<const gea::IndexMatrix> torch_codes(codes.data_ptr<std::int32_t>(), gea_codes.rows(),
+                                                         gea_codes.cols());
+    Index differing = 0;
+    for (Index i = 0; i < gea_codes.rows(); ++i) differing += torch_codes.row(i) != gea_codes.row(i) ? 1 : 0;
+    code_mismatch = double(differing) / double(gea_codes.rows());
+  }
+
+  // ||a - b|| / ||b||: a few flipped near-zero gradient signs move single
+  // AdamW updates by 2 lr, which a max-based error would take for a mismatch.
+  static double rms_error(const torch::Tensor& a, const float* b) {
+    const torch::Tensor dense = a.contiguous();
+    const Eigen::Map<const Eigen::VectorXf> x(dense.data_ptr<float>(), dense.numel()), y(b, dense.numel());
+    return double((x - y).norm()) / std::max(1e-30, double(y.norm()));
+  }
+
+  void report(benchmark::State& state) const {
+    state.counters["loss_rel_err"] = loss_err;
+    state.counters["grad_norm_rel_err"] = grad_norm_err;
+    state.counters["codebook_rel_err"] = codebook_err;
+    state.counters["update_rel_err"] = update_err;
+    state.counters["code_mismatch"] = code_mismatch;
+    if (!(loss_err <= 1e-4 && grad_norm_err <= 1e-3 && codebook_err <= 1e-3 && update_err <= 1e-2 &&
+          code_mismatch <= 0.01))
+      state.SkipWithError("torch's training step and gea's disagree (see the *_err counters)");
+  }
+};
+#else
+using Training = GeaTraining;
+#endif
+
+Training& training() {
+  static Training t;
+  return t;
+}
+
+void gea_train_step(benchmark::State& state, Index batch) {
+  Training& tr = training();
+  for (auto _ : state) benchmark::DoNotOptimize(tr.tokenizer.train_step(tr.batch).loss);
+  gea_bench::set_counters(state, batch, train_flops(tr.tokenizer));
+}
+
+#ifdef GEA_BENCH_HAVE_TORCH
+void torch_train_step(benchmark::State& state, Index batch) {
+  Training& tr = training();
+  tr.report(state);
+  for (auto _ : state) benchmark::DoNotOptimize(tr.twin.step(tr.actions).loss);
+  gea_bench::set_counters(state, batch, train_flops(tr.tokenizer));
+}
+#endif
+
+const bool registered = [] {
+  gea_bench::add("detokenize", "gea", {1, 32, 256}, guarded(gea_detokenize));
+#ifdef GEA_BENCH_HAVE_TORCH
+  gea_bench::add("detokenize", "torch", {1, 32, 256}, guarded(torch_detokenize));
+#endif
+  gea_bench::add("detokenize_latency", "gea", {1}, guarded(gea_detokenize_latency));
+#ifdef GEA_BENCH_HAVE_TORCH
+  gea_bench::add("detokenize_latency", "torch", {1}, guarded(torch_detokenize_latency));
+#endif
+  gea_bench::add("detokenize_table", "gea", {1, 256}, guarded(gea_detokenize_table), benchmark::kMicrosecond);
+  gea_bench::add("tokenize", "gea", {256, 4096}, guarded(gea_tokenize));
+#ifdef GEA_BENCH_HAVE_TORCH
+  gea_bench::add("tokenize", "torch", {256, 4096}, guarded(torch_tokenize));
+#endif
+  gea_bench::add("train_step", "gea", {kTrainBatch}, guarded(gea_train_step));
+#ifdef GEA_BENCH_HAVE_TORCH
+  gea_bench::add("train_step", "torch", {kTrainBatch}, guarded(torch_train_step));
+#endif
+  return true;
+}();
+
+}  // namespace
