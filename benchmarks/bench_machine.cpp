@@ -37,6 +37,8 @@ void gea_sgemm(benchmark::State& state, Index n) {
   const SgemmInputs& in = sgemm_inputs(n);
   Matrix c(n, n);
   gea::detail::GemmPlan<float> plan;
+  // The first run sizes the plan's packing workspace (torch's first is its setup check).
+  plan.run<false, false>(n, n, n, 1.0f, in.a.data(), n, in.b.data(), n, 0.0f, c.data(), n);
   for (auto _ : state) {
     plan.run<false, false>(n, n, n, 1.0f, in.a.data(), n, in.b.data(), n, 0.0f, c.data(), n);
     benchmark::DoNotOptimize(c.data());

@@ -93,10 +93,15 @@ gea::Mlp& encoder() {
 // A backward pass costs about twice the forward's products.
 constexpr double kTrainFlopsFactor = 3;
 
+// A GEA-size case runs about one timed iteration, so each case makes one
+// untimed call first (the torch cases' setup check is theirs): the first call
+// at a batch size sizes the scratch and touches its pages.
+
 void gea_forward(benchmark::State& state, Index batch) {
   const gea::Mlp& mlp = encoder();
   gea::Mlp::Workspace ws;
   const auto x = gea_bench::normal(batch, kEncoder.front(), 1);
+  mlp.forward(x, ws);
   for (auto _ : state) benchmark::DoNotOptimize(mlp.forward(x, ws).data());
   gea_bench::set_counters(state, batch, gea_bench::flops_per_sample(kEncoder));
 }
@@ -106,11 +111,13 @@ void gea_train_step(benchmark::State& state, Index batch) {
   mlp.set_training(true);
   const auto x = gea_bench::normal(batch, kEncoder.front(), 1);
   const auto dy = gea_bench::normal(batch, kEncoder.back(), 2);
-  for (auto _ : state) {
+  const auto step = [&] {
     mlp.zero_grad();
     mlp.forward(x);
-    benchmark::DoNotOptimize(mlp.backward(dy).data());
-  }
+    return mlp.backward(dy).data();
+  };
+  step();
+  for (auto _ : state) benchmark::DoNotOptimize(step());
   gea_bench::set_counters(state, batch, kTrainFlopsFactor * gea_bench::flops_per_sample(kEncoder));
 }
 

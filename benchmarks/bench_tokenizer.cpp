@@ -154,11 +154,16 @@ void time_calls(benchmark::State& state, double flops_per_call, Call call) {
 
 // ---- gea -----------------------------------------------------------------------
 
+// A GEA-size case runs about one timed iteration, so each gea case makes one
+// untimed call first (the torch cases' setup check is theirs): the first call
+// at a batch size sizes the workspace and touches its pages.
+
 // The timed loop of m.decode(ids) into one output with one workspace (nothing
 // allocated per call); returns the nanoseconds per action.
 double time_decode(benchmark::State& state, const gea::TokenizerModel& m, const gea::IndexMatrix& ids) {
   Matrix actions(ids.rows(), kArmDim);
   gea::TokenizerModel::Workspace ws;
+  m.decode(ids, kArm, actions, ws);
   const auto start = std::chrono::steady_clock::now();
   for (auto _ : state) {
     m.decode(ids, kArm, actions, ws);
@@ -221,6 +226,7 @@ void gea_tokenize(benchmark::State& state, Index batch) {
   const Matrix actions = arm_actions(batch, 31);
   gea::IndexMatrix ids(batch, m.config().rvq.levels);
   gea::TokenizerModel::Workspace ws;
+  m.encode(actions, kArm, ids, ws);
   for (auto _ : state) {
     m.encode(actions, kArm, ids, ws);
     benchmark::DoNotOptimize(ids.data());
@@ -495,6 +501,7 @@ gea::ActionTokenizer trainer() {
 struct GeaTraining {
   gea::ActionTokenizer tokenizer = trainer();
   gea::ActionBatch batch;
+  bool stepped = false;  // the first step, which builds the optimiser state, is done
   GeaTraining() { batch.add(kArm, arm_actions(kTrainBatch, 41)); }
 };
 
@@ -524,6 +531,7 @@ struct Training : GeaTraining {
     Index differing = 0;
     for (Index i = 0; i < gea_codes.rows(); ++i) differing += torch_codes.row(i) != gea_codes.row(i) ? 1 : 0;
     code_mismatch = double(differing) / double(gea_codes.rows());
+    stepped = true;
   }
 
   // ||a - b|| / ||b||: a few flipped near-zero gradient signs move single
@@ -556,6 +564,8 @@ Training& training() {
 
 void gea_train_step(benchmark::State& state, Index batch) {
   Training& tr = training();
+  if (!tr.stepped) tr.tokenizer.train_step(tr.batch);
+  tr.stepped = true;
   for (auto _ : state) benchmark::DoNotOptimize(tr.tokenizer.train_step(tr.batch).loss);
   gea_bench::set_counters(state, batch, train_flops(tr.tokenizer));
 }
