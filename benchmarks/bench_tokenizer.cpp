@@ -5,6 +5,7 @@
 // (actions -> ids) and one training step, each against libtorch doing the
 // same on the same weights, codebooks and data. Every torch case checks its
 // result against gea's in setup.
+#include <gea/tokenizer/bf16.hpp>
 #include <gea/tokenizer/training.hpp>
 
 #include <algorithm>
@@ -160,9 +161,10 @@ void time_calls(benchmark::State& state, double flops_per_call, Call call) {
 
 // The timed loop of m.decode(ids) into one output with one workspace (nothing
 // allocated per call); returns the nanoseconds per action.
-double time_decode(benchmark::State& state, const gea::TokenizerModel& m, const gea::IndexMatrix& ids) {
+template <class Decoder>
+double time_decode(benchmark::State& state, const Decoder& m, const gea::IndexMatrix& ids) {
   Matrix actions(ids.rows(), kArmDim);
-  gea::TokenizerModel::Workspace ws;
+  typename Decoder::Workspace ws;
   m.decode(ids, kArm, actions, ws);
   const auto start = std::chrono::steady_clock::now();
   for (auto _ : state) {
@@ -180,17 +182,59 @@ void gea_detokenize(benchmark::State& state, Index batch) {
   gea_bench::set_counters(state, batch, decode_flops(m));
 }
 
-void gea_detokenize_latency(benchmark::State& state, Index) {
+template <class Decoder>
+void latency_of(benchmark::State& state, const Decoder& d) {
   const gea::TokenizerModel& m = gea_tokenizer();
   const gea::IndexMatrix ids = random_ids(m, kLatencyCalls, 22);
   Matrix action(1, kArmDim);
-  gea::TokenizerModel::Workspace ws;
+  typename Decoder::Workspace ws;
   time_calls(state, decode_flops(m), [&](int i) {
-    m.decode(ids.middleRows(i, 1), kArm, action, ws);
+    d.decode(ids.middleRows(i, 1), kArm, action, ws);
     benchmark::DoNotOptimize(action.data());
     benchmark::ClobberMemory();
   });
 }
+
+void gea_detokenize_latency(benchmark::State& state, Index) { latency_of(state, gea_tokenizer()); }
+
+// gea's two decoding options at GEA's size: the first layer precomputed on
+// the codes (TokenizerModel::compile_decoder_input()) and the decoder's
+// weights in bfloat16 (TokenizerDecoderBf16). Each reports its largest
+// difference from the float32 decoder (rel_err, relative to the largest
+// output) over the case's batch.
+const gea::TokenizerModel& first_layer_tokenizer() {
+  static const gea::TokenizerModel m = [] {
+    gea::TokenizerModel t = gea_tokenizer();
+    t.compile_decoder_input();
+    return t;
+  }();
+  return m;
+}
+const gea::TokenizerDecoderBf16& bf16_decoder() {
+  static const gea::TokenizerDecoderBf16 d(gea_tokenizer());
+  return d;
+}
+
+template <class Decoder>
+void report_difference(benchmark::State& state, const Decoder& d, const gea::IndexMatrix& ids) {
+  const Matrix ref = gea_tokenizer().decode(ids, kArm), got = d.decode(ids, kArm);
+  state.counters["rel_err"] = double((got - ref).cwiseAbs().maxCoeff()) / double(ref.cwiseAbs().maxCoeff());
+}
+
+void gea_first_layer_detokenize(benchmark::State& state, Index batch) {
+  const gea::IndexMatrix ids = random_ids(gea_tokenizer(), batch, 21);
+  report_difference(state, first_layer_tokenizer(), ids);
+  time_decode(state, first_layer_tokenizer(), ids);
+  gea_bench::set_counters(state, batch, decode_flops(gea_tokenizer()));
+}
+void gea_bf16_detokenize(benchmark::State& state, Index batch) {
+  const gea::IndexMatrix ids = random_ids(gea_tokenizer(), batch, 21);
+  report_difference(state, bf16_decoder(), ids);
+  time_decode(state, bf16_decoder(), ids);
+  gea_bench::set_counters(state, batch, decode_flops(gea_tokenizer()));
+}
+void gea_first_layer_detokenize_latency(benchmark::State& state, Index) { latency_of(state, first_layer_tokenizer()); }
+void gea_bf16_detokenize_latency(benchmark::State& state, Index) { latency_of(state, bf16_decoder()); }
 
 // The table holds the decoded padded action of every code tuple, K^Q x
 // padded_dim, whatever the decoder's widths: a narrow decoder (hidden 64 here)
@@ -584,7 +628,11 @@ const bool registered = [] {
 #ifdef GEA_BENCH_HAVE_TORCH
   gea_bench::add("detokenize", "torch", {1, 32, 256}, guarded(torch_detokenize));
 #endif
+  gea_bench::add("detokenize", "gea-first-layer", {1, 32, 256}, guarded(gea_first_layer_detokenize));
+  gea_bench::add("detokenize", "gea-bf16", {1, 32, 256}, guarded(gea_bf16_detokenize));
   gea_bench::add("detokenize_latency", "gea", {1}, guarded(gea_detokenize_latency));
+  gea_bench::add("detokenize_latency", "gea-first-layer", {1}, guarded(gea_first_layer_detokenize_latency));
+  gea_bench::add("detokenize_latency", "gea-bf16", {1}, guarded(gea_bf16_detokenize_latency));
 #ifdef GEA_BENCH_HAVE_TORCH
   gea_bench::add("detokenize_latency", "torch", {1}, guarded(torch_detokenize_latency));
 #endif

@@ -174,18 +174,24 @@ def counters(row):
     if row is None:
         return ""
     parts = []
-    for name, unit in (("GFLOPS", " GFLOPS"), ("GBps", " GB/s"), ("p50_us", " us p50"), ("p99_us", " us p99")):
+    for name, unit in (("GFLOPS", " GFLOPS"), ("GBps", " GB/s"), ("p50_us", " us p50"), ("p99_us", " us p99"),
+                       ("p99_over_p50", " p99/p50"), ("ns_per_action", " ns/action"), ("rel_err", " rel. difference")):
         if row.get(name) is not None:
             parts.append(fmt_num(row[name]) + unit)
     return ", ".join(parts)
 
 
 def case_table(case, impls, peak, bw):
+    """One row per batch and gea implementation (gea and its options, such as
+    gea-bf16), each against the case's peer."""
     peer = next((p for p in PEERS if p in impls), None)
-    gea = impls.get("gea", {})
+    geas = sorted((i for i in impls if i == "gea" or i.startswith("gea-")), key=lambda i: (i != "gea", i))
     other = impls.get(peer, {}) if peer else {}
     out = []
-    head = ["batch", "gea median"]
+    head = ["batch"]
+    if len(geas) > 1:
+        head.append("gea impl")
+    head.append("gea median")
     if peer:
         head += [peer + " median", "ratio (%s / gea)" % peer]
     head += ["gea counters", "gea vs limit"]
@@ -193,16 +199,26 @@ def case_table(case, impls, peak, bw):
         head += [peer + " counters", peer + " vs limit"]
     out.append("| " + " | ".join(head) + " |")
     out.append("|" + "---|" * len(head))
-    for batch in sorted(set(gea) | set(other)):
-        g, p = gea.get(batch), other.get(batch)
-        cells = [str(batch), time_cell(g)]
-        if peer:
-            ratio = "%.2f" % (real_ns(p) / real_ns(g)) if g and p else ""
-            cells += [time_cell(p), ratio]
-        cells += [counters(g), fraction(g, peak, bw)]
-        if peer:
-            cells += [counters(p), fraction(p, peak, bw)]
-        out.append("| " + " | ".join(cells) + " |")
+    batches = set(other)
+    for impl in geas:
+        batches |= set(impls[impl])
+    for batch in sorted(batches):
+        p = other.get(batch)
+        for n, impl in enumerate(geas or [None]):
+            g = impls.get(impl, {}).get(batch) if impl else None
+            if g is None and n > 0:
+                continue
+            cells = [str(batch)]
+            if len(geas) > 1:
+                cells.append(impl)
+            cells.append(time_cell(g))
+            if peer:
+                ratio = "%.2f" % (real_ns(p) / real_ns(g)) if g and p else ""
+                cells += [time_cell(p) if n == 0 else "", ratio]
+            cells += [counters(g), fraction(g, peak, bw)]
+            if peer:
+                cells += [counters(p) if n == 0 else "", fraction(p, peak, bw) if n == 0 else ""]
+            out.append("| " + " | ".join(cells) + " |")
     return out
 
 

@@ -56,7 +56,7 @@ struct ThreadCount {
 TEST_CASE("GemmPlan gives the same bits at every thread count", "[gemm][threads]") {
   ThreadCount restore;
   struct Shape { gea::Index m, n, k; };
-  for (const Shape s : {Shape{1, 4096, 1024}, Shape{1, 1000, 777}, Shape{32, 4096, 1024}, Shape{300, 150, 513},
+  for (const Shape s : {Shape{1, 4096, 1024}, Shape{1, 1000, 777}, Shape{2, 4096, 1024}, Shape{8, 1000, 777}, Shape{5, 70, 33}, Shape{32, 4096, 1024}, Shape{300, 150, 513},
                         Shape{1000, 70, 700}, Shape{129, 1025, 64}}) {
     for (int t = 0; t < 4; ++t) {
       const bool ta = t & 1, tb = t & 2;

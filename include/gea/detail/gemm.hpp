@@ -66,6 +66,16 @@ class GemmPlan {
       gemv<TransA, TransB>(n, k, alpha, a, lda, b, ldb, c);
       return;
     }
+    if constexpr (!TransA && TransB) {
+      // A few rows against a weight matrix (an MLP layer at batch 2-16):
+      // blocked packing would read and write the whole weight once more per
+      // call, so each block of weight rows is read once and applied to
+      // every row while it sits in cache.
+      if (m <= few_rows_max) {
+        few_rows(m, n, k, alpha, a, lda, b, ldb, c, ldc);
+        return;
+      }
+    }
     // The larger side of C is cut into slices, one per thread, each an
     // independent product. The cuts fall on the boundaries of Eigen's own
     // blocks of that side (or of its register blocks when one block spans it),
@@ -160,6 +170,31 @@ class GemmPlan {
       } else {
         Eigen::Map<const RowMatrix<Scalar>, 0, Eigen::OuterStride<>> bm(b + begin, k, len, Eigen::OuterStride<>(ldb));
         y.noalias() += alpha * (bm.transpose() * x);
+      }
+    });
+  }
+
+  // C (m x n) += alpha A B^T for m <= few_rows_max: output slices over the
+  // pool as gemv(); within a slice, blocks of few_rows_block weight rows
+  // (256 KB at k = 4096, in L2) times each row of A, by Eigen's
+  // matrix-vector kernel. At 4096 x 4096 and 2 threads this took 7-27 ms for
+  // 2-16 rows where blocked packing took 33-35 ms for 9-16.
+  static constexpr Index few_rows_max = 16, few_rows_block = 16;
+  static void few_rows(Index m, Index n, Index k, Scalar alpha, const Scalar* a, Index lda, const Scalar* b,
+                       Index ldb, Scalar* c, Index ldc) {
+    using VecMap = Eigen::Map<const Eigen::Matrix<Scalar, Eigen::Dynamic, 1>>;
+    using OutMap = Eigen::Map<Eigen::Matrix<Scalar, Eigen::Dynamic, 1>>;
+    const int parts = split(double(m) * double(n) * double(k), n, gemv_grain, min_gemv_values_per_part);
+    ThreadPool::instance().parallel_for(parts, [&](int p) {
+      const Index begin = slice_begin(n, parts, p, gemv_grain), end = slice_begin(n, parts, p + 1, gemv_grain);
+      for (Index j = begin; j < end; j += few_rows_block) {
+        const Index len = std::min(few_rows_block, end - j);
+        const Eigen::Map<const RowMatrix<Scalar>, 0, Eigen::OuterStride<>> block(b + j * ldb, len, k,
+                                                                                Eigen::OuterStride<>(ldb));
+        for (Index i = 0; i < m; ++i) {
+          OutMap y(c + i * ldc + j, len);
+          y.noalias() += alpha * (block * VecMap(a + i * lda, k));
+        }
       }
     });
   }
