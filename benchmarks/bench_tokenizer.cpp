@@ -19,23 +19,12 @@
 #include <vector>
 
 #include "bench_support.hpp"
+#include "bench_torch.hpp"
 
 #ifdef GEA_BENCH_HAVE_TORCH
 #include <torch/torch.h>
 #endif
 
-namespace gea_bench {
-// Defined in bench_mlp.cpp.
-double flops_per_sample(const std::vector<gea::Index>& widths);
-#ifdef GEA_BENCH_HAVE_TORCH
-torch::Tensor to_torch(const Eigen::Ref<const gea::RowMatrix<float>>& m);
-std::vector<torch::Tensor> torch_layers(const gea::Mlp& mlp, bool requires_grad);
-torch::Tensor torch_mlp(const std::vector<torch::Tensor>& layers, torch::Tensor x);
-double relative_error(const torch::Tensor& a, const float* b, std::int64_t n);
-bool check_agreement(benchmark::State& state, const torch::Tensor& a, const float* b, std::int64_t n,
-                     double tolerance);
-#endif
-}  // namespace gea_bench
 
 namespace {
 

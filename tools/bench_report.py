@@ -303,6 +303,69 @@ def plots(cases, md_path):
     return lines
 
 
+# GEA's action decoder {1024, 4096, 4096, 4096, 21}: its float32 weight and
+# bias bytes, all read once by a batch-1 decode (the first layer's are not
+# when it is precomputed on the codes).
+DECODER = [1024, 4096, 4096, 4096, 21]
+DECODER_BYTES = 4 * sum(DECODER[i] * DECODER[i + 1] + DECODER[i + 1] for i in range(len(DECODER) - 1))
+
+
+def row(cases, case, impl, batch):
+    return cases.get(case, {}).get(impl, {}).get(batch)
+
+
+def targets(cases, bw):
+    """The targets gea is held to, each against this run's figures."""
+    out = ["## Targets", "",
+           "Each of gea's performance targets against this run (ratio: peer time / gea time).", "",
+           "| target | measured | met |", "|---|---|---|"]
+
+    def line(target, measured, ok):
+        out.append("| %s | %s | %s |" % (target, measured, "-" if ok is None else ("yes" if ok else "no")))
+
+    def ratio(case, batch, peer, impl="gea"):
+        g, p = row(cases, case, impl, batch), row(cases, case, peer, batch)
+        return real_ns(p) / real_ns(g) if g and p else None
+
+    def against(target, case, batch, peer, need, impl="gea"):
+        r = ratio(case, batch, peer, impl)
+        line(target, "%.2fx" % r if r else "not in this run", None if r is None else r >= need)
+
+    d1 = row(cases, "detokenize", "gea", 1)
+    if d1 and bw:
+        bound_ns = DECODER_BYTES / (bw * 1e9) * 1e9
+        x = real_ns(d1) / bound_ns
+        line("`detokenize/gea/1` within 1.1x of the bandwidth bound (%.1f MB / %s GB/s = %s)"
+             % (DECODER_BYTES / 1e6, fmt_num(bw), fmt_time(bound_ns)), "%s, %.2fx the bound" % (fmt_time(real_ns(d1)), x),
+             x <= 1.1)
+    else:
+        line("`detokenize/gea/1` within 1.1x of the bandwidth bound", "not in this run", None)
+    against("`detokenize/gea-bf16/1` at least 3x libtorch", "detokenize", 1, "torch", 3.0, "gea-bf16")
+    lat = row(cases, "detokenize_latency", "gea", 1)
+    if lat and lat.get("p99_over_p50"):
+        line("`detokenize_latency/gea/1`: p99 within 1.5x of p50", "p50 %s us, p99 %s us (%.2fx)"
+             % (fmt_num(lat["p50_us"]), fmt_num(lat["p99_us"]), lat["p99_over_p50"]), lat["p99_over_p50"] <= 1.5)
+    else:
+        line("`detokenize_latency/gea/1`: p99 within 1.5x of p50", "not in this run", None)
+    tab = [r for r in (row(cases, "detokenize_table", "gea", b) for b in (1, 256)) if r and r.get("ns_per_action")]
+    if tab:
+        worst = max(r["ns_per_action"] for r in tab)
+        line("`detokenize_table`: under 1 us per action", "%s ns per action at most" % fmt_num(worst), worst < 1000)
+    else:
+        line("`detokenize_table`: under 1 us per action", "not in this run", None)
+    against("`tokenize/gea/4096` at least 1.05x libtorch", "tokenize", 4096, "torch", 1.05)
+    against("`train_step/gea/256` at least 1.2x libtorch", "train_step", 256, "torch", 1.2)
+    against("`rvq_encode/gea/4096` at least 2x FAISS, identical codes", "rvq_encode", 4096, "faiss", 2.0)
+    against("`rvq_encode_beam8/gea/4096` at least 2x FAISS, identical codes", "rvq_encode_beam8", 4096, "faiss", 2.0)
+    against("`ppo_loss/gea/1048576` at least 1x libtorch", "ppo_loss", 1048576, "torch", 1.0)
+    against("`gae/gea/1048576` at least 1x libtorch", "gae", 1048576, "torch", 1.0)
+    against("`token_head/gea/64` at least 1x libtorch", "token_head", 64, "torch", 1.0)
+    for b in (32, 256):
+        against("`mlp_forward/gea/%d` at least 1x libtorch" % b, "mlp_forward", b, "torch", 1.0)
+    out.append("")
+    return out
+
+
 def torch_blas(config):
     m = re.search(r"BLAS_INFO=([^,\s]+)", config or "")
     return m.group(1) if m else None
@@ -366,6 +429,7 @@ def main(argv):
         md.append("This run has no machine_sgemm or machine_read rows: no fractions of the limits.")
     md.append("")
 
+    md += targets(cases, bw)
     md += ["## Results", ""]
     order = [c for c in CASES if c in cases] + sorted(c for c in cases if c not in CASES)
     for case in order:
