@@ -91,13 +91,6 @@ inline float half_to_float(std::uint16_t h) {
   return f;
 }
 
-inline float bf16_to_float(std::uint16_t b) {
-  const std::uint32_t bits = std::uint32_t(b) << 16;
-  float f;
-  std::memcpy(&f, &bits, 4);
-  return f;
-}
-
 template <class S>
 constexpr const char* dtype_of() {
   if constexpr (std::is_same_v<S, float>) return "F32";

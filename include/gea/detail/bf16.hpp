@@ -29,6 +29,7 @@
 #include <cstdint>
 #include <cstring>
 
+#include "gea/detail/bytes.hpp"
 #include "gea/detail/thread_pool.hpp"
 #include "gea/error.hpp"
 #include "gea/matrix.hpp"
@@ -62,12 +63,7 @@ inline std::uint16_t round(float f) {
 }
 
 /// bfloat16 bits -> the float32 they stand for (exact).
-inline float widen(std::uint16_t b) {
-  const std::uint32_t bits = std::uint32_t(b) << 16;
-  float f;
-  std::memcpy(&f, &bits, 4);
-  return f;
-}
+inline float widen(std::uint16_t b) { return bf16_to_float(b); }
 
 /// Partial sums per output, and the multiple every stored row length rounds up to.
 inline constexpr Index lanes = 16;

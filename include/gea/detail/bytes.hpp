@@ -9,6 +9,14 @@
 
 namespace gea::detail {
 
+/// bfloat16 bits -> the float32 they stand for (exact: the top half of its bits).
+inline float bf16_to_float(std::uint16_t b) {
+  const std::uint32_t bits = std::uint32_t(b) << 16;
+  float f;
+  std::memcpy(&f, &bits, 4);
+  return f;
+}
+
 inline bool host_is_little_endian() {
   const std::uint16_t one = 1;
   unsigned char first = 0;
