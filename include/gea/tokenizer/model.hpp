@@ -188,7 +188,10 @@ class TokenizerModelT {
 
   /// Precomputes the decoded padded action of every code tuple (K^Q rows; 262,144
   /// x 21 floats, 22 MB, for GEA) so that decoding becomes a table lookup (gea's
-  /// option). The table is dropped by any training step or by clear_detokenizer().
+  /// option). Compiling costs K^Q decoder passes: about 20 TFLOP at GEA's size
+  /// (262,144 x 75.7 MFLOP), minutes on a CPU; a narrower decoder makes a table
+  /// of the same size far sooner. The table is dropped by any training step or
+  /// by clear_detokenizer().
   void compile_detokenizer(Index chunk = 4096) {
     static constexpr const char* where = "gea::TokenizerModel::compile_detokenizer()";
     require_ready(where);
