@@ -178,11 +178,13 @@ TEST_CASE("the precomputed first decoder layer equals the MLP path", "[tokenizer
   REQUIRE(t.decoder_input_compiled());
   const gea::RowMatrix<float> fast = t.decode_codes(all, "arm7");
   REQUIRE(gea_test::rel_err(fast, mlp) < 1e-5);
-  REQUIRE(fast.row(9) == t.decode_codes(all.row(9), "arm7"));
+  // One row alone (the matrix-vector path) against the batch (blocked GEMM):
+  // the same sums in another order.
+  REQUIRE(gea_test::rel_err(t.decode_codes(all.row(9), "arm7"), fast.row(9).cast<double>()) < 1e-6);
   gea::TokenizerWorkspace ws;
   gea::RowMatrix<float> one(1, 7);
   t.decode_codes(all.row(63), "arm7", one, ws);
-  REQUIRE(one == fast.row(63));
+  REQUIRE(gea_test::rel_err(one, fast.row(63).cast<double>()) < 1e-6);
   for (int bad_code : {-1, 8}) {
     gea::IndexMatrix bad(2, 2);
     bad << 0, 1, bad_code, 2;
