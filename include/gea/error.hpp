@@ -5,9 +5,12 @@
 //   gea::ActionTokenizer::decode(): token 30517 at position 3 is outside [30000, 30512)
 #pragma once
 
+#include <charconv>
 #include <sstream>
 #include <stdexcept>
 #include <string>
+#include <string_view>
+#include <type_traits>
 #include <utility>
 
 namespace gea {
@@ -53,11 +56,58 @@ class logic_error : public error {
 
 namespace detail {
 
+// Every distinct argument list of fail() is an instantiation of cat(), and a
+// translation unit has dozens: with an ostringstream in each, the error paths
+// cost more compile time than the code they guard. The common argument types
+// go through a few plain functions instead, written exactly as operator<< on
+// a default ostream writes them (integers in decimal, floating point as %g
+// with 6 digits in the classic locale, characters as themselves, bool as 0 or
+// 1); anything else still goes through a stream.
+inline void append_text(std::string& s, std::string_view v) { s.append(v.data(), v.size()); }
+
+template <class T>
+void append_number(std::string& s, T v) {
+  char buf[64];
+  std::to_chars_result r;
+  if constexpr (std::is_floating_point_v<T>)
+    r = std::to_chars(buf, buf + sizeof buf, v, std::chars_format::general, 6);
+  else
+    r = std::to_chars(buf, buf + sizeof buf, v);
+  s.append(buf, r.ptr);
+}
+
+template <class T>
+void append_arg(std::string& s, const T& v) {
+  using D = std::decay_t<T>;
+  if constexpr (std::is_same_v<D, bool>)
+    s += v ? '1' : '0';
+  else if constexpr (std::is_same_v<D, char> || std::is_same_v<D, signed char> ||
+                     std::is_same_v<D, unsigned char>)
+    s += static_cast<char>(v);
+  else if constexpr (std::is_same_v<D, int> || std::is_same_v<D, long> || std::is_same_v<D, long long> ||
+                     std::is_same_v<D, short>)
+    append_number(s, static_cast<long long>(v));
+  else if constexpr (std::is_same_v<D, unsigned> || std::is_same_v<D, unsigned long> ||
+                     std::is_same_v<D, unsigned long long> || std::is_same_v<D, unsigned short>)
+    append_number(s, static_cast<unsigned long long>(v));
+  else if constexpr (std::is_same_v<D, float> || std::is_same_v<D, double>)
+    append_number(s, static_cast<double>(v));
+  else if constexpr (std::is_same_v<T, const char*> || std::is_same_v<T, char*>) {
+    if (v) append_text(s, v);  // a stream writes nothing for a null string either
+  } else if constexpr (std::is_convertible_v<const T&, std::string_view>)
+    append_text(s, v);
+  else {
+    std::ostringstream os;
+    os << v;
+    s += os.str();
+  }
+}
+
 template <class... Args>
 std::string cat(Args&&... args) {
-  std::ostringstream os;
-  (os << ... << std::forward<Args>(args));
-  return os.str();
+  std::string s;
+  (append_arg(s, args), ...);
+  return s;
 }
 
 /// Throws E with the concatenation of `args` as its message.
