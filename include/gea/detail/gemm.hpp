@@ -46,6 +46,40 @@ class GemmPlan {
   template <bool TransA, bool TransB>
   void run(Index m, Index n, Index k, Scalar alpha, const Scalar* a, Index lda, const Scalar* b,
            Index ldb, Scalar beta, Scalar* c, Index ldc) {
+    run_impl<TransA, TransB, true>(m, n, k, alpha, a, lda, b, ldb, beta, c, ldc);
+  }
+
+  /// run<TransA, TransB>() for a caller whose products never have one row
+  /// (m != 1): the matrix-vector path is then not compiled, which a
+  /// translation unit with only such products would pay for in compile time.
+  template <bool TransA, bool TransB>
+  void run_many_rows(Index m, Index n, Index k, Scalar alpha, const Scalar* a, Index lda, const Scalar* b,
+                     Index ldb, Scalar beta, Scalar* c, Index ldc) {
+    GEA_ASSERT(m != 1);
+    run_impl<TransA, TransB, false>(m, n, k, alpha, a, lda, b, ldb, beta, c, ldc);
+  }
+
+  /// run<TransA, TransB>() with the transposes chosen at run time.
+  void run(bool trans_a, bool trans_b, Index m, Index n, Index k, Scalar alpha, const Scalar* a,
+           Index lda, const Scalar* b, Index ldb, Scalar beta, Scalar* c, Index ldc) {
+    if (!trans_a && !trans_b)
+      run<false, false>(m, n, k, alpha, a, lda, b, ldb, beta, c, ldc);
+    else if (!trans_a && trans_b)
+      run<false, true>(m, n, k, alpha, a, lda, b, ldb, beta, c, ldc);
+    else if (trans_a && !trans_b)
+      run<true, false>(m, n, k, alpha, a, lda, b, ldb, beta, c, ldc);
+    else
+      run<true, true>(m, n, k, alpha, a, lda, b, ldb, beta, c, ldc);
+  }
+
+ private:
+  using Blocking = Eigen::internal::gemm_blocking_space<Eigen::RowMajor, Scalar, Scalar,
+                                                        Eigen::Dynamic, Eigen::Dynamic,
+                                                        Eigen::Dynamic>;
+
+  template <bool TransA, bool TransB, bool OneRow>
+  void run_impl(Index m, Index n, Index k, Scalar alpha, const Scalar* a, Index lda, const Scalar* b,
+                Index ldb, Scalar beta, Scalar* c, Index ldc) {
     if (m == 0 || n == 0) return;
 #ifdef GEA_USE_CBLAS
     if constexpr (std::is_same_v<Scalar, float> || std::is_same_v<Scalar, double>) {
@@ -62,9 +96,11 @@ class GemmPlan {
 #endif
     scale_output(m, n, beta, c, ldc);
     if (k == 0) return;
-    if (m == 1) {
-      gemv<TransA, TransB>(n, k, alpha, a, lda, b, ldb, c);
-      return;
+    if constexpr (OneRow) {
+      if (m == 1) {
+        gemv<TransA, TransB>(n, k, alpha, a, lda, b, ldb, c);
+        return;
+      }
     }
     // The larger side of C is cut into slices, one per thread, each an
     // independent product. The cuts fall on the boundaries of Eigen's own
@@ -92,24 +128,6 @@ class GemmPlan {
                                                 ldb, c + begin, ldc, alpha, *blocking_[std::size_t(p)]);
     });
   }
-
-  /// run<TransA, TransB>() with the transposes chosen at run time.
-  void run(bool trans_a, bool trans_b, Index m, Index n, Index k, Scalar alpha, const Scalar* a,
-           Index lda, const Scalar* b, Index ldb, Scalar beta, Scalar* c, Index ldc) {
-    if (!trans_a && !trans_b)
-      run<false, false>(m, n, k, alpha, a, lda, b, ldb, beta, c, ldc);
-    else if (!trans_a && trans_b)
-      run<false, true>(m, n, k, alpha, a, lda, b, ldb, beta, c, ldc);
-    else if (trans_a && !trans_b)
-      run<true, false>(m, n, k, alpha, a, lda, b, ldb, beta, c, ldc);
-    else
-      run<true, true>(m, n, k, alpha, a, lda, b, ldb, beta, c, ldc);
-  }
-
- private:
-  using Blocking = Eigen::internal::gemm_blocking_space<Eigen::RowMajor, Scalar, Scalar,
-                                                        Eigen::Dynamic, Eigen::Dynamic,
-                                                        Eigen::Dynamic>;
 
   static void scale_output(Index m, Index n, Scalar beta, Scalar* c, Index ldc) {
     if (beta == Scalar(1)) return;

@@ -41,7 +41,8 @@ void rvq_partial_distances(const Eigen::Map<const RowMatrix<Scalar>>& book, Inde
     }
   } else {
     norms.noalias() = book.rowwise().squaredNorm();
-    plan.template run<false, true>(rows, K, D, Scalar(-2), r, D, book.data(), D, Scalar(0), dist_out, K);
+    // rows > rvq_small_batch_rows: never a one-row product.
+    plan.template run_many_rows<false, true>(rows, K, D, Scalar(-2), r, D, book.data(), D, Scalar(0), dist_out, K);
     dist.rowwise() += norms.transpose();
   }
   for (Index k = 0; k < K; ++k)
