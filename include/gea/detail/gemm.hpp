@@ -50,8 +50,11 @@ class GemmPlan {
   }
 
   /// run<TransA, TransB>() for a caller whose products never have one row
-  /// (m != 1): the matrix-vector path is then not compiled, which a
-  /// translation unit with only such products would pay for in compile time.
+  /// (m != 1), always through the blocked kernel: the matrix-vector paths
+  /// (one row, and 2-16 rows against a weight matrix) are then not compiled,
+  /// which a translation unit with only such products would pay for in
+  /// compile time. The RVQ distances use it, so their sums keep one order at
+  /// every batch above 8 rows.
   template <bool TransA, bool TransB>
   void run_many_rows(Index m, Index n, Index k, Scalar alpha, const Scalar* a, Index lda, const Scalar* b,
                      Index ldb, Scalar beta, Scalar* c, Index ldc) {
@@ -77,7 +80,7 @@ class GemmPlan {
                                                         Eigen::Dynamic, Eigen::Dynamic,
                                                         Eigen::Dynamic>;
 
-  template <bool TransA, bool TransB, bool OneRow>
+  template <bool TransA, bool TransB, bool MatrixVector>
   void run_impl(Index m, Index n, Index k, Scalar alpha, const Scalar* a, Index lda, const Scalar* b,
                 Index ldb, Scalar beta, Scalar* c, Index ldc) {
     if (m == 0 || n == 0) return;
@@ -96,13 +99,13 @@ class GemmPlan {
 #endif
     scale_output(m, n, beta, c, ldc);
     if (k == 0) return;
-    if constexpr (OneRow) {
+    if constexpr (MatrixVector) {
       if (m == 1) {
         gemv<TransA, TransB>(n, k, alpha, a, lda, b, ldb, c);
         return;
       }
     }
-    if constexpr (!TransA && TransB) {
+    if constexpr (MatrixVector && !TransA && TransB) {
       // A few rows against a weight matrix (an MLP layer at batch 2-16):
       // blocked packing would read and write the whole weight once more per
       // call, so each block of weight rows is read once and applied to
