@@ -105,9 +105,9 @@ struct PpoGea {
   gea::Vector<float> d_tokens;
 
   void run(const PpoData& d) {
-    batch.log_probs = d.steps.sum(d.token_log_probs);
-    result = gea::ppo_loss(batch, ppo_options());
-    d_tokens = d.steps.spread(result.d_log_probs);
+    d.steps.sum_into(d.token_log_probs, batch.log_probs);
+    gea::ppo_loss_into(batch, ppo_options(), result);
+    d.steps.spread_into(result.d_log_probs, d_tokens);
   }
 };
 

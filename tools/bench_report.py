@@ -69,7 +69,7 @@ CASES = {
     "mixture_sample": "one draw from the training mixture",
 }
 
-NAME = re.compile(r"^(?P<case>[^/]+)/(?P<impl>gea|torch|faiss)/(?P<batch>\d+)(?:/.*)?$")
+NAME = re.compile(r"^(?P<case>[^/]+)/(?P<impl>gea(?:-[a-z0-9-]+)?|torch|faiss)/(?P<batch>\d+)(?:/.*)?$")
 TO_NS = {"ns": 1.0, "us": 1e3, "ms": 1e6, "s": 1e9}
 
 
@@ -83,7 +83,7 @@ def fmt_time(ns):
 
 
 def fmt_num(x, digits=3):
-    return "" if x is None else "%.*g" % (digits, x)
+    return "" if x is None else "%.*g" % (digits, x) if abs(x) < 10 ** digits else "%.0f" % x
 
 
 def load(path):
@@ -393,6 +393,10 @@ def main(argv):
           "(Google Benchmark's cpu_time; work on other threads is not in it)."
           % ctx.get("threads", "?"),
           "Ratio is peer wall-clock time / gea wall-clock time (above 1: gea took less time).", ""]
+    for key, when in sorted(ctx.items()):
+        if key.endswith("_rerun"):
+            md += ["The `%s` rows were measured again on %s, after a change to that case's code, and replaced "
+                   "in the results file; every other row is from the main run (its date is under Machine)." % (key[:-len("_rerun")], when), ""]
     md += ["## Machine", ""]
     md.append("- CPU: %s (%s logical CPUs%s, %s MHz per CPU as Google Benchmark read it)"
               % (model or "unknown", ctx.get("num_cpus", "?"),

@@ -207,3 +207,49 @@ TEST_CASE("Explained variance", "[ppo]") {
                          Catch::Contains("row 2"));
   GEA_REQUIRE_THROWS(gea::explained_variance(y, bad), gea::value_error, Catch::Contains("target has a non-finite"));
 }
+
+// ppo_loss_into() reuses the caller's result and gives what ppo_loss() gives,
+// also after a call with other options left buffers behind.
+TEST_CASE("ppo_loss_into equals ppo_loss and resets every field", "[rl][ppo]") {
+  gea::Rng rng(3);
+  gea::PpoBatch b;
+  const gea::Index n = 1500;  // more than one block of steps
+  b.log_probs.resize(n);
+  b.old_log_probs.resize(n);
+  b.advantages.resize(n);
+  b.returns.resize(n);
+  b.values.resize(n);
+  b.entropies.resize(n);
+  for (gea::Index i = 0; i < n; ++i) {
+    b.log_probs(i) = float(rng.normal() * 0.3 - 2);
+    b.old_log_probs(i) = b.log_probs(i) + float(rng.normal() * 0.2);
+    b.advantages(i) = float(rng.normal());
+    b.returns(i) = float(rng.normal());
+    b.values(i) = float(rng.normal());
+    b.entropies(i) = float(rng.uniform(0, 2));
+  }
+  gea::PpoOptions with_value;
+  with_value.value_loss = gea::ValueLoss::mse;
+  with_value.entropy_coef = 0.01;
+  gea::PpoOptions policy_only;
+  policy_only.value_loss = gea::ValueLoss::none;
+  policy_only.entropy_coef = 0.0;
+  gea::PpoResult r;
+  gea::ppo_loss_into(b, with_value, r);
+  REQUIRE(r.d_values.size() == n);
+  gea::ppo_loss_into(b, policy_only, r);
+  const gea::PpoResult fresh = gea::ppo_loss(b, policy_only);
+  REQUIRE(r.loss == fresh.loss);
+  REQUIRE(r.policy_loss == fresh.policy_loss);
+  REQUIRE(r.value_loss == 0);
+  REQUIRE(r.entropy == fresh.entropy);  // reported when entropies are given
+  REQUIRE(r.clip_fraction == fresh.clip_fraction);
+  REQUIRE(r.d_log_probs == fresh.d_log_probs);
+  REQUIRE(r.d_values.size() == 0);
+  REQUIRE(r.d_entropies == fresh.d_entropies);
+  b.entropies.resize(0);
+  gea::ppo_loss_into(b, policy_only, r);
+  REQUIRE(r.entropy == 0);
+  REQUIRE(r.d_entropies.size() == 0);
+  REQUIRE(std::isnan(r.explained_variance) == std::isnan(fresh.explained_variance));
+}

@@ -19,3 +19,21 @@ TEST_CASE("StepTokens sums tokens into steps and spreads gradients back", "[ppo]
   REQUIRE_THROWS_AS(gea::StepTokens({1, 2}), gea::value_error);
   REQUIRE_THROWS_AS(gea::StepTokens::uniform(3, 0), gea::value_error);
 }
+
+// Two tokens per step (the vectorised path) and a mixed layout with the same
+// token count (the general loop) both sum and spread as written out by hand.
+TEST_CASE("StepTokens sum_into / spread_into on pairs and on mixed counts", "[rl][step_tokens]") {
+  const gea::Vector<float> tok = (gea::Vector<float>(6) << 1, 2, 3, 4, 5, 6).finished();
+  gea::Vector<float> out;
+  gea::StepTokens::uniform(3, 2).sum_into(tok, out);
+  REQUIRE(out == (gea::Vector<float>(3) << 3, 7, 11).finished());
+  const gea::StepTokens mixed = gea::StepTokens::from_counts({2, 1, 3});
+  mixed.sum_into(tok, out);
+  REQUIRE(out == (gea::Vector<float>(3) << 3, 3, 15).finished());
+  gea::Vector<float> spread;
+  mixed.spread_into(out, spread);
+  REQUIRE(spread == (gea::Vector<float>(6) << 3, 3, 3, 15, 15, 15).finished());
+  gea::StepTokens::uniform(3, 2).spread_into((gea::Vector<float>(3) << 1, 2, 3).finished(), spread);
+  REQUIRE(spread == (gea::Vector<float>(6) << 1, 1, 2, 2, 3, 3).finished());
+  REQUIRE_THROWS_AS(mixed.sum_into(gea::Vector<float>(5), out), gea::shape_error);
+}

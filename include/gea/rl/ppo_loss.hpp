@@ -137,7 +137,20 @@ double explained_variance(const Eigen::MatrixBase<DA>& prediction, const Eigen::
 /// normalised per minibatch when asked: (A - mean) / (std + 1e-8), std with
 /// N - 1, which needs at least 2 steps.
 template <class Scalar>
+void ppo_loss_into(const PpoBatchT<Scalar>& b, const PpoOptions& o, PpoResultT<Scalar>& out);
+
+template <class Scalar>
 PpoResultT<Scalar> ppo_loss(const PpoBatchT<Scalar>& b, const PpoOptions& o = {}) {
+  PpoResultT<Scalar> r;
+  ppo_loss_into(b, o, r);
+  return r;
+}
+
+/// ppo_loss() into `out`, whose gradient buffers are reused: after the first
+/// call at a minibatch size nothing is allocated. Every field of `out` is
+/// overwritten; a buffer the options leave unused is emptied.
+template <class Scalar>
+void ppo_loss_into(const PpoBatchT<Scalar>& b, const PpoOptions& o, PpoResultT<Scalar>& out) {
   static constexpr const char* where = "gea::ppo_loss()";
   o.validate(where);
   const Index n = b.log_probs.size();
@@ -167,32 +180,53 @@ PpoResultT<Scalar> ppo_loss(const PpoBatchT<Scalar>& b, const PpoOptions& o = {}
         detail::fail<value_error>(where, ": max_entropies must be > 0, got ", b.max_entropies(i), " at step ", i);
   }
 
-  Eigen::ArrayXd adv = b.advantages.template cast<double>().array();
+  // Advantages are normalised block by block below, from these two numbers.
+  double adv_mean = 0.0, adv_scale = 1.0;
   if (o.normalize_advantages) {
     if (n < 2)
       detail::fail<value_error>(where, ": advantage normalisation needs at least 2 steps, got 1");
-    const double mean = adv.mean();
-    const double std = std::sqrt((adv - mean).square().sum() / double(n - 1));
-    adv = (adv - mean) / (std + advantage_norm_eps);
+    const auto a = b.advantages.template cast<double>().array();
+    adv_mean = a.mean();
+    const double std = std::sqrt((a - adv_mean).square().sum() / double(n - 1));
+    adv_scale = std + advantage_norm_eps;
   }
 
-  PpoResultT<Scalar> r;
+  PpoResultT<Scalar>& r = out;
+  {  // every number reset, the buffers kept for reuse
+    Vector<Scalar> lp = std::move(r.d_log_probs), dv = std::move(r.d_values), de = std::move(r.d_entropies);
+    r = PpoResultT<Scalar>{};
+    r.d_log_probs = std::move(lp);
+    r.d_values = std::move(dv);
+    r.d_entropies = std::move(de);
+  }
+  if (!value) r.d_values.resize(0);
+  if (!has_entropy) r.d_entropies.resize(0);
   const double inv_n = 1.0 / double(n);
   r.d_log_probs.resize(n);
   double pg = 0, k1 = 0, k3 = 0, clipped_count = 0;
-  for (Index i = 0; i < n; ++i) {
-    const double log_ratio = double(b.log_probs(i)) - double(b.old_log_probs(i));
-    const double ratio = std::exp(log_ratio);
-    const double a = adv(i);
-    const double unclipped = -a * ratio;
-    const double clipped_term = -a * std::clamp(ratio, 1.0 - o.clip, 1.0 + o.clip);
-    pg += std::max(unclipped, clipped_term);
+  // Blocks of steps as array expressions in double, on the stack: Eigen
+  // vectorises exp here, which a per-step std::exp does not (they agree to an
+  // ulp of double), and no step-sized temporary is allocated.
+  constexpr Index block = 512;
+  using Block = Eigen::Array<double, Eigen::Dynamic, 1, Eigen::ColMajor, block, 1>;
+  for (Index i0 = 0; i0 < n; i0 += block) {
+    const Index len = std::min(block, n - i0);
+    const Block log_ratio = b.log_probs.segment(i0, len).template cast<double>().array() -
+                            b.old_log_probs.segment(i0, len).template cast<double>().array();
+    const Block ratio = log_ratio.exp();
+    const Block a = o.normalize_advantages
+                        ? Block((b.advantages.segment(i0, len).template cast<double>().array() - adv_mean) / adv_scale)
+                        : Block(b.advantages.segment(i0, len).template cast<double>().array());
+    const Block unclipped = -a * ratio;
+    const Block clipped_term = -a * ratio.max(1.0 - o.clip).min(1.0 + o.clip);
+    pg += unclipped.max(clipped_term).sum();
     // At a tie (ratio inside the clip range) torch halves the gradient between
     // two equal branches whose gradients are equal: the total is -A r.
-    r.d_log_probs(i) = Scalar(unclipped >= clipped_term ? -a * ratio * inv_n : 0.0);
-    k1 -= log_ratio;
-    k3 += (ratio - 1.0) - log_ratio;
-    if (std::abs(ratio - 1.0) > o.clip) clipped_count += 1;
+    r.d_log_probs.segment(i0, len) =
+        (unclipped >= clipped_term).select(unclipped * inv_n, 0.0).matrix().template cast<Scalar>();
+    k1 -= log_ratio.sum();
+    k3 += ((ratio - 1.0) - log_ratio).sum();
+    clipped_count += double(((ratio - 1.0).abs() > o.clip).count());
   }
   r.policy_loss = pg * inv_n;
   r.approx_kl_k1 = k1 * inv_n;
@@ -242,7 +276,6 @@ PpoResultT<Scalar> ppo_loss(const PpoBatchT<Scalar>& b, const PpoOptions& o = {}
   }
   if (has_values && has_returns) r.explained_variance = explained_variance(b.values, b.returns);
   r.loss = r.policy_loss + o.value_coef * r.value_loss - o.entropy_coef * r.entropy;
-  return r;
 }
 
 }  // namespace gea

@@ -31,6 +31,8 @@ class StepTokens {
       if (offsets_[s] <= offsets_[s - 1])
         detail::fail<value_error>(where, ": step ", s - 1, " has no tokens (offsets ",
                                   offsets_[s - 1], ", ", offsets_[s], ")");
+    pairs_ = steps() > 0;
+    for (Index s = 0; s < steps() && pairs_; ++s) pairs_ = count(s) == 2;
   }
 
   /// `steps` steps of `tokens_per_step` tokens each (Q for RVQ actions).
@@ -58,19 +60,43 @@ class StepTokens {
   /// Per-token values -> per-step sums.
   template <class Derived>
   Vector<typename Derived::Scalar> sum(const Eigen::MatrixBase<Derived>& per_token) const {
-    check(per_token.size(), tokens(), "gea::StepTokens::sum()", "per-token values");
-    Vector<typename Derived::Scalar> out(steps());
-    for (Index s = 0; s < steps(); ++s) out(s) = per_token.derived().reshaped().segment(offset(s), count(s)).sum();
+    Vector<typename Derived::Scalar> out;
+    sum_into(per_token, out);
     return out;
+  }
+  /// sum() into `out` (resized to steps(); no allocation when it already is).
+  template <class Derived>
+  void sum_into(const Eigen::MatrixBase<Derived>& per_token, Vector<typename Derived::Scalar>& out) const {
+    check(per_token.size(), tokens(), "gea::StepTokens::sum()", "per-token values");
+    out.resize(steps());
+    const auto flat = per_token.derived().reshaped();
+    if (pairs_) {
+      // Two tokens per step (GEA's RVQ actions): a + b for each pair, the
+      // same sum as the general loop, vectorised.
+      for (Index s = 0; s < steps(); ++s) out(s) = flat(2 * s) + flat(2 * s + 1);
+      return;
+    }
+    for (Index s = 0; s < steps(); ++s) out(s) = flat.segment(offset(s), count(s)).sum();
   }
 
   /// Per-step values -> each token gets its step's value (the gradient of sum()).
   template <class Derived>
   Vector<typename Derived::Scalar> spread(const Eigen::MatrixBase<Derived>& per_step) const {
-    check(per_step.size(), steps(), "gea::StepTokens::spread()", "per-step values");
-    Vector<typename Derived::Scalar> out(tokens());
-    for (Index s = 0; s < steps(); ++s) out.segment(offset(s), count(s)).setConstant(per_step.derived().reshaped()(s));
+    Vector<typename Derived::Scalar> out;
+    spread_into(per_step, out);
     return out;
+  }
+  /// spread() into `out` (resized to tokens(); no allocation when it already is).
+  template <class Derived>
+  void spread_into(const Eigen::MatrixBase<Derived>& per_step, Vector<typename Derived::Scalar>& out) const {
+    check(per_step.size(), steps(), "gea::StepTokens::spread()", "per-step values");
+    out.resize(tokens());
+    const auto flat = per_step.derived().reshaped();
+    if (pairs_) {
+      for (Index s = 0; s < steps(); ++s) out(2 * s) = out(2 * s + 1) = flat(s);
+      return;
+    }
+    for (Index s = 0; s < steps(); ++s) out.segment(offset(s), count(s)).setConstant(flat(s));
   }
 
  private:
@@ -79,6 +105,7 @@ class StepTokens {
       detail::fail<shape_error>(where, ": ", what, " has ", got, " entries, expected ", expected);
   }
   std::vector<Index> offsets_;
+  bool pairs_ = false;  // every step has two tokens
 };
 
 }  // namespace gea
