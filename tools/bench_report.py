@@ -465,6 +465,11 @@ def main(argv):
         md += ["## Not in this run", "", ", ".join("`%s`" % c for c in missing), ""]
 
     md += ["## Plots", ""] + plots(cases, md_path) + [""]
+    md += ["## Data-parallel training", "",
+           "The all-reduce cost per step of the GEA-size tokenizer (302.8 MB of gradients), the step time at 1 "
+           "and 2 processes and the scaling across hosts over a stated network are measured by "
+           "`gea_bench_mpi`, a separate program run under mpirun; its figures are in "
+           "[distributed.md](distributed.md#cost).", ""]
     os.makedirs(os.path.dirname(md_path) or ".", exist_ok=True)
     with open(md_path, "w") as f:
         f.write("\n".join(md))
