@@ -56,6 +56,16 @@ gea::ActionTokenizer small_tokenizer(std::uint64_t seed = 0) {
   return t;
 }
 
+// Every (c1, c2) of small_tokenizer()'s 8 x 8 codes, in order.
+gea::IndexMatrix all_code_pairs() {
+  gea::IndexMatrix all(64, 2);
+  for (int i = 0; i < 64; ++i) {
+    all(i, 0) = i / 8;
+    all(i, 1) = i % 8;
+  }
+  return all;
+}
+
 }  // namespace
 
 TEST_CASE("three training steps match PyTorch parameter by parameter", "[tokenizer][golden]") {
@@ -145,11 +155,7 @@ TEST_CASE("ids decode through codes, sums of codes and the decoder", "[tokenizer
 
 TEST_CASE("the compiled detokenizer equals the MLP path", "[tokenizer]") {
   auto t = small_tokenizer(5);
-  gea::IndexMatrix all(64, 2);
-  for (int i = 0; i < 64; ++i) {
-    all(i, 0) = i / 8;
-    all(i, 1) = i % 8;
-  }
+  const gea::IndexMatrix all = all_code_pairs();
   const gea::RowMatrix<float> mlp = t.decode_codes(all, "arm7");
   t.compile_detokenizer(7);  // a chunk that does not divide 64
   REQUIRE(t.detokenizer_compiled());
@@ -167,11 +173,7 @@ TEST_CASE("the compiled detokenizer equals the MLP path", "[tokenizer]") {
 // order, so equal up to float rounding, on every code pair and at batch 1.
 TEST_CASE("the precomputed first decoder layer equals the MLP path", "[tokenizer]") {
   auto t = small_tokenizer(5);
-  gea::IndexMatrix all(64, 2);
-  for (int i = 0; i < 64; ++i) {
-    all(i, 0) = i / 8;
-    all(i, 1) = i % 8;
-  }
+  const gea::IndexMatrix all = all_code_pairs();
   const gea::RowMatrix<float> mlp = t.decode_codes(all, "arm7");
   REQUIRE_FALSE(t.decoder_input_compiled());
   t.compile_decoder_input();

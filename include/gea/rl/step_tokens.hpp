@@ -72,7 +72,7 @@ class StepTokens {
     const auto flat = per_token.derived().reshaped();
     if (pairs_) {
       // Two tokens per step (GEA's RVQ actions): a + b for each pair, the
-      // same sum as the general loop, vectorised.
+      // same sum as the general loop without a reduction per step.
       for (Index s = 0; s < steps(); ++s) out(s) = flat(2 * s) + flat(2 * s + 1);
       return;
     }

@@ -416,6 +416,16 @@ class ResidualVQT {
     return distinct;
   }
 
+  /// A value_error naming `where`, the row and the level of the first code
+  /// outside [0, K) in the first codes.cols() levels.
+  void check_codes(const Eigen::Ref<const IndexMatrix>& codes, const char* where) const {
+    for (Index n = 0; n < codes.rows(); ++n)
+      for (Index q = 0; q < codes.cols(); ++q)
+        if (codes(n, q) < 0 || codes(n, q) >= K())
+          detail::fail<value_error>(where, ": code ", codes(n, q), " at row ", n, ", level ", q,
+                                    " is outside [0, ", K(), ")");
+  }
+
  private:
   Index Q() const { return options_.levels; }
   Index K() const { return options_.codebook_size; }
@@ -508,11 +518,7 @@ class ResidualVQT {
                                 used != Q() ? detail::cat(" (or ", used, ")") : std::string(),
                                 ", got ", codes.rows(), " x ", codes.cols());
     detail::require_shape(out, codes.rows(), D(), where, "output");
-    for (Index n = 0; n < codes.rows(); ++n)
-      for (Index q = 0; q < used; ++q)
-        if (codes(n, q) < 0 || codes(n, q) >= K())
-          detail::fail<value_error>(where, ": code ", codes(n, q), " at row ", n, ", level ", q,
-                                    " is outside [0, ", K(), ")");
+    check_codes(codes.leftCols(used), where);
     out.setZero();
     for (Index q = 0; q < used; ++q) {
       const Eigen::Map<const Matrix> c = book(q);

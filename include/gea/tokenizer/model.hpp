@@ -324,11 +324,7 @@ class TokenizerModelT {
   void decode_with_input_table(const Eigen::Ref<const IndexMatrix>& codes, Eigen::Ref<Matrix> out, Workspace& ws,
                                const char* where) const {
     const Index k = config_.rvq.codebook_size, n = codes.rows();
-    for (Index i = 0; i < n; ++i)
-      for (Index level = 0; level < codes.cols(); ++level)
-        if (codes(i, level) < 0 || codes(i, level) >= k)
-          detail::fail<value_error>(where, ": code ", codes(i, level), " at row ", i, ", level ", level,
-                                    " is outside [0, ", k, ")");
+    rvq_.check_codes(codes, where);
     Matrix& first = ws.first_layer;
     first.resize(n, input_table_.cols());
     first.rowwise() = decoder_.bias(0).transpose();
