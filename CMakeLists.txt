@@ -19,17 +19,11 @@ if(DEFINED Eigen3_VERSION AND Eigen3_VERSION VERSION_LESS 3.4)
 endif()
 find_package(nlohmann_json 3.9 REQUIRED)
 
-# <gea/version.hpp> is generated from the project version into the build tree
-# (and installed beside the other headers).
-set(GEA_GENERATED_INCLUDE_DIR ${CMAKE_CURRENT_BINARY_DIR}/include)
-configure_file(cmake/version.hpp.in ${GEA_GENERATED_INCLUDE_DIR}/gea/version.hpp @ONLY)
-
 add_library(gea INTERFACE)
 add_library(gea::gea ALIAS gea)
 target_compile_features(gea INTERFACE cxx_std_17)
 target_include_directories(gea INTERFACE
   $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>
-  $<BUILD_INTERFACE:${GEA_GENERATED_INCLUDE_DIR}>
   $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
 target_link_libraries(gea INTERFACE Eigen3::Eigen nlohmann_json::nlohmann_json)
 
@@ -39,7 +33,7 @@ if(GEA_USE_CBLAS)
   target_link_libraries(gea INTERFACE BLAS::BLAS)
 endif()
 
-# gea::vision adds OpenCV for <gea/vision.hpp>; the core never includes OpenCV.
+# gea::vision adds OpenCV for <gea/vision/preprocess.hpp>; the core never includes OpenCV.
 find_package(OpenCV 4 QUIET COMPONENTS core imgproc imgcodecs)
 if(OpenCV_FOUND)
   add_library(gea_vision INTERFACE)
@@ -74,7 +68,7 @@ if(ZLIB_FOUND)
 endif()
 # ---- end of the optional data-format targets --------------------------------
 
-# gea::mpi adds MPI for <gea/mpi.hpp>; the core never includes MPI. gea
+# gea::mpi adds MPI for <gea/distributed/mpi.hpp>; the core never includes MPI. gea
 # calls MPI's C API, found through the CXX component (FindMPI searches only
 # enabled languages and gea enables CXX alone) without the old C++ bindings.
 set(MPI_CXX_SKIP_MPICXX ON)
@@ -133,7 +127,6 @@ write_basic_package_version_file(${CMAKE_CURRENT_BINARY_DIR}/geaConfigVersion.cm
 
 if(GEA_INSTALL)
   install(DIRECTORY include/gea DESTINATION ${CMAKE_INSTALL_INCLUDEDIR})
-  install(FILES ${GEA_GENERATED_INCLUDE_DIR}/gea/version.hpp DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}/gea)
   install(FILES data/domains.json DESTINATION ${CMAKE_INSTALL_DATADIR}/gea)
   install(TARGETS ${gea_targets} EXPORT geaTargets)
   set(GEA_CMAKE_DIR ${CMAKE_INSTALL_DATADIR}/cmake/gea)

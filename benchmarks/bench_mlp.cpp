@@ -3,7 +3,7 @@
 //
 // The torch side of gea's MLPs (the Linear stack with relu between layers on
 // gea's weights) is in bench_torch.hpp.
-#include <gea/mlp.hpp>
+#include <gea/nn/mlp.hpp>
 
 #include <algorithm>
 #include <cmath>

@@ -24,8 +24,8 @@ void sequence_build(benchmark::State& state, std::int64_t steps_of_context) {
   const std::vector<std::int32_t> prompt_ids(60, 7);  // about the length of a GEA prompt
   const gea::SequenceBuilder builder(
       calvin, [&](const std::string&) { return prompt_ids; }, gea::SequenceOptions{});
-  std::vector<gea::Step> steps;
-  for (std::size_t i = 0; i < context; ++i) steps.push_back(gea::Step::tokens({30000 + std::int32_t(i), 30100}));
+  std::vector<gea::SequenceStep> steps;
+  for (std::size_t i = 0; i < context; ++i) steps.push_back(gea::SequenceStep::tokens({30000 + std::int32_t(i), 30100}));
   std::size_t tokens = 0;
   for (auto _ : state) {
     gea::TrainingExample ex = builder.build(prompt, steps);

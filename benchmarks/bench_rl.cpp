@@ -11,7 +11,7 @@
 //   token_head_grad        log-softmax, log-prob, entropy and their gradient
 //                          over GEA's 512-id action slice (batch: rows).
 #include <gea/rl/gae.hpp>
-#include <gea/rl/lora.hpp>
+#include <gea/nn/lora.hpp>
 #include <gea/rl/ppo_loss.hpp>
 #include <gea/rl/step_tokens.hpp>
 #include <gea/rl/token_head.hpp>

@@ -5,7 +5,7 @@
 // (actions -> ids) and one training step, each against libtorch doing the
 // same on the same weights, codebooks and data. Every torch case checks its
 // result against gea's in setup.
-#include <gea/tokenizer/bf16.hpp>
+#include <gea/tokenizer/decoder_bf16.hpp>
 #include <gea/tokenizer/training.hpp>
 
 #include <algorithm>
@@ -274,8 +274,8 @@ void gea_tokenize(benchmark::State& state, Index batch) {
 // is gea's choice) with the schedule starting at its peak instead of a warmup
 // from 0, so that the first step moves the weights and the setup check covers
 // AdamW's update too. The rate does not change a step's cost.
-gea::TrainOptions train_options() {
-  gea::TrainOptions o;
+gea::TokenizerTrainOptions train_options() {
+  gea::TokenizerTrainOptions o;
   o.warmup_fraction = 0;
   return o;
 }
@@ -427,7 +427,7 @@ struct TorchTrainer {
     std::int64_t distinct_tuples;
   };
 
-  TorchTrainer(const gea::ActionTokenizer& g, const gea::TrainOptions& options)
+  TorchTrainer(const gea::ActionTokenizer& g, const gea::TokenizerTrainOptions& options)
       : encoder(gea_bench::torch_layers(g.encoder(), true)),
         decoder(gea_bench::torch_layers(g.decoder(), true)),
         arm(g),
@@ -549,7 +549,7 @@ struct Training : GeaTraining {
   Training() {
     // A layer whose update is compared: its weights before the step.
     const torch::Tensor before = twin.decoder[0].detach().clone();
-    const gea::TrainStats g = tokenizer.train_step(batch);
+    const gea::TokenizerTrainStats g = tokenizer.train_step(batch);
     const TorchTrainer::Stats t = twin.step(actions);
     loss_err = std::abs(t.loss - g.loss) / std::abs(g.loss);
     grad_norm_err = std::abs(t.grad_norm - g.grad_norm) / g.grad_norm;

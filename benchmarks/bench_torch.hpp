@@ -2,7 +2,7 @@
 // same weights, copies into tensors and the agreement checks of the setups.
 #pragma once
 
-#include <gea/mlp.hpp>
+#include <gea/nn/mlp.hpp>
 
 #include <algorithm>
 #include <cmath>

@@ -11,7 +11,7 @@ set(GEA_TEST_DATA_DIR "${CMAKE_CURRENT_SOURCE_DIR}/data")
 file(GLOB gea_test_entries LIST_DIRECTORIES true CONFIGURE_DEPENDS "${CMAKE_CURRENT_SOURCE_DIR}/*")
 foreach(entry IN LISTS gea_test_entries)
   get_filename_component(component "${entry}" NAME)
-  if(NOT IS_DIRECTORY "${entry}" OR component STREQUAL "data" OR component STREQUAL "consumer")
+  if(NOT IS_DIRECTORY "${entry}" OR component STREQUAL "data" OR component STREQUAL "consumer" OR component STREQUAL "tree")
     continue()
   endif()
   file(GLOB sources CONFIGURE_DEPENDS "${entry}/*.cpp")
@@ -40,17 +40,6 @@ foreach(entry IN LISTS gea_test_entries)
     else()
       message(STATUS "tests/data_formats: HDF5 (libhdf5-dev) not found, the HDF5 tests are left out")
     endif()
-    # Every gea/data header compiles alone, in this binary (they need its targets).
-    file(GLOB data_headers CONFIGURE_DEPENDS "${PROJECT_SOURCE_DIR}/include/gea/data/*.hpp")
-    foreach(header IN LISTS data_headers)
-      get_filename_component(stem "${header}" NAME_WE)
-      if(stem STREQUAL "hdf5" AND NOT TARGET gea::hdf5)
-        continue()
-      endif()
-      set(tu "${CMAKE_CURRENT_BINARY_DIR}/data_headers/${stem}.cpp")
-      file(CONFIGURE OUTPUT "${tu}" CONTENT "#include <gea/data/${stem}.hpp>\n#include <gea/data/${stem}.hpp>\n")
-      target_sources(${target} PRIVATE "${tu}")
-    endforeach()
   endif()
   # ---- end of tests/data_formats ----
   target_compile_definitions(${target} PRIVATE GEA_TEST_DATA_DIR="${GEA_TEST_DATA_DIR}")
@@ -63,43 +52,60 @@ foreach(entry IN LISTS gea_test_entries)
 endforeach()
 
 # Every public header compiles alone: one generated translation unit each, for
-# the top level and every subfolder but detail/. The OpenCV headers (vision.hpp
-# and vision/preprocess.hpp) only when OpenCV is found.
+# the top level and every subfolder but detail/. A header that includes an
+# optional library (directly or through a gea header) is compiled when its
+# target exists, and linked with it.
 set(gea_include_dir "${PROJECT_SOURCE_DIR}/include")
 file(GLOB gea_public_headers RELATIVE "${gea_include_dir}" CONFIGURE_DEPENDS
      "${gea_include_dir}/gea/*.hpp" "${gea_include_dir}/gea/*/*.hpp")
-set(gea_opencv_headers gea/vision.hpp gea/vision/preprocess.hpp)
+# The headers that need an optional library, and the target that brings it.
+set(gea_optional_headers
+  gea/vision/preprocess.hpp=gea::vision
+  gea/data/hdf5.hpp=gea::hdf5
+  gea/data/tfrecord.hpp=gea::tfrecord
+  gea/data/openx.hpp=gea::tfrecord
+  gea/data/android_control.hpp=gea::tfrecord
+  gea/data/android_control_images.hpp=gea::tfrecord,gea::vision
+  gea/distributed/mpi.hpp=gea::mpi)
 set(header_sources "")
+set(header_targets "")
 foreach(header IN LISTS gea_public_headers)
   if(header MATCHES "^gea/detail/")
     continue()
   endif()
-  if(header MATCHES "^gea/data/")  # compiled alone in test_data_formats, which links their optional targets
+  set(needs "")
+  foreach(entry IN LISTS gea_optional_headers)
+    if(entry MATCHES "^${header}=(.*)$")
+      string(REPLACE "," ";" needs "${CMAKE_MATCH_1}")
+    endif()
+  endforeach()
+  set(have TRUE)
+  foreach(t IN LISTS needs)
+    if(NOT TARGET ${t})
+      set(have FALSE)
+    endif()
+  endforeach()
+  if(NOT have)
     continue()
   endif()
-  if(header IN_LIST gea_opencv_headers AND NOT TARGET gea::vision)
-    continue()
-  endif()
-  if(header STREQUAL "gea/mpi.hpp" AND NOT TARGET gea::mpi)
-    continue()
-  endif()
+  list(APPEND header_targets ${needs})
   string(REGEX REPLACE "^gea/(.*)\\.hpp$" "\\1" stem "${header}")
   string(REPLACE "/" "__" stem "${stem}")
   set(tu "${CMAKE_CURRENT_BINARY_DIR}/headers/${stem}.cpp")
   file(CONFIGURE OUTPUT "${tu}" CONTENT "#include <${header}>\n#include <${header}>\n")
   list(APPEND header_sources "${tu}")
 endforeach()
+list(REMOVE_DUPLICATES header_targets)
 file(CONFIGURE OUTPUT "${CMAKE_CURRENT_BINARY_DIR}/headers/main.cpp" CONTENT "int main() { return 0; }\n")
 add_executable(test_headers_alone ${header_sources} "${CMAKE_CURRENT_BINARY_DIR}/headers/main.cpp")
-target_link_libraries(test_headers_alone PRIVATE gea::gea)
-if(TARGET gea::vision)
-  target_link_libraries(test_headers_alone PRIVATE gea::vision)
-endif()
-if(TARGET gea::mpi)
-  target_link_libraries(test_headers_alone PRIVATE gea::mpi)
-endif()
+target_link_libraries(test_headers_alone PRIVATE gea::gea ${header_targets})
 target_compile_options(test_headers_alone PRIVATE -Wall -Wextra -Wpedantic)
 add_test(NAME headers_alone COMMAND test_headers_alone)
+
+# The tree follows its layout rules (tests/tree/check_tree.cmake): umbrellas,
+# gea.hpp, the folders' dependencies, the committed version header.
+add_test(NAME tree_layout COMMAND ${CMAKE_COMMAND} -DGEA_INCLUDE_DIR=${gea_include_dir}
+         -DGEA_VERSION=${PROJECT_VERSION} -P ${CMAKE_CURRENT_SOURCE_DIR}/tree/check_tree.cmake)
 
 # Multi-process tests under mpirun (tests/mpi/src/, outside the glob above).
 if(TARGET gea::mpi)

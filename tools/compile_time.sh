@@ -8,9 +8,6 @@ cd "$(dirname "$0")/.."
 cxx=${1:-g++}
 dir=$(mktemp -d)
 trap 'rm -rf "$dir"' EXIT
-mkdir -p "$dir/include/gea"
-sed -e 's/@PROJECT_VERSION_MAJOR@/0/;s/@PROJECT_VERSION_MINOR@/0/;s/@PROJECT_VERSION_PATCH@/0/;s/@PROJECT_VERSION@/0.0.0/' \
-  cmake/version.hpp.in > "$dir/include/gea/version.hpp"
 
 unit() {  # unit NAME HEADER BODY
   printf '#include <%s>\nint main() {\n%s\n}\n' "$2" "$3" > "$dir/$1.cpp"
@@ -27,7 +24,7 @@ unit tokenizer_all "gea/tokenizer.hpp" 'return 0;'
 unit gae "gea/rl/gae.hpp" 'const gea::RowMatrix<float> r = gea::RowMatrix<float>::Zero(4, 2);
   const gea::RowMatrix<bool> done = gea::RowMatrix<bool>::Zero(4, 2);
   return int(gea::gae(r, r, r, done, done).advantages.size());'
-unit ppo_all "gea/ppo.hpp" 'return 0;'
+unit ppo_all "gea/rl.hpp" 'return 0;'
 
 printf '| translation unit | CPU seconds | x Eigen/Core |\n|---|---:|---:|\n'
 base=""
@@ -37,7 +34,7 @@ for f in eigen_core rvq tokenizer_model tokenizer_all gae ppo_all; do
   for _ in 1 2 3; do
     # CPU time (user + sys) of the compiler, which other work on the machine
     # inflates far less than wall time.
-    if ! cpu=$( { TIMEFORMAT='%U %S'; time "$cxx" -std=c++17 -O2 -I include -I "$dir/include" -I /usr/include/eigen3 \
+    if ! cpu=$( { TIMEFORMAT='%U %S'; time "$cxx" -std=c++17 -O2 -I include -I /usr/include/eigen3 \
                    -c "$dir/$f.cpp" -o "$dir/$f.o" 2>"$dir/$f.err"; } 2>&1 ); then
       ok=0; break
     fi

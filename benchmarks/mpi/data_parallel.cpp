@@ -9,8 +9,8 @@
 // 2. the latency of a small all-reduce with and without the call check;
 // 3. the replica checksum of the same buffer;
 // 4. one train_step() of the GEA-size tokenizer at --batch actions per rank.
-#include <gea/distributed.hpp>
-#include <gea/mpi.hpp>
+#include <gea/distributed/communicator.hpp>
+#include <gea/distributed/mpi.hpp>
 #include <gea/tokenizer/training.hpp>
 
 #include <algorithm>

@@ -25,7 +25,7 @@
 #include <gea/data/android_control_images.hpp>
 #include <gea/gui.hpp>
 #include <gea/gui/android_control_json.hpp>
-#include <gea/vision.hpp>
+#include <gea/vision/preprocess.hpp>
 #include <iostream>
 #include <nlohmann/json.hpp>
 #include <string>
@@ -120,7 +120,7 @@ void print_targets(const Episode& ep) {
     const gea::TapGrid& g = ep.screens[i];
     std::string patch, pixel;
     if (a.has_patch()) {
-      const gea::Pixel c = g.centre(a.patch);
+      const gea::ScreenPixel c = g.centre(a.patch);
       patch = "(" + std::to_string(a.patch.col) + ", " + std::to_string(a.patch.row) + ")";
       pixel = "(" + std::to_string(std::lround(c.x)) + ", " + std::to_string(std::lround(c.y)) + ")";
     }
@@ -167,7 +167,7 @@ void print_accuracy(const gea::StepAccuracy& acc) {
     if (c.total == 0) std::printf("-\n");
     else std::printf("%.1f%%\n", 100.0 * c.rate());
   };
-  for (gea::ActionType t : gea::action_types) row(gea::to_string(t), acc.of(t));
+  for (gea::UiActionType t : gea::action_types) row(gea::to_string(t), acc.of(t));
   row("overall", acc.overall());
 }
 
@@ -177,11 +177,11 @@ void render(cv::Mat& canvas, const Episode& ep, const std::vector<Scored>& predi
   const gea::TapGrid g = gea::TapGrid::screen(canvas.cols, canvas.rows);
   const auto x_of = [&](double col) { return int(std::lround(col * g.width / g.cols)); };
   const auto y_of = [&](double row) { return int(std::lround(row * g.height / g.rows)); };
-  const auto cell = [&](gea::Patch p) {
+  const auto cell = [&](gea::TapPatch p) {
     return cv::Rect(cv::Point(x_of(p.col), y_of(p.row)), cv::Point(x_of(p.col + 1), y_of(p.row + 1)));
   };
-  const auto centre = [&](gea::Patch p) {
-    const gea::Pixel c = g.centre(p);
+  const auto centre = [&](gea::TapPatch p) {
+    const gea::ScreenPixel c = g.centre(p);
     return cv::Point(int(std::lround(c.x)), int(std::lround(c.y)));
   };
   for (std::int32_t c = 0; c <= g.cols; ++c) {
@@ -209,13 +209,13 @@ void render(cv::Mat& canvas, const Episode& ep, const std::vector<Scored>& predi
   for (std::size_t i = 0; i < ep.actions.size(); ++i) {
     const gea::UiAction& a = ep.actions[i];
     if (!a.has_patch()) continue;
-    const gea::Patch lo{std::max(0, a.patch.col - tolerance), std::max(0, a.patch.row - tolerance)};
-    const gea::Patch hi{std::min(g.cols - 1, a.patch.col + tolerance), std::min(g.rows - 1, a.patch.row + tolerance)};
+    const gea::TapPatch lo{std::max(0, a.patch.col - tolerance), std::max(0, a.patch.row - tolerance)};
+    const gea::TapPatch hi{std::min(g.cols - 1, a.patch.col + tolerance), std::min(g.rows - 1, a.patch.row + tolerance)};
     cv::rectangle(canvas, cell(lo).tl(), cell(hi).br(), {60, 150, 60}, 1);
     cv::putText(canvas, std::to_string(i), cell(a.patch).tl() + cv::Point(1, 16), cv::FONT_HERSHEY_SIMPLEX, 0.5,
                 {0, 90, 0}, 1);
     if (i < predicted.size() && predicted[i].parsed && predicted[i].action.has_patch()) {
-      const gea::Patch p = predicted[i].action.patch;
+      const gea::TapPatch p = predicted[i].action.patch;
       cv::rectangle(canvas, cell(p), {40, 40, 220}, 2);
       cv::line(canvas, centre(p), centre(a.patch), {40, 40, 220}, 1);
     }

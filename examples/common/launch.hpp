@@ -8,11 +8,11 @@
 // instead of leaving the others waiting in a collective.
 #pragma once
 
-#include <gea/distributed.hpp>
+#include <gea/distributed/communicator.hpp>
 #include <gea/error.hpp>
 
 #ifdef GEA_EXAMPLE_MPI
-#include <gea/mpi.hpp>
+#include <gea/distributed/mpi.hpp>
 #endif
 
 #include <cstdio>

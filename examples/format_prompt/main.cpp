@@ -9,8 +9,8 @@
 // program passes its LLM's tokenizer instead.
 #include <gea/prompt/builtin_domains.hpp>
 #include <gea/prompt/domains_json.hpp>
-#include <gea/prompt.hpp>
-#include <gea/sequence.hpp>
+#include <gea/prompt/prompt.hpp>
+#include <gea/prompt/sequence.hpp>
 
 #include "args.hpp"
 #include <cstdio>
@@ -61,14 +61,14 @@ std::string sequence(const std::vector<std::int32_t>& ids) {
 }
 
 /// A made-up history of `c` steps in the domain's action format.
-std::vector<gea::Step> history(const gea::Domain& d, const gea::TokenMap& map, std::size_t c) {
-  std::vector<gea::Step> steps;
+std::vector<gea::SequenceStep> history(const gea::Domain& d, const gea::TokenMap& map, std::size_t c) {
+  std::vector<gea::SequenceStep> steps;
   for (std::size_t i = 0; i < c; ++i) {
     if (d.action_kind == gea::ActionKind::continuous) {
       std::vector<std::int32_t> ids;
       for (std::int32_t q = 0; q < map.levels; ++q)
         ids.push_back(map.id(q, std::int32_t((37 * i + 11 * std::size_t(q)) % std::size_t(map.codebook_size))));
-      steps.push_back(gea::Step::tokens(ids));
+      steps.push_back(gea::SequenceStep::tokens(ids));
       continue;
     }
     // Android Control's arguments: a tap is (column, row) on the 50 x 50 grid.
@@ -78,7 +78,7 @@ std::vector<gea::Step> history(const gea::Domain& d, const gea::TokenMap& map, s
     std::string action = d.action_words[i % d.action_words.size()];
     const auto arg = arguments.find(action);
     if (d.action_kind == gea::ActionKind::mixed && arg != arguments.end()) action += arg->second;
-    steps.push_back(gea::Step::text(action));
+    steps.push_back(gea::SequenceStep::text(action));
   }
   return steps;
 }
@@ -113,14 +113,14 @@ int main(int argc, char** argv) {
 
     gea::SequenceOptions options;  // GEA's: 196 tokens per image, ids from 30000
     const gea::SequenceBuilder builder(domain, WhitespaceTokenizer(), options);
-    const std::vector<gea::Step> steps = history(domain, options.action_tokens, context);
+    const std::vector<gea::SequenceStep> steps = history(domain, options.action_tokens, context);
     const gea::TrainingExample ex = builder.build(prompt, steps);
 
     std::cout << "== training sequence: " << steps.size() << " steps, " << ex.input_ids.size()
               << " tokens ==\n";
     std::printf("%-14s %5s %6s %7s  %s\n", "segment", "step", "begin", "length", "labelled");
     std::size_t labelled = 0;
-    for (const gea::Segment& s : ex.segments) {
+    for (const gea::SequenceSegment& s : ex.segments) {
       const std::string step = s.step < 0 ? "-" : std::to_string(s.step);
       std::printf("%-14s %5s %6zu %7zu  %s\n", gea::to_string(s.kind), step.c_str(), s.begin,
                   s.length, s.labelled ? "yes" : "no");

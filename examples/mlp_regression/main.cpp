@@ -2,8 +2,8 @@
 // schedule with warmup: the smallest complete gea training loop.
 //
 //   mlp_regression [--steps N] [--seed S]
-#include <gea/mlp.hpp>
-#include <gea/optim.hpp>
+#include <gea/nn/mlp.hpp>
+#include <gea/nn/optim.hpp>
 #include <gea/random.hpp>
 
 #include "args.hpp"

@@ -17,8 +17,8 @@
 //   mujoco_agent --help                every option with its default
 //
 // Exit status 0 when every stage did what it claims (see --help: the checks).
-#include <gea/ppo.hpp>
-#include <gea/scores.hpp>
+#include <gea/rl.hpp>
+#include <gea/eval/scores.hpp>
 #include <gea/tokenizer.hpp>
 #include <mujoco/mujoco.h>
 
@@ -724,7 +724,7 @@ TokenizerReport train_tokenizer(gea::ActionTokenizer& tok, const Matrix& train, 
                                 const fs::path& out_dir) {
   TokenizerReport rep;
   const auto t0 = std::chrono::steady_clock::now();
-  gea::TrainOptions opt;
+  gea::TokenizerTrainOptions opt;
   opt.peak_lr = o.tok_lr;
   opt.total_steps = o.tok_steps;
   tok.set_train_options(opt);
@@ -743,7 +743,7 @@ TokenizerReport train_tokenizer(gea::ActionTokenizer& tok, const Matrix& train, 
   gea_example::Progress bar("tokenizer", o.tok_steps);
   for (long s = 0; s < o.tok_steps; ++s) {
     if (o.tok_reinit_at > 0 && s == o.tok_reinit_at) tok.init_codebooks(sample(std::max<Index>(4 * o.tok_codes, o.tok_batch)));
-    const gea::TrainStats st = tok.train_step(sample(o.tok_batch));
+    const gea::TokenizerTrainStats st = tok.train_step(sample(o.tok_batch));
     const double ppl = st.levels[0].perplexity;
     if (s == 0) rep.first_perplexity = ppl;
     if (s < 200 && ppl < rep.min_perplexity) rep.min_perplexity = ppl, rep.min_at = s, rep.recovered_at = -1;
@@ -861,7 +861,7 @@ int run_eval(const Options& o, const std::shared_ptr<const mjModel>& model) {
   TokenPolicy policy(tok.token_map(), 1, 0);
   policy.load(f, "policy");
   const std::string name = meta["stage"].get<std::string>();
-  gea::Evaluation eval("mujoco planar reach", gea::Metric::success_rate);
+  gea::Evaluation eval("mujoco planar reach", gea::EvalMetric::success_rate);
   gea::Rng rng(0);
   evaluate(model, name, o.eval_episodes, o.eval_parallel, eval, [&](std::vector<ReachEnv>&, const Matrix& obs, Matrix& act) {
     act = tok.decode(policy.act(obs, true, rng), kEmbodiment);
@@ -927,7 +927,7 @@ int main(int argc, char** argv) try {
 
   // Evaluation of the expert, the expert through the tokenizer and SFT.
   t0 = std::chrono::steady_clock::now();
-  gea::Evaluation eval("mujoco planar reach", gea::Metric::success_rate);
+  gea::Evaluation eval("mujoco planar reach", gea::EvalMetric::success_rate);
   gea::Rng eval_rng(o.seed * 31 + 7);
   evaluate(model, "expert", o.eval_episodes, o.eval_parallel, eval, [&](std::vector<ReachEnv>& envs, const Matrix&, Matrix& act) {
     for (std::size_t e = 0; e < envs.size(); ++e) expert.act(envs[e], &act(Index(e), 0));

@@ -11,9 +11,9 @@
 // MPI) each process steps its own 8 environments and the update runs
 // data-parallel: advantages normalised over every process's share of a
 // minibatch, gradients averaged; rank 0 prints and writes the CSV.
-#include <gea/distributed.hpp>
-#include <gea/mlp.hpp>
-#include <gea/optim.hpp>
+#include <gea/distributed/communicator.hpp>
+#include <gea/nn/mlp.hpp>
+#include <gea/nn/optim.hpp>
 #include <gea/random.hpp>
 #include <gea/rl/allowed_tokens.hpp>
 #include <gea/rl/distributed.hpp>

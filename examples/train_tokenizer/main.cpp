@@ -10,8 +10,8 @@
 //   mpirun -np 2 train_tokenizer            data-parallel, --batch actions per process (built with MPI)
 //   train_tokenizer --help                  every option with its default
 #include <gea/data/norm_stats.hpp>
-#include <gea/distributed.hpp>
-#include <gea/npy.hpp>
+#include <gea/distributed/communicator.hpp>
+#include <gea/io/npy.hpp>
 #include <gea/tokenizer.hpp>
 #ifdef GEA_EXAMPLE_WITH_HDF5
 #include <gea/data/hdf5.hpp>
@@ -224,7 +224,7 @@ int main(int argc, char** argv) {
     }
 
     gea::ActionTokenizer tok(config, seed);
-    gea::TrainOptions opt;
+    gea::TokenizerTrainOptions opt;
     opt.peak_lr = lr;
     opt.total_steps = steps;
     tok.set_train_options(opt);
@@ -258,7 +258,7 @@ int main(int argc, char** argv) {
 
     gea_example::Progress progress("training", long(steps));
     const auto t0 = std::chrono::steady_clock::now();
-    gea::TrainStats st;
+    gea::TokenizerTrainStats st;
     double first_mse = 0;
     for (std::int64_t s = 0; s < steps; ++s) {
       st = tok.train_step(sample(batch));

@@ -1,30 +1,24 @@
-// gea/gea.hpp: every core header of gea. <gea/vision.hpp> (OpenCV) and
-// <gea/mpi.hpp> (MPI) are not included here; include them yourself and link
-// gea::vision or gea::mpi.
+// gea/gea.hpp: all of gea that needs no optional library (Eigen and nlohmann/json
+// only): the union of the folder umbrellas and the foundation headers. The
+// headers that need OpenCV, HDF5, zlib or MPI are listed in their folder's
+// umbrella and are included one by one.
 #pragma once
 
-#include "gea/action.hpp"
-#include "gea/builtin_domains.hpp"
-#include "gea/distributed.hpp"
-#include "gea/domains.hpp"
 #include "gea/error.hpp"
-#include "gea/gui.hpp"
-#include "gea/gui_json.hpp"
-#include "gea/lora.hpp"
+#include "gea/fwd.hpp"
+#include "gea/limits.hpp"
 #include "gea/matrix.hpp"
-#include "gea/mlp.hpp"
-#include "gea/npy.hpp"
-#include "gea/optim.hpp"
-#include "gea/ppo.hpp"
-#include "gea/prompt.hpp"
 #include "gea/random.hpp"
-#include "gea/rl/distributed.hpp"
-#include "gea/rvq.hpp"
-#include "gea/safetensors.hpp"
-#include "gea/sampling.hpp"
-#include "gea/scores.hpp"
-#include "gea/sequence.hpp"
 #include "gea/threads.hpp"
+#include "gea/version.hpp"
+#include "gea/data.hpp"
+#include "gea/distributed.hpp"
+#include "gea/eval.hpp"
+#include "gea/gui.hpp"
+#include "gea/io.hpp"
+#include "gea/nn.hpp"
+#include "gea/prompt.hpp"
+#include "gea/rl.hpp"
+#include "gea/rvq.hpp"
 #include "gea/tokenizer.hpp"
-#include "gea/tokens.hpp"
-#include "gea/visual_tokens.hpp"
+#include "gea/vision.hpp"

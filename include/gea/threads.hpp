@@ -21,3 +21,24 @@
 #pragma once
 
 #include "gea/detail/thread_pool.hpp"
+
+#if defined(GEA_USE_CBLAS) && defined(__GNUC__)
+// OpenBLAS's own setter, when the program is linked with OpenBLAS (weak: a
+// null address when it is not).
+extern "C" void openblas_set_num_threads(int) __attribute__((weak));
+#endif
+
+namespace gea {
+
+/// Sets how many threads gea's large products use (gea/threads.hpp).
+inline void set_num_threads(int n) {
+  detail::ThreadPool::instance().set_threads(n);
+#if defined(GEA_USE_CBLAS) && defined(__GNUC__)
+  if (openblas_set_num_threads) openblas_set_num_threads(n);
+#endif
+}
+
+/// How many threads gea's large products use.
+inline int num_threads() { return detail::ThreadPool::instance().threads(); }
+
+}  // namespace gea

@@ -1,16 +1,19 @@
-// gea/tokenizer.hpp: GEA's continuous action tokenizer, everything in
-// gea/tokenizer/ (gea_facts.md, "Action tokenizer"):
-//   gea/tokenizer/action.hpp    padding to 21 dims, Normalizer, Embodiment, EmbodimentRegistry
-//   gea/tokenizer/tokens.hpp    TokenMap: RVQ codes <-> LLM token ids from 30000
-//   gea/tokenizer/config.hpp    TokenizerConfig (no JSON)
-//   gea/tokenizer/model.hpp     TokenizerModelT / TokenizerModel: const, shareable inference
-//   gea/tokenizer/training.hpp  ActionTokenizerT / ActionTokenizer: training on top of the model
-//   gea/tokenizer/io.hpp        checkpoints and config JSON (the one with nlohmann/json)
-// Encoding and decoding alone need only gea/tokenizer/model.hpp (and io.hpp to load).
+// gea/tokenizer.hpp: GEA's continuous action tokenizer: padding, token ids, the model, training, checkpoints.
+//
+// The umbrella of gea/tokenizer/: every header of the folder that needs no optional
+// library. Include one of them alone to compile only that part:
+//   gea/tokenizer/action.hpp        continuous actions of any embodiment, padded to one width
+//   gea/tokenizer/config.hpp        TokenizerConfig: the tokenizer's shape and behaviour
+//   gea/tokenizer/decoder_bf16.hpp  TokenizerDecoderBf16: detokenization with bfloat16 weights
+//   gea/tokenizer/io.hpp            checkpoints and the config as JSON
+//   gea/tokenizer/model.hpp         TokenizerModel: const, shareable inference
+//   gea/tokenizer/tokens.hpp        mapping RVQ codes to LLM token ids and back
+//   gea/tokenizer/training.hpp      ActionTokenizerT, the action tokenizer with its training
 #pragma once
 
 #include "gea/tokenizer/action.hpp"
 #include "gea/tokenizer/config.hpp"
+#include "gea/tokenizer/decoder_bf16.hpp"
 #include "gea/tokenizer/io.hpp"
 #include "gea/tokenizer/model.hpp"
 #include "gea/tokenizer/tokens.hpp"

@@ -1,5 +1,5 @@
 // Uses gea the way an application would: build a model, run it, check a result.
-#include <gea/mlp.hpp>
+#include <gea/nn/mlp.hpp>
 #include <gea/version.hpp>
 #include <iostream>
 

@@ -1,7 +1,7 @@
 #include <catch2/catch.hpp>
 
-#include <gea/bf16.hpp>
-#include <gea/safetensors.hpp>
+#include <gea/nn/mlp_bf16.hpp>
+#include <gea/io/safetensors.hpp>
 #include <gea/threads.hpp>
 
 #include <cmath>

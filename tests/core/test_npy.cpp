@@ -2,7 +2,7 @@
 
 #include <cstdio>
 #include <fstream>
-#include <gea/npy.hpp>
+#include <gea/io/npy.hpp>
 
 #include "gea_test.hpp"
 

@@ -3,8 +3,8 @@
 #include <cmath>
 #include <limits>
 
-#include <gea/optim.hpp>
-#include <gea/safetensors.hpp>
+#include <gea/nn/optim.hpp>
+#include <gea/io/safetensors.hpp>
 
 #include "gea_test.hpp"
 

@@ -2,7 +2,7 @@
 
 #include <cstdio>
 #include <fstream>
-#include <gea/safetensors.hpp>
+#include <gea/io/safetensors.hpp>
 
 #include "gea_test.hpp"
 

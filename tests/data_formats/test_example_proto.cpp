@@ -33,7 +33,7 @@ std::string example(const std::string& entries) { return field(1, 2, entries); }
 
 TEST_CASE("parse_example reads what protobuf serialised", "[example_proto]") {
   const auto records = gea::read_tfrecords(gea_test::data("openx_toy/openx_toy-train.tfrecord-00000-of-00002"));
-  const gea::Features f = gea::parse_example(records[0]);
+  const gea::ProtoFeatures f = gea::parse_example(records[0]);
   REQUIRE(f.int64s("steps/is_first", "t") == std::vector<std::int64_t>{1, 0, 0, 0, 0});
   REQUIRE(f.floats("steps/action", "t").size() == 5 * 7);
   REQUIRE(f.bytes("steps/language_instruction", "t")[4] == "pick up the block");
@@ -52,7 +52,7 @@ TEST_CASE("parse_example: both encodings of repeated scalars, negatives, unknown
   const std::string ints = field(3, 2, field(1, 2, varint(7) + varint(std::uint64_t(-1)) + varint(300)));
   const std::string unknown = field(9, 0, varint(5)) + field(10, 5, "abcd") + field(11, 1, "12345678");
   const std::string rec = example(entry("f", floats) + entry("i", unknown + ints) + entry("i", ints)) + unknown;
-  const gea::Features f = gea::parse_example(rec);
+  const gea::ProtoFeatures f = gea::parse_example(rec);
   REQUIRE(f.floats("f", "t") == std::vector<float>{1.5f, -2.25f});
   REQUIRE(f.int64s("i", "t") == std::vector<std::int64_t>{7, -1, 300});
   REQUIRE(f.by_name.size() == 2);
@@ -69,7 +69,7 @@ TEST_CASE("parse_sequence_example reads context and feature lists", "[example_pr
 }
 
 TEST_CASE("typed look-ups name the feature, what it is and what was expected", "[example_proto][errors]") {
-  const gea::Features f = gea::parse_example(example(entry("goal", field(3, 2, field(1, 2, varint(1))))));
+  const gea::ProtoFeatures f = gea::parse_example(example(entry("goal", field(3, 2, field(1, 2, varint(1))))));
   GEA_REQUIRE_THROWS(f.bytes("goal", "'x' record 2"), gea::format_error,
                      Contains("'x' record 2: feature 'goal' is a int64_list, expected a bytes_list"));
   GEA_REQUIRE_THROWS(f.bytes("nope", "ctx"), gea::format_error, Contains("no feature 'nope' (features: goal)"));

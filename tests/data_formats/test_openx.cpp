@@ -2,7 +2,7 @@
 
 #include <cstdio>
 #include <gea/data/openx.hpp>
-#include <gea/npy.hpp>
+#include <gea/io/npy.hpp>
 #include <sys/stat.h>
 
 #include "data_test.hpp"

@@ -82,7 +82,7 @@ TEST_CASE("a plain state_dict loads with the caller's config; a fresh EMA state 
   // The first EMA update after loading: a code no row picks moves by its decay
   // share only (with counts 0 it would become zero).
   const gea::Vector<float> before = tok.rvq().codebooks();
-  gea::TrainOptions opt;
+  gea::TokenizerTrainOptions opt;
   opt.peak_lr = 0;  // only the EMA moves the codes
   tok.set_train_options(opt);
   gea::ActionBatch small;

@@ -1,6 +1,6 @@
 #include <catch2/catch.hpp>
 
-#include <gea/distributed.hpp>
+#include <gea/distributed/communicator.hpp>
 
 #include <cmath>
 #include <cstring>

@@ -2,8 +2,8 @@
 // one-process code computes.
 #include <catch2/catch.hpp>
 
-#include <gea/distributed.hpp>
-#include <gea/mlp.hpp>
+#include <gea/distributed/communicator.hpp>
+#include <gea/nn/mlp.hpp>
 #include <gea/random.hpp>
 #include <gea/rl/distributed.hpp>
 #include <gea/rl/popart.hpp>

@@ -2,7 +2,7 @@
 // ones compute.
 #include <catch2/catch.hpp>
 
-#include <gea/distributed.hpp>
+#include <gea/distributed/communicator.hpp>
 #include <gea/random.hpp>
 #include <gea/rvq/quantizer.hpp>
 #include <gea/tokenizer/training.hpp>
@@ -41,8 +41,8 @@ TEST_CASE("A tokenizer on a SingleProcess trains bit for bit as one without", "[
   gea::Rng r1(9), r2(9);
   gea::Index restarted = 0;
   for (int step = 0; step < 12; ++step) {
-    const gea::TrainStats a = plain.train_step(batch(r1, 40));
-    const gea::TrainStats b = with.train_step(batch(r2, 40));
+    const gea::TokenizerTrainStats a = plain.train_step(batch(r1, 40));
+    const gea::TokenizerTrainStats b = with.train_step(batch(r2, 40));
     REQUIRE(a.loss == b.loss);
     REQUIRE(a.grad_norm == b.grad_norm);
     REQUIRE(a.restarted_codes == b.restarted_codes);

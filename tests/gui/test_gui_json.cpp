@@ -13,14 +13,14 @@ using Catch::Contains;
 
 namespace {
 
-struct Step {
+struct SequenceStep {
   const char* json;
   UiAction action;
   const char* text;
 };
 
 // One step of every type, on a 1080 x 2400 screen (patches 21.6 x 48 px).
-std::vector<Step> every_type() {
+std::vector<SequenceStep> every_type() {
   return {
       {R"({"action_type":"click","x":561,"y":535})", UiAction::click({25, 11}), "click 25 11"},
       {R"({"action_type":"long_press","x":10,"y":2399})", UiAction::long_press({0, 49}), "long_press 0 49"},
@@ -42,7 +42,7 @@ std::vector<Step> every_type() {
 
 TEST_CASE("Android Control JSON -> action -> text -> action, every type", "[gui]") {
   const TapGrid grid = TapGrid::screen(1080, 2400);
-  for (const Step& s : every_type()) {
+  for (const SequenceStep& s : every_type()) {
     INFO(s.json);
     const UiAction a = gea::parse_android_control_action(s.json, grid);
     REQUIRE(a == s.action);
@@ -54,7 +54,7 @@ TEST_CASE("Android Control JSON -> action -> text -> action, every type", "[gui]
 
 TEST_CASE("action -> Android Control JSON -> action, every type", "[gui]") {
   const TapGrid grid = TapGrid::screen(1080, 2400);
-  for (const Step& s : every_type()) {
+  for (const SequenceStep& s : every_type()) {
     const nlohmann::json j = gea::action_to_android_control(s.action, grid);
     INFO(j.dump());
     REQUIRE(j.at("action_type") == gea::to_string(s.action.type));
@@ -171,6 +171,6 @@ TEST_CASE("Android Control JSON: numbers outside int range are errors, never a c
   TapGrid big;
   big.cols = big.rows = std::numeric_limits<std::int32_t>::max();
   big.width = big.height = std::numeric_limits<std::int32_t>::max();
-  REQUIRE(big.patch(1e300, 0.0, OutOfScreen::clamp) == gea::Patch{big.cols - 1, 0});
-  REQUIRE(big.patch(double(big.width), double(big.height)) == gea::Patch{big.cols - 1, big.rows - 1});
+  REQUIRE(big.patch(1e300, 0.0, OutOfScreen::clamp) == gea::TapPatch{big.cols - 1, 0});
+  REQUIRE(big.patch(double(big.width), double(big.height)) == gea::TapPatch{big.cols - 1, big.rows - 1});
 }

@@ -4,7 +4,7 @@
 #include <gea/gui/step_metric.hpp>
 #include <gea_test.hpp>
 
-using gea::ActionType;
+using gea::UiActionType;
 using gea::ScrollDirection;
 using gea::StepAccuracy;
 using gea::StepMatchOptions;
@@ -101,13 +101,13 @@ TEST_CASE("StepAccuracy counts overall and per type of the truth", "[gui]") {
   REQUIRE(acc.add(UiAction::input_text("abc"), UiAction::input_text("xabcx")));
   acc.add_unparsed(UiAction::input_text("abc"));
 
-  REQUIRE(acc.of(ActionType::click).correct == 1);
-  REQUIRE(acc.of(ActionType::click).total == 3);
-  REQUIRE(acc.of(ActionType::click).rate() == Approx(1.0 / 3));
-  REQUIRE(acc.of(ActionType::scroll).rate() == 1.0);
-  REQUIRE(acc.of(ActionType::input_text).rate() == 0.5);
-  REQUIRE(acc.of(ActionType::wait).total == 0);  // the wrong "wait" counts under the truth's type
-  REQUIRE(std::isnan(acc.of(ActionType::wait).rate()));
+  REQUIRE(acc.of(UiActionType::click).correct == 1);
+  REQUIRE(acc.of(UiActionType::click).total == 3);
+  REQUIRE(acc.of(UiActionType::click).rate() == Approx(1.0 / 3));
+  REQUIRE(acc.of(UiActionType::scroll).rate() == 1.0);
+  REQUIRE(acc.of(UiActionType::input_text).rate() == 0.5);
+  REQUIRE(acc.of(UiActionType::wait).total == 0);  // the wrong "wait" counts under the truth's type
+  REQUIRE(std::isnan(acc.of(UiActionType::wait).rate()));
   REQUIRE(acc.overall().correct == 3);
   REQUIRE(acc.overall().total == 6);
   REQUIRE(acc.overall().rate() == 0.5);
@@ -118,8 +118,8 @@ TEST_CASE("StepAccuracy counts overall and per type of the truth", "[gui]") {
   acc.merge(other);
   REQUIRE(acc.overall().total == 8);
   REQUIRE(acc.overall().correct == 4);
-  REQUIRE(acc.of(ActionType::wait).rate() == 1.0);
-  REQUIRE(acc.of(ActionType::navigate_home).rate() == 0.0);
+  REQUIRE(acc.of(UiActionType::wait).rate() == 1.0);
+  REQUIRE(acc.of(UiActionType::navigate_home).rate() == 0.0);
 }
 
 TEST_CASE("StepAccuracy applies its own match options", "[gui]") {

@@ -5,7 +5,7 @@
 #include <gea_test.hpp>
 
 using gea::OutOfScreen;
-using gea::Patch;
+using gea::TapPatch;
 using gea::TapGrid;
 using Catch::Contains;
 
@@ -14,15 +14,15 @@ TEST_CASE("TapGrid maps pixels of a 1080 x 1920 screen to 50 x 50 patches", "[gu
   REQUIRE(g.cols == 50);
   REQUIRE(g.rows == 50);
   // A patch is 21.6 px wide and 38.4 px tall.
-  REQUIRE(g.patch(0, 0) == Patch{0, 0});
-  REQUIRE(g.patch(21, 38) == Patch{0, 0});
-  REQUIRE(g.patch(22, 39) == Patch{1, 1});
-  REQUIRE(g.patch(21.59, 38.39) == Patch{0, 0});
-  REQUIRE(g.patch(540, 960) == Patch{25, 25});
-  REQUIRE(g.patch(1079, 1919) == Patch{49, 49});
+  REQUIRE(g.patch(0, 0) == TapPatch{0, 0});
+  REQUIRE(g.patch(21, 38) == TapPatch{0, 0});
+  REQUIRE(g.patch(22, 39) == TapPatch{1, 1});
+  REQUIRE(g.patch(21.59, 38.39) == TapPatch{0, 0});
+  REQUIRE(g.patch(540, 960) == TapPatch{25, 25});
+  REQUIRE(g.patch(1079, 1919) == TapPatch{49, 49});
   // Every integer pixel lands in the patch whose span holds it.
   for (int x = 0; x < 1080; ++x) {
-    const Patch p = g.patch(x, 0);
+    const TapPatch p = g.patch(x, 0);
     REQUIRE(p.col * 1080 <= x * 50);
     REQUIRE(x * 50 < (p.col + 1) * 1080);
   }
@@ -30,10 +30,10 @@ TEST_CASE("TapGrid maps pixels of a 1080 x 1920 screen to 50 x 50 patches", "[gu
 
 TEST_CASE("TapGrid puts the right and bottom edges in the last patch", "[gui]") {
   const TapGrid g = TapGrid::screen(1080, 1920);
-  REQUIRE(g.patch(1080, 1920) == Patch{49, 49});
-  REQUIRE(g.patch(1080, 0) == Patch{49, 0});
-  REQUIRE(g.patch(0, 1920) == Patch{0, 49});
-  REQUIRE(g.patch(1079.999, 1919.999) == Patch{49, 49});
+  REQUIRE(g.patch(1080, 1920) == TapPatch{49, 49});
+  REQUIRE(g.patch(1080, 0) == TapPatch{49, 0});
+  REQUIRE(g.patch(0, 1920) == TapPatch{0, 49});
+  REQUIRE(g.patch(1079.999, 1919.999) == TapPatch{49, 49});
 }
 
 TEST_CASE("TapGrid rejects or clamps pixels off the screen, by option", "[gui]") {
@@ -44,9 +44,9 @@ TEST_CASE("TapGrid rejects or clamps pixels off the screen, by option", "[gui]")
   GEA_REQUIRE_THROWS(g.patch(1080.001, 5), gea::value_error, Contains("x = 1080"));
   GEA_REQUIRE_THROWS(g.patch(-1, 1921), gea::value_error, Contains("x = -1"));
 
-  REQUIRE(g.patch(1200, 5, OutOfScreen::clamp) == Patch{49, 0});
-  REQUIRE(g.patch(-40, 2500, OutOfScreen::clamp) == Patch{0, 49});
-  REQUIRE(g.patch(-1e12, -3, OutOfScreen::clamp) == Patch{0, 0});
+  REQUIRE(g.patch(1200, 5, OutOfScreen::clamp) == TapPatch{49, 0});
+  REQUIRE(g.patch(-40, 2500, OutOfScreen::clamp) == TapPatch{0, 49});
+  REQUIRE(g.patch(-1e12, -3, OutOfScreen::clamp) == TapPatch{0, 0});
   REQUIRE(g.patch(500, 900, OutOfScreen::clamp) == g.patch(500, 900));
 
   // A non-finite coordinate means nothing, clamped or not.
@@ -58,18 +58,18 @@ TEST_CASE("TapGrid rejects or clamps pixels off the screen, by option", "[gui]")
 
 TEST_CASE("TapGrid::centre is the middle of the patch and maps back to it", "[gui]") {
   const TapGrid g = TapGrid::screen(1080, 1920);
-  const gea::Pixel c0 = g.centre({0, 0});
+  const gea::ScreenPixel c0 = g.centre({0, 0});
   REQUIRE(c0.x == Approx(10.8));
   REQUIRE(c0.y == Approx(19.2));
-  const gea::Pixel c = g.centre({49, 49});
+  const gea::ScreenPixel c = g.centre({49, 49});
   REQUIRE(c.x == Approx(1069.2));
   REQUIRE(c.y == Approx(1900.8));
   for (std::int32_t col = 0; col < g.cols; ++col)
     for (std::int32_t row = 0; row < g.rows; ++row) {
-      const Patch p{col, row};
+      const TapPatch p{col, row};
       REQUIRE(g.patch(g.centre(p)) == p);
       // Rounded to whole pixels, as Android Control stores taps.
-      const gea::Pixel q = g.centre(p);
+      const gea::ScreenPixel q = g.centre(p);
       REQUIRE(g.patch(std::round(q.x), std::round(q.y)) == p);
     }
   GEA_REQUIRE_THROWS(g.centre({50, 0}), gea::value_error,
@@ -83,17 +83,17 @@ TEST_CASE("TapGrid takes any grid and screen size", "[gui]") {
   g.rows = 4;
   g.width = 100;
   g.height = 40;
-  REQUIRE(g.patch(9.99, 9.99) == Patch{0, 0});
-  REQUIRE(g.patch(10, 10) == Patch{1, 1});
-  REQUIRE(g.patch(100, 40) == Patch{9, 3});
+  REQUIRE(g.patch(9.99, 9.99) == TapPatch{0, 0});
+  REQUIRE(g.patch(10, 10) == TapPatch{1, 1});
+  REQUIRE(g.patch(100, 40) == TapPatch{9, 3});
   REQUIRE(g.contains({9, 3}));
   REQUIRE_FALSE(g.contains({10, 3}));
   REQUIRE_FALSE(g.contains({9, 4}));
   REQUIRE_FALSE(g.contains({-1, 0}));
   // A screen wider than tall, as a landscape screenshot.
   const TapGrid land = TapGrid::screen(2400, 1080);
-  REQUIRE(land.patch(2399, 1079) == Patch{49, 49});
-  REQUIRE(land.patch(48, 21.6) == Patch{1, 1});
+  REQUIRE(land.patch(2399, 1079) == TapPatch{49, 49});
+  REQUIRE(land.patch(48, 21.6) == TapPatch{1, 1});
 }
 
 TEST_CASE("TapGrid rejects a grid or screen without a size", "[gui]") {

@@ -9,7 +9,7 @@
 #include <utility>
 #include <vector>
 
-using gea::ActionType;
+using gea::UiActionType;
 using gea::ScrollDirection;
 using gea::UiAction;
 using Catch::Contains;
@@ -198,8 +198,8 @@ TEST_CASE("UiAction equality looks only at the fields of its type", "[gui]") {
 }
 
 TEST_CASE("action type and direction names follow Android Control", "[gui]") {
-  for (ActionType t : gea::action_types) REQUIRE(gea::action_type_from_string(gea::to_string(t)) == t);
-  REQUIRE(std::string(gea::to_string(ActionType::long_press)) == "long_press");
+  for (UiActionType t : gea::action_types) REQUIRE(gea::action_type_from_string(gea::to_string(t)) == t);
+  REQUIRE(std::string(gea::to_string(UiActionType::long_press)) == "long_press");
   GEA_REQUIRE_THROWS(gea::action_type_from_string("swipe"), gea::value_error,
                      Contains("gea::action_type_from_string(): unknown action type 'swipe'"));
   REQUIRE(gea::scroll_direction_from_string("left") == ScrollDirection::left);
@@ -224,7 +224,7 @@ TEST_CASE("the text actions start with the android_control domain's action words
 
 TEST_CASE("format_ui_action rejects an action type outside the enum", "[gui]") {
   gea::UiAction bad;
-  bad.type = static_cast<gea::ActionType>(42);
+  bad.type = static_cast<gea::UiActionType>(42);
   GEA_REQUIRE_THROWS(gea::format_ui_action(bad), gea::value_error,
                      Catch::Contains("gea::format_ui_action(): action type 42"));
 }
@@ -254,8 +254,8 @@ TEST_CASE("The paper's wording: tap, long press, input text, ...", "[gui]") {
                               "navigate home, navigate back or wait in the paper wording)"));
   GEA_REQUIRE_THROWS(gea::parse_ui_action("tap 46 46"), gea::value_error, Contains("unknown verb 'tap'"));
   CHECK(gea::format_ui_action(UiAction::click({46, 46})) == "click 46 46");  // the default: android_control
-  CHECK(std::string(gea::ui_action_verb(gea::ActionType::input_text, paper)) == "input text");
-  CHECK(std::string(gea::ui_action_verb(gea::ActionType::input_text, UiActionWording::android_control)) ==
+  CHECK(std::string(gea::ui_action_verb(gea::UiActionType::input_text, paper)) == "input text");
+  CHECK(std::string(gea::ui_action_verb(gea::UiActionType::input_text, UiActionWording::android_control)) ==
         "input_text");
   CHECK(gea::ui_action_wording_from_string("paper") == paper);
   GEA_REQUIRE_THROWS(gea::ui_action_wording_from_string("tap"), gea::value_error, Contains("action wording"));

@@ -5,7 +5,7 @@
 
 #include <catch2/catch.hpp>
 
-#include <gea/mlp.hpp>
+#include <gea/nn/mlp.hpp>
 #include <gea/tokenizer.hpp>
 
 using gea_test::without_malloc;

@@ -4,7 +4,7 @@
 #include <catch2/catch.hpp>
 
 #include <gea/random.hpp>
-#include <gea/rl/lora.hpp>
+#include <gea/nn/lora.hpp>
 #include <gea/rl/sft_loss.hpp>
 #include <gea/rl/token_head.hpp>
 

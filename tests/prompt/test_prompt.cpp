@@ -1,6 +1,6 @@
 #include <catch2/catch.hpp>
 
-#include <gea/action.hpp>
+#include <gea/tokenizer/action.hpp>
 #include <gea/prompt/builtin_domains.hpp>
 #include <gea/prompt/prompt.hpp>
 #include <string>
@@ -349,7 +349,7 @@ TEST_CASE("The domain table holds GEA's domains with their action spaces", "[pro
                            "habitat_nav", "babyai", "langr", "procgen", "atari", "android_control",
                            "openx"})
     CHECK(t.contains(name));
-  // Native dims of gea_facts.md.
+  // Native dims of docs/paper.md.
   CHECK(t.at("meta_world").action_dim == 4);
   CHECK(t.at("calvin").action_dim == 7);
   CHECK(t.at("maniskill").action_dim == 8);
@@ -366,7 +366,7 @@ TEST_CASE("The domain table holds GEA's domains with their action spaces", "[pro
   CHECK((t.at("android_control").observation == gea::ImageSize{1080, 1920}));
   for (const std::string& name : t.names()) {
     const gea::Domain& d = t.at(name);
-    CHECK(d.action_dim <= gea::kGeaPaddedDim);
+    CHECK(d.action_dim <= gea::gea_padded_dim);
   }
 }
 

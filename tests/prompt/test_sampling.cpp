@@ -104,7 +104,7 @@ TEST_CASE("SpanSampler: trajectories and starts are uniform", "[sampling]") {
   std::vector<int> per_traj(4, 0);
   std::map<std::size_t, std::vector<int>> starts;
   for (int i = 0; i < n; ++i) {
-    const gea::Span sp = s.sample(rng);
+    const gea::StepSpan sp = s.sample(rng);
     REQUIRE(sp.trajectory < 4);
     ++per_traj[sp.trajectory];
     const std::size_t len = s.lengths()[sp.trajectory];
@@ -175,7 +175,7 @@ TEST_CASE("SpanSampler end_steps: every step is a span's last step with probabil
   std::vector<std::vector<int>> last(3);
   for (std::size_t t = 0; t < 3; ++t) last[t].assign(s.lengths()[t], 0);
   for (int i = 0; i < n; ++i) {
-    const gea::Span sp = s.sample(rng);
+    const gea::StepSpan sp = s.sample(rng);
     const std::size_t len = s.lengths()[sp.trajectory];
     const std::size_t end = sp.begin + sp.length - 1;
     REQUIRE(end < len);
@@ -193,7 +193,7 @@ TEST_CASE("SpanSampler end_steps: every step is a span's last step with probabil
   std::vector<int> w_last(7, 0);
   int short_ends = 0;
   for (int i = 0; i < 30000; ++i) {
-    const gea::Span sp = w.sample(rng);
+    const gea::StepSpan sp = w.sample(rng);
     if (sp.trajectory == 2) ++w_last[sp.begin + sp.length - 1];
     if (sp.trajectory == 1 && sp.begin + sp.length - 1 < 2) ++short_ends;
   }

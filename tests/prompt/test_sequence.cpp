@@ -60,9 +60,9 @@ TEST_CASE("Continuous actions: layout and labels position by position", "[sequen
   opt.tokens_per_image = 4;
   opt.end_of_action_id = 2;
   const gea::SequenceBuilder b(domain("meta_world"), tok, opt);
-  const std::vector<gea::Step> steps = {gea::Step::tokens({30001, 30002}),
-                                        gea::Step::tokens({30010, 30511}),
-                                        gea::Step::tokens({30000, 30200})};
+  const std::vector<gea::SequenceStep> steps = {gea::SequenceStep::tokens({30001, 30002}),
+                                        gea::SequenceStep::tokens({30010, 30511}),
+                                        gea::SequenceStep::tokens({30000, 30200})};
   const gea::TrainingExample ex = b.build("go now", steps);
   const ids_t input = {100, 101,                           // prompt
                        I, I, I, I, 30001, 30002, 2,        // step 0
@@ -108,8 +108,8 @@ TEST_CASE("Discrete actions: the tokenized action words are trained", "[sequence
   opt.tokens_per_image = 2;
   const gea::SequenceBuilder b(domain("babyai"), tok, opt);
   CHECK(tok.id("pickup") == 105);
-  const std::vector<gea::Step> steps = {gea::Step::text("forward"), gea::Step::text("pickup"),
-                                        gea::Step::text("left")};
+  const std::vector<gea::SequenceStep> steps = {gea::SequenceStep::text("forward"), gea::SequenceStep::text("pickup"),
+                                        gea::SequenceStep::text("left")};
   const gea::TrainingExample ex = b.build("go now", steps);
   const ids_t input = {100, 101, I, I, 104, I, I, 105, I, I, 102};
   const std::vector<int> trained = {0, 0, 0, 0, 1, 0, 0, 1, 0, 0, 1};
@@ -120,7 +120,7 @@ TEST_CASE("Discrete actions: the tokenized action words are trained", "[sequence
   SECTION("multi-word actions (LangR's skills) are several labelled tokens") {
     WordTokenizer t2({"go"});
     const gea::SequenceBuilder lb(domain("langr"), t2, opt);
-    const gea::TrainingExample le = lb.build("go", {gea::Step::text("pick toy airplane")});
+    const gea::TrainingExample le = lb.build("go", {gea::SequenceStep::text("pick toy airplane")});
     const ids_t lin = {100, I, I, t2.id("pick"), t2.id("toy"), t2.id("airplane")};
     CHECK(le.input_ids == lin);
     CHECK(le.labels == labels_where(lin, {0, 0, 0, 1, 1, 1}));
@@ -134,9 +134,9 @@ TEST_CASE("Android Control: action type and arguments are trained, single image 
   opt.image_tokens = gea::ImageTokens::single;
   opt.end_of_action_id = 7;
   const gea::SequenceBuilder b(domain("android_control"), tok, opt);
-  const std::vector<gea::Step> steps = {gea::Step::text("click 12 30"),
-                                        gea::Step::text("scroll down"),
-                                        gea::Step::text("navigate_home")};
+  const std::vector<gea::SequenceStep> steps = {gea::SequenceStep::text("click 12 30"),
+                                        gea::SequenceStep::text("scroll down"),
+                                        gea::SequenceStep::text("navigate_home")};
   const gea::TrainingExample ex = b.build("go now", steps);
   const std::int32_t click = tok.id("click"), scroll = tok.id("scroll"), home = tok.id("navigate_home");
   CHECK(click == 102);
@@ -157,8 +157,8 @@ TEST_CASE("GEA's defaults: 196 tokens per image and a real prompt", "[sequence]"
   const std::string prompt = gea::PromptFormatter().render(domain("calvin"), "open the drawer");
   const std::size_t prompt_len = tok(prompt).size();
   const gea::TrainingExample ex =
-      b.build(prompt, {gea::Step::tokens({30000, 30001}), gea::Step::tokens({30002, 30003}),
-                       gea::Step::tokens({30004, 30005})});
+      b.build(prompt, {gea::SequenceStep::tokens({30000, 30001}), gea::SequenceStep::tokens({30002, 30003}),
+                       gea::SequenceStep::tokens({30004, 30005})});
   CHECK(ex.input_ids.size() == prompt_len + 3 * (196 + 2));
   std::size_t trained = 0;
   for (auto m : ex.loss_mask) trained += m;
@@ -171,9 +171,9 @@ TEST_CASE("Inference: the history, the current image and the allowed next ids", 
   gea::SequenceOptions opt;
   opt.tokens_per_image = 3;
   opt.end_of_action_id = 2;
-  const std::vector<gea::Step> steps = {gea::Step::tokens({30001, 30002}),
-                                        gea::Step::tokens({30003, 30004}),
-                                        gea::Step::tokens({30005, 30006})};
+  const std::vector<gea::SequenceStep> steps = {gea::SequenceStep::tokens({30001, 30002}),
+                                        gea::SequenceStep::tokens({30003, 30004}),
+                                        gea::SequenceStep::tokens({30005, 30006})};
 
   SECTION("continuous: per position, as TokenMap::allowed_ids, then the end of action") {
     const gea::SequenceBuilder b(domain("calvin"), tok, opt);
@@ -185,8 +185,8 @@ TEST_CASE("Inference: the history, the current image and the allowed next ids", 
     CHECK(inf.images.size() == 3);
     CHECK(inf.segments.back().kind == gea::SegmentKind::image);
     // The last step's action may be absent.
-    std::vector<gea::Step> online = steps;
-    online.back() = gea::Step::observation();
+    std::vector<gea::SequenceStep> online = steps;
+    online.back() = gea::SequenceStep::observation();
     CHECK(b.inference("go", online).input_ids == prefix);
 
     const gea::ActionConstraint& c = inf.next_action;
@@ -216,7 +216,7 @@ TEST_CASE("Inference: the history, the current image and the allowed next ids", 
     CHECK(c.next({30000}).ids.front() == 30512);
     CHECK(c.next({30000}).ids.back() == 31023);
     // Level 1's ids are checked against level 1's block.
-    GEA_REQUIRE_THROWS(b.build("go", {gea::Step::tokens({30001, 30002})}), gea::value_error,
+    GEA_REQUIRE_THROWS(b.build("go", {gea::SequenceStep::tokens({30001, 30002})}), gea::value_error,
                        Contains("action id 30002 at step 0, level 1 is outside [30512, 31024)"));
   }
 
@@ -224,7 +224,7 @@ TEST_CASE("Inference: the history, the current image and the allowed next ids", 
     WordTokenizer t2({"go"});
     const gea::SequenceBuilder b(domain("langr"), t2, opt);
     const gea::InferenceExample inf =
-        b.inference("go", {gea::Step::text("nav sofa"), gea::Step::observation()});
+        b.inference("go", {gea::SequenceStep::text("nav sofa"), gea::SequenceStep::observation()});
     const ids_t expected_input = {100, I, I, I, t2.id("nav"), t2.id("sofa"), 2, I, I, I};
     CHECK(inf.input_ids == expected_input);
     const gea::ActionConstraint& c = inf.next_action;
@@ -263,12 +263,12 @@ TEST_CASE("Text ids inside the action-token range", "[sequence][errors]") {
   };
   gea::SequenceOptions opt;
   const gea::SequenceBuilder strict(domain("calvin"), tok, opt);
-  GEA_REQUIRE_THROWS(strict.build("bad", {gea::Step::tokens({30000, 30000})}), gea::value_error,
+  GEA_REQUIRE_THROWS(strict.build("bad", {gea::SequenceStep::tokens({30000, 30000})}), gea::value_error,
                      Contains("text token 30005 at position 1 of the prompt is inside the "
                               "action-token range [30000, 30512)"));
   opt.text_ids = gea::TextIdCheck::allow;
   const gea::SequenceBuilder lenient(domain("calvin"), tok, opt);
-  CHECK(lenient.build("bad", {gea::Step::tokens({30000, 30000})}).labels[1] == M);
+  CHECK(lenient.build("bad", {gea::SequenceStep::tokens({30000, 30000})}).labels[1] == M);
 
   // Action words are text too.
   const auto word_tok = [](const std::string& t) { return t == "done" ? ids_t{30100} : ids_t{int(t.size()) + int(t[0]) * 100}; };
@@ -276,13 +276,13 @@ TEST_CASE("Text ids inside the action-token range", "[sequence][errors]") {
                      Contains("action word 'done'"));
   const auto negative = [](const std::string&) { return ids_t{-1}; };
   opt.text_ids = gea::TextIdCheck::allow;
-  GEA_REQUIRE_THROWS(gea::SequenceBuilder(domain("calvin"), negative, opt).build("x", {gea::Step::tokens({30000, 30000})}),
+  GEA_REQUIRE_THROWS(gea::SequenceBuilder(domain("calvin"), negative, opt).build("x", {gea::SequenceStep::tokens({30000, 30000})}),
                      gea::value_error, Contains("negative id -1"));
 }
 
 TEST_CASE("SequenceBuilder rejects bad options and bad steps", "[sequence][errors]") {
   WordTokenizer tok;
-  using gea::Step;
+  using gea::SequenceStep;
   using gea::value_error;
 
   SECTION("options") {
@@ -319,27 +319,27 @@ TEST_CASE("SequenceBuilder rejects bad options and bad steps", "[sequence][error
     const gea::SequenceBuilder cont(domain("calvin"), tok);
     const gea::SequenceBuilder disc(domain("babyai"), tok);
     const gea::SequenceBuilder mixed(domain("android_control"), tok);
-    GEA_REQUIRE_THROWS(cont.build("x", std::vector<Step>{}), value_error, Contains("at least one step"));
-    GEA_REQUIRE_THROWS(cont.inference("x", std::vector<Step>{}), value_error,
+    GEA_REQUIRE_THROWS(cont.build("x", std::vector<SequenceStep>{}), value_error, Contains("at least one step"));
+    GEA_REQUIRE_THROWS(cont.inference("x", std::vector<SequenceStep>{}), value_error,
                        Contains("gea::SequenceBuilder::inference(): needs at least one step"));
-    GEA_REQUIRE_THROWS(cont.build("x", {Step::tokens({30000})}), value_error,
+    GEA_REQUIRE_THROWS(cont.build("x", {SequenceStep::tokens({30000})}), value_error,
                        Contains("the action at step 0 has 1 ids, expected 2"));
-    GEA_REQUIRE_THROWS(cont.build("x", {Step::tokens({30000, 30000}), Step::tokens({30000, 31000})}),
+    GEA_REQUIRE_THROWS(cont.build("x", {SequenceStep::tokens({30000, 30000}), SequenceStep::tokens({30000, 31000})}),
                        value_error, Contains("action id 31000 at step 1, level 1 is outside [30000, 30512)"));
-    GEA_REQUIRE_THROWS(cont.build("x", {Step::text("left")}), value_error,
+    GEA_REQUIRE_THROWS(cont.build("x", {SequenceStep::text("left")}), value_error,
                        Contains("'calvin' has continuous actions, the step at step 0 gives text"));
-    GEA_REQUIRE_THROWS(cont.build("x", {Step::observation()}), value_error,
+    GEA_REQUIRE_THROWS(cont.build("x", {SequenceStep::observation()}), value_error,
                        Contains("gea::SequenceBuilder::build(): the step at step 0 has no action"));
-    GEA_REQUIRE_THROWS(cont.inference("x", {Step::observation(), Step::observation()}), value_error,
+    GEA_REQUIRE_THROWS(cont.inference("x", {SequenceStep::observation(), SequenceStep::observation()}), value_error,
                        Contains("the step at step 0 has no action"));
-    Step both = Step::tokens({30000, 30000});
+    SequenceStep both = SequenceStep::tokens({30000, 30000});
     both.action_text = "left";
     GEA_REQUIRE_THROWS(cont.build("x", {both}), value_error, Contains("both action ids and action text"));
-    GEA_REQUIRE_THROWS(disc.build("x", {Step::text("jump")}), value_error,
+    GEA_REQUIRE_THROWS(disc.build("x", {SequenceStep::text("jump")}), value_error,
                        Contains("action 'jump' at step 0 is not one of the 7 action words of 'babyai'"));
-    GEA_REQUIRE_THROWS(disc.build("x", {Step::tokens({30000, 30000})}), value_error,
+    GEA_REQUIRE_THROWS(disc.build("x", {SequenceStep::tokens({30000, 30000})}), value_error,
                        Contains("'babyai' has discrete actions, the step at step 0 gives ids"));
-    GEA_REQUIRE_THROWS(mixed.build("x", {Step::text("tap 3 4")}), value_error,
+    GEA_REQUIRE_THROWS(mixed.build("x", {SequenceStep::text("tap 3 4")}), value_error,
                        Contains("action 'tap 3 4' at step 0 does not start with an action type"));
   }
 
@@ -350,7 +350,7 @@ TEST_CASE("SequenceBuilder rejects bad options and bad steps", "[sequence][error
       return t.find(' ') == std::string::npos ? ids_t{lone} : ids_t{25000, lone};
     };
     const gea::SequenceBuilder b(domain("android_control"), odd);
-    GEA_REQUIRE_THROWS(b.build("x", {Step::text("click 1 2")}), value_error,
+    GEA_REQUIRE_THROWS(b.build("x", {SequenceStep::text("click 1 2")}), value_error,
                        Contains("do not start with the ids of its type 'click'"));
   }
 }

@@ -1,7 +1,7 @@
 #include <catch2/catch.hpp>
 
 #include <gea/rl/allowed_tokens.hpp>
-#include <gea/tokens.hpp>
+#include <gea/tokenizer/tokens.hpp>
 
 #include "gea_test.hpp"
 

@@ -1,7 +1,7 @@
 #include <catch2/catch.hpp>
 
-#include <gea/rl/lora.hpp>
-#include <gea/safetensors.hpp>
+#include <gea/nn/lora.hpp>
+#include <gea/io/safetensors.hpp>
 
 #include <cstring>
 

@@ -1,8 +1,8 @@
 #include <catch2/catch.hpp>
 
-#include <gea/mlp.hpp>
+#include <gea/nn/mlp.hpp>
 #include <gea/rl/popart.hpp>
-#include <gea/safetensors.hpp>
+#include <gea/io/safetensors.hpp>
 
 #include <string>
 

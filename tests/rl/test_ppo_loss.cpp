@@ -3,7 +3,7 @@
 #include <gea/rl/ppo_loss.hpp>
 #include <gea/rl/step_tokens.hpp>
 #include <gea/rl/token_head.hpp>
-#include <gea/safetensors.hpp>
+#include <gea/io/safetensors.hpp>
 
 #include "gea_test.hpp"
 

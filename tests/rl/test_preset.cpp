@@ -2,7 +2,7 @@
 
 #include <gea/rl/preset.hpp>
 #include <gea/rl/token_head.hpp>
-#include <gea/safetensors.hpp>
+#include <gea/io/safetensors.hpp>
 
 #include <cmath>
 

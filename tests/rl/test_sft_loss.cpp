@@ -1,7 +1,7 @@
 #include <catch2/catch.hpp>
 
 #include <gea/rl/sft_loss.hpp>
-#include <gea/safetensors.hpp>
+#include <gea/io/safetensors.hpp>
 
 #include "gea_test.hpp"
 

@@ -1,7 +1,7 @@
-// gea/rvq/beam.hpp through ResidualVQ::encode(z, beam).
+// gea/detail/rvq_beam.hpp through ResidualVQ::encode(z, beam).
 #include "rvq_test.hpp"
 
-#include <gea/safetensors.hpp>
+#include <gea/io/safetensors.hpp>
 
 using gea::Index;
 using gea::IndexMatrix;

@@ -1,6 +1,6 @@
 #include "rvq_test.hpp"
 
-#include <gea/safetensors.hpp>
+#include <gea/io/safetensors.hpp>
 
 using gea::Index;
 using gea::IndexMatrix;

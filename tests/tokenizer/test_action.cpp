@@ -1,6 +1,6 @@
 #include <catch2/catch.hpp>
 
-#include <gea/action.hpp>
+#include <gea/tokenizer/action.hpp>
 
 #include "gea_test.hpp"
 

@@ -1,7 +1,7 @@
-// gea/tokenizer/bf16.hpp: decoding through a bfloat16 copy of the decoder.
+// gea/tokenizer/decoder_bf16.hpp: decoding through a bfloat16 copy of the decoder.
 #include <catch2/catch.hpp>
 
-#include <gea/tokenizer/bf16.hpp>
+#include <gea/tokenizer/decoder_bf16.hpp>
 #include <gea/tokenizer/training.hpp>
 
 #include "gea_test.hpp"

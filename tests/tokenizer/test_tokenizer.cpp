@@ -77,7 +77,7 @@ TEST_CASE("three training steps match PyTorch parameter by parameter", "[tokeniz
   t.rvq().ema_counts() = flat(f, "init.rvq.ema_counts");
   t.rvq().ema_sums() = flat(f, "init.rvq.ema_sums");
   t.rvq().set_initialized(true);
-  gea::TrainOptions opt;
+  gea::TokenizerTrainOptions opt;
   opt.peak_lr = 1e-2;
   opt.total_steps = 10;
   opt.warmup_fraction = 0.2;
@@ -90,7 +90,7 @@ TEST_CASE("three training steps match PyTorch parameter by parameter", "[tokeniz
     gea::ActionBatch batch;
     batch.add("arm4", f.matrix<float>(s + ".actions.arm4"));
     batch.add("arm7", f.matrix<float>(s + ".actions.arm7"));
-    const gea::TrainStats st = t.train_step(batch);
+    const gea::TokenizerTrainStats st = t.train_step(batch);
     CHECK(st.loss == Approx(losses(step, 0)).epsilon(1e-5));
     CHECK(st.reconstruction_mse == Approx(losses(step, 1)).epsilon(1e-5));
     CHECK(st.commitment_loss == Approx(losses(step, 2)).epsilon(1e-5));
@@ -220,7 +220,7 @@ TEST_CASE("training reduces the reconstruction error and keeps codes in use", "[
   gea::TokenizerConfig c = golden_config();
   c.rvq.init = gea::CodebookInit::kmeans;
   gea::ActionTokenizer t(c, 1);
-  gea::TrainOptions o;
+  gea::TokenizerTrainOptions o;
   o.peak_lr = 3e-3;
   o.total_steps = 300;
   t.set_train_options(o);
@@ -295,7 +295,7 @@ TEST_CASE("the tokenizer rejects bad input with a gea::error", "[tokenizer][erro
   gea::TokenizerConfig bad = golden_config();
   bad.layers = 0;
   REQUIRE_THROWS_AS(gea::ActionTokenizer(bad), gea::value_error);
-  gea::TrainOptions o;
+  gea::TokenizerTrainOptions o;
   o.total_steps = 0;
   REQUIRE_THROWS_AS(t.set_train_options(o), gea::value_error);
 }

@@ -107,13 +107,13 @@ TEST_CASE("the tokenizer's gradients equal finite differences of its loss in dou
     batch.add("arm3", a3);
     batch.add("arm5", a5);
     t.init_codebooks(batch);
-    gea::TrainOptions opt;
+    gea::TokenizerTrainOptions opt;
     opt.peak_lr = 0;  // AdamW at rate 0 leaves every parameter as it was
     t.set_train_options(opt);
     const gea::MlpD enc = t.encoder(), dec = t.decoder();
     const gea::Vector<double> books = t.rvq().codebooks();
 
-    const gea::TrainStats st = t.train_step(batch);
+    const gea::TokenizerTrainStats st = t.train_step(batch);
 
     FixedCodesLoss loss{config, Mat::Zero(7, 21), {3, 3, 3, 3, 5, 5, 5}, t.rvq().last_codes(), {}, {}, books};
     loss.x.topLeftCorner(4, 3) = a3;
@@ -220,7 +220,7 @@ TEST_CASE("a step that would train a parameter to an absurd or non-finite value 
       REQUIRE(state_of(t) == before);
     }
     // An absurd learning rate: every finite gradient gives a parameter near 1e30.
-    gea::TrainOptions o = t.train_options();
+    gea::TokenizerTrainOptions o = t.train_options();
     o.peak_lr = 1e30;
     o.warmup_fraction = 0;
     t.set_train_options(o);
@@ -233,14 +233,14 @@ TEST_CASE("a step that would train a parameter to an absurd or non-finite value 
     // Opting into skipped steps: the same refusal, reported in the stats.
     o.skip_bad_steps = true;
     t.set_train_options(o);
-    const gea::TrainStats s = t.train_step(ok);
+    const gea::TokenizerTrainStats s = t.train_step(ok);
     REQUIRE(s.skipped);
     REQUIRE_THAT(s.skip_reason, Catch::Contains("encoder or decoder parameter"));
     REQUIRE(state_of(t) == reset);
     // Non-finite gradients: actions near float's limit overflow the backward pass.
     gea::ActionBatch overflow;
     overflow.add("arm4", gea::RowMatrix<float>::Constant(4, 4, 3e38f));
-    const gea::TrainStats s2 = t.train_step(overflow);
+    const gea::TokenizerTrainStats s2 = t.train_step(overflow);
     REQUIRE(s2.skipped);
     REQUIRE_THAT(s2.skip_reason, Catch::Contains("not finite") || Catch::Contains("is inf") ||
                                      Catch::Contains("is nan") || Catch::Contains("gea::max_tokenizer_value"));

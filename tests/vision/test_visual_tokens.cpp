@@ -3,7 +3,7 @@
 #include <catch2/catch.hpp>
 
 #include <gea/random.hpp>
-#include <gea/safetensors.hpp>
+#include <gea/io/safetensors.hpp>
 #include <gea/vision/visual_tokens.hpp>
 #include <gea_test.hpp>
 #include <sstream>

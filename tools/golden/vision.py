@@ -1,4 +1,4 @@
-"""Golden fixtures for gea/visual_tokens.hpp: bilinear token-grid pooling.
+"""Golden fixtures for gea/vision/visual_tokens.hpp: bilinear token-grid pooling.
 
 Run from the repository root:
     /usr/bin/python3 tools/golden/vision.py

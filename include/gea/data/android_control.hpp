@@ -28,6 +28,7 @@
 #include "gea/gui/android_control_json.hpp"
 #include "gea/gui/tap_grid.hpp"
 #include "gea/gui/ui_action.hpp"
+#include "gea/limits.hpp"
 
 namespace gea {
 
@@ -63,7 +64,7 @@ struct AndroidControlOptions {
 /// Decodes one record of an Android Control shard; `context` names the record.
 inline AndroidControlEpisode parse_android_control_episode(std::string_view record, const std::string& context,
                                                            const AndroidControlOptions& options = {}) {
-  const Features f = parse_example(record, context);
+  const ProtoFeatures f = parse_example(record, context);
   AndroidControlEpisode ep;
   ep.source = context;
   ep.episode_id = f.int64("episode_id", context);
@@ -80,10 +81,9 @@ inline AndroidControlEpisode parse_android_control_episode(std::string_view reco
     detail::fail<format_error>(ctx, ": ", actions.size(), " actions for ", shots.size(),
                                " screenshots, expected one fewer action than screenshots");
   for (std::size_t i = 0; i < shots.size(); ++i) {
-    constexpr std::int64_t max_side = 1 << 16;
-    if (widths[i] < 1 || widths[i] > max_side || heights[i] < 1 || heights[i] > max_side)
+    if (widths[i] < 1 || widths[i] > max_screen_side || heights[i] < 1 || heights[i] > max_screen_side)
       detail::fail<format_error>(ctx, ": screenshot ", i, " is ", widths[i], " x ", heights[i],
-                                 ", expected sides in [1, ", max_side, "]");
+                                 ", expected sides in [1, ", max_screen_side, "]");
     ep.screens.push_back(TapGrid::screen(std::int32_t(widths[i]), std::int32_t(heights[i])));
   }
   if (f.contains("step_instructions")) {

@@ -36,7 +36,7 @@
 namespace gea {
 
 /// One tf.train.Feature: a list of bytes, floats or int64s.
-struct Feature {
+struct ProtoFeature {
   enum class Kind { none, bytes, floats, int64s };
   Kind kind = Kind::none;  ///< none: the oneof was not set
   std::vector<std::string> bytes;
@@ -48,44 +48,44 @@ struct Feature {
   }
 };
 
-inline const char* to_string(Feature::Kind k) {
+inline const char* to_string(ProtoFeature::Kind k) {
   switch (k) {
-    case Feature::Kind::bytes: return "bytes_list";
-    case Feature::Kind::floats: return "float_list";
-    case Feature::Kind::int64s: return "int64_list";
+    case ProtoFeature::Kind::bytes: return "bytes_list";
+    case ProtoFeature::Kind::floats: return "float_list";
+    case ProtoFeature::Kind::int64s: return "int64_list";
     default: return "no list";
   }
 }
 
 /// tf.train.Features: features by name, with typed look-ups whose errors
 /// name `context` (e.g. "'shard.tfrecord' record 3").
-class Features {
+class ProtoFeatures {
  public:
-  std::map<std::string, Feature> by_name;
+  std::map<std::string, ProtoFeature> by_name;
 
   bool contains(const std::string& name) const { return by_name.count(name) != 0; }
 
   /// The feature `name`, which must exist and hold `kind`.
-  const Feature& get(const std::string& name, Feature::Kind kind, const std::string& context) const {
+  const ProtoFeature& get(const std::string& name, ProtoFeature::Kind kind, const std::string& context) const {
     const auto it = by_name.find(name);
     if (it == by_name.end()) {
       std::string known;
       for (const auto& kv : by_name) known += (known.empty() ? "" : ", ") + kv.first;
       detail::fail<format_error>(context, ": no feature '", name, "' (features: ", known.empty() ? "none" : known, ")");
     }
-    if (it->second.kind != kind && !(it->second.kind == Feature::Kind::none))
+    if (it->second.kind != kind && !(it->second.kind == ProtoFeature::Kind::none))
       detail::fail<format_error>(context, ": feature '", name, "' is a ", to_string(it->second.kind), ", expected a ",
                                  to_string(kind));
     return it->second;
   }
   const std::vector<std::string>& bytes(const std::string& name, const std::string& context) const {
-    return get(name, Feature::Kind::bytes, context).bytes;
+    return get(name, ProtoFeature::Kind::bytes, context).bytes;
   }
   const std::vector<float>& floats(const std::string& name, const std::string& context) const {
-    return get(name, Feature::Kind::floats, context).floats;
+    return get(name, ProtoFeature::Kind::floats, context).floats;
   }
   const std::vector<std::int64_t>& int64s(const std::string& name, const std::string& context) const {
-    return get(name, Feature::Kind::int64s, context).int64s;
+    return get(name, ProtoFeature::Kind::int64s, context).int64s;
   }
   /// A feature that must hold exactly one value.
   std::int64_t int64(const std::string& name, const std::string& context) const {
@@ -102,8 +102,8 @@ class Features {
 
 /// tf.train.SequenceExample: context features and feature lists by name.
 struct SequenceExample {
-  Features context;
-  std::map<std::string, std::vector<Feature>> feature_lists;
+  ProtoFeatures context;
+  std::map<std::string, std::vector<ProtoFeature>> feature_lists;
 };
 
 namespace detail {
@@ -196,7 +196,7 @@ inline float float_from_bits(std::uint32_t bits) {
   return f;
 }
 
-inline void parse_float_list(ProtoReader r, Feature& f) {
+inline void parse_float_list(ProtoReader r, ProtoFeature& f) {
   while (!r.done()) {
     const auto [field, wt] = r.tag();
     if (field != 1) {
@@ -217,7 +217,7 @@ inline void parse_float_list(ProtoReader r, Feature& f) {
   }
 }
 
-inline void parse_int64_list(ProtoReader r, Feature& f) {
+inline void parse_int64_list(ProtoReader r, ProtoFeature& f) {
   while (!r.done()) {
     const auto [field, wt] = r.tag();
     if (field != 1) {
@@ -236,7 +236,7 @@ inline void parse_int64_list(ProtoReader r, Feature& f) {
   }
 }
 
-inline void parse_bytes_list(ProtoReader r, Feature& f) {
+inline void parse_bytes_list(ProtoReader r, ProtoFeature& f) {
   while (!r.done()) {
     const auto [field, wt] = r.tag();
     if (field != 1) {
@@ -249,8 +249,8 @@ inline void parse_bytes_list(ProtoReader r, Feature& f) {
   }
 }
 
-inline Feature parse_feature(ProtoReader r) {
-  Feature f;
+inline ProtoFeature parse_feature(ProtoReader r) {
+  ProtoFeature f;
   while (!r.done()) {
     const auto [field, wt] = r.tag();
     if (field < 1 || field > 3) {
@@ -261,15 +261,15 @@ inline Feature parse_feature(ProtoReader r) {
     std::size_t start = 0;
     ProtoReader list(r.delimited(start), start, r.context());
     // oneof: a later member replaces an earlier one.
-    f = Feature{};
+    f = ProtoFeature{};
     if (field == 1) {
-      f.kind = Feature::Kind::bytes;
+      f.kind = ProtoFeature::Kind::bytes;
       parse_bytes_list(list, f);
     } else if (field == 2) {
-      f.kind = Feature::Kind::floats;
+      f.kind = ProtoFeature::Kind::floats;
       parse_float_list(list, f);
     } else {
-      f.kind = Feature::Kind::int64s;
+      f.kind = ProtoFeature::Kind::int64s;
       parse_int64_list(list, f);
     }
   }
@@ -297,8 +297,8 @@ void parse_map_entry(ProtoReader r, std::map<std::string, V>& out, ParseValue va
   out[key] = std::move(value);
 }
 
-inline Features parse_features(ProtoReader r) {
-  Features out;
+inline ProtoFeatures parse_features(ProtoReader r) {
+  ProtoFeatures out;
   while (!r.done()) {
     const auto [field, wt] = r.tag();
     if (field != 1) {
@@ -313,8 +313,8 @@ inline Features parse_features(ProtoReader r) {
   return out;
 }
 
-inline std::vector<Feature> parse_feature_list(ProtoReader r) {
-  std::vector<Feature> out;
+inline std::vector<ProtoFeature> parse_feature_list(ProtoReader r) {
+  std::vector<ProtoFeature> out;
   while (!r.done()) {
     const auto [field, wt] = r.tag();
     if (field != 1) {
@@ -331,9 +331,9 @@ inline std::vector<Feature> parse_feature_list(ProtoReader r) {
 }  // namespace detail
 
 /// Decodes a serialised tf.train.Example; `context` starts every error message.
-inline Features parse_example(std::string_view record, const std::string& context = "gea::parse_example()") {
+inline ProtoFeatures parse_example(std::string_view record, const std::string& context = "gea::parse_example()") {
   detail::ProtoReader r(record, 0, context);
-  Features out;
+  ProtoFeatures out;
   while (!r.done()) {
     const auto [field, wt] = r.tag();
     if (field != 1) {
@@ -343,7 +343,7 @@ inline Features parse_example(std::string_view record, const std::string& contex
     r.expect(wt, 2, "Example.features");
     std::size_t start = 0;
     // A message field given twice merges (protobuf's rule): later entries win per key.
-    Features part = detail::parse_features(detail::ProtoReader(r.delimited(start), start, context));
+    ProtoFeatures part = detail::parse_features(detail::ProtoReader(r.delimited(start), start, context));
     for (auto& kv : part.by_name) out.by_name[kv.first] = std::move(kv.second);
   }
   return out;
@@ -359,7 +359,7 @@ inline SequenceExample parse_sequence_example(std::string_view record,
     std::size_t start = 0;
     if (field == 1) {
       r.expect(wt, 2, "SequenceExample.context");
-      Features part = detail::parse_features(detail::ProtoReader(r.delimited(start), start, context));
+      ProtoFeatures part = detail::parse_features(detail::ProtoReader(r.delimited(start), start, context));
       for (auto& kv : part.by_name) out.context.by_name[kv.first] = std::move(kv.second);
     } else if (field == 2) {
       r.expect(wt, 2, "SequenceExample.feature_lists");

@@ -23,8 +23,8 @@
 #include <string>
 #include <vector>
 
-#include "gea/action.hpp"
-#include "gea/data/detail/read_text.hpp"
+#include "gea/tokenizer/action.hpp"
+#include "gea/detail/read_text.hpp"
 #include "gea/detail/json_reader.hpp"
 #include "gea/error.hpp"
 #include "gea/matrix.hpp"

@@ -27,7 +27,7 @@
 
 #include "gea/data/dataset.hpp"
 #include "gea/data/example_proto.hpp"
-#include "gea/data/detail/read_text.hpp"
+#include "gea/detail/read_text.hpp"
 #include "gea/data/tfrecord.hpp"
 #include "gea/detail/json_reader.hpp"
 #include "gea/error.hpp"
@@ -143,10 +143,10 @@ inline std::vector<RldsActionField> rlds_action_fields(const std::string& featur
 /// Decodes one RLDS episode record into its N x d actions.
 inline RowMatrix<float> rlds_episode_actions(std::string_view record, const std::vector<RldsActionField>& fields,
                                              const std::string& context) {
-  const Features ex = parse_example(record, context);
+  const ProtoFeatures ex = parse_example(record, context);
   Index dim = 0, steps = -1;
   for (const auto& f : fields) {
-    const Feature& feat = ex.get(f.feature, f.is_float ? Feature::Kind::floats : Feature::Kind::int64s, context);
+    const ProtoFeature& feat = ex.get(f.feature, f.is_float ? ProtoFeature::Kind::floats : ProtoFeature::Kind::int64s, context);
     const Index n = Index(feat.size());
     if (n % f.size != 0)
       detail::fail<format_error>(context, ": '", f.feature, "' holds ", n, " values, not a multiple of its ", f.size,
@@ -165,7 +165,7 @@ inline RowMatrix<float> rlds_episode_actions(std::string_view record, const std:
   RowMatrix<float> out(steps, dim);
   Index col = 0;
   for (const auto& f : fields) {
-    const Feature& feat = ex.by_name.at(f.feature);
+    const ProtoFeature& feat = ex.by_name.at(f.feature);
     for (Index s = 0; s < steps; ++s)
       for (Index k = 0; k < f.size; ++k) {
         const std::size_t i = std::size_t(s * f.size + k);

@@ -24,13 +24,11 @@
 
 #include "gea/detail/quote.hpp"
 #include "gea/error.hpp"
+#include "gea/limits.hpp"
 #include "gea/matrix.hpp"
 
 namespace gea {
 
-/// Deepest nesting of arrays and objects gea accepts in a JSON document (gea's
-/// choice; every document gea itself writes nests at most 5 deep).
-inline constexpr std::size_t max_json_depth = 64;
 namespace detail {
 
 /// A short description of `v` for an error: its type, and its value when it is

@@ -1,6 +1,6 @@
 // gea/detail/mean_pool.hpp: the one mean pooling of token rows, shared by
 // gea::mean_pool_tokens() and the value head's input (GEA's value function
-// takes the mean of an observation's visual tokens, gea_facts.md "RL stage").
+// takes the mean of an observation's visual tokens, docs/paper.md "RL stage").
 #pragma once
 
 #include <Eigen/Core>

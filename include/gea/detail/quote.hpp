@@ -1,6 +1,6 @@
 // gea/detail/quote.hpp: the one backslash quoting of strings in gea.
 // quote_escaped() writes a whole string for a format (the UI action grammar of
-// <gea/gui/ui_action.hpp>, the JSON <gea/rl/scores.hpp> writes by hand);
+// <gea/gui/ui_action.hpp>, the JSON <gea/eval/scores.hpp> writes by hand);
 // quote_excerpt() quotes text that came from outside in an error message: cut
 // and escaped, so hostile input can neither flood a log nor forge lines in it.
 #pragma once
@@ -10,10 +10,9 @@
 #include <string>
 #include <string_view>
 
-namespace gea {
+#include "gea/limits.hpp"
 
-/// At most this many bytes of an input are quoted in an error message.
-inline constexpr std::size_t max_quote_bytes = 200;
+namespace gea {
 
 namespace detail {
 

@@ -23,12 +23,6 @@
 #include <unistd.h>
 #endif
 
-#if defined(GEA_USE_CBLAS) && defined(__GNUC__)
-// OpenBLAS's own setter, when the program is linked with OpenBLAS (weak: a
-// null address when it is not).
-extern "C" void openblas_set_num_threads(int) __attribute__((weak));
-#endif
-
 namespace gea {
 namespace detail {
 
@@ -208,16 +202,4 @@ class ThreadPool {
 };
 
 }  // namespace detail
-
-/// Sets how many threads gea's large products use (gea/threads.hpp).
-inline void set_num_threads(int n) {
-  detail::ThreadPool::instance().set_threads(n);
-#if defined(GEA_USE_CBLAS) && defined(__GNUC__)
-  if (openblas_set_num_threads) openblas_set_num_threads(n);
-#endif
-}
-
-/// How many threads gea's large products use.
-inline int num_threads() { return detail::ThreadPool::instance().threads(); }
-
 }  // namespace gea

@@ -4,7 +4,7 @@
 // `action_type` (click, long_press, scroll, open_app, input_text,
 // navigate_home, navigate_back, wait), `x` and `y` in pixels for click and
 // long_press, `direction` (up, down, left, right) for scroll, `app_name` for
-// open_app and `text` for input_text (gea_facts.md, "Android Control"). Taps
+// open_app and `text` for input_text (docs/paper.md, "Android Control"). Taps
 // become patches of a TapGrid built from that screenshot's size. This header
 // is apart from <gea/gui/ui_action.hpp> because it includes nlohmann/json.
 #pragma once
@@ -38,42 +38,42 @@ inline UiAction action_from_android_control(const nlohmann::json& j, const TapGr
   const detail::JsonReader r(where, "");
   r.object(j, "");  // not only_keys(): the dataset's records carry more fields (element_id)
   const std::string name = r.string(j, "", "action_type");
-  const ActionType type = r.convert("/action_type", [&] { return action_type_from_string(name); });
+  const UiActionType type = r.convert("/action_type", [&] { return action_type_from_string(name); });
   auto require = [&](const char* key) {
     if (!r.optional(j, "", key)) r.fail(detail::json_child("", key), "is missing (", name, " needs it)");
   };
   switch (type) {
-    case ActionType::click:
-    case ActionType::long_press: {
+    case UiActionType::click:
+    case UiActionType::long_press: {
       require("x");
       require("y");
       const double x = r.number(j, "", "x");
       const double y = r.number(j, "", "y");
-      Patch p;
+      TapPatch p;
       try {
         p = grid.patch(x, y, off_screen);
       } catch (const value_error& e) {
         detail::fail<value_error>(where, ": ", e.what());
       }
-      return type == ActionType::click ? UiAction::click(p) : UiAction::long_press(p);
+      return type == UiActionType::click ? UiAction::click(p) : UiAction::long_press(p);
     }
-    case ActionType::scroll: {
+    case UiActionType::scroll: {
       require("direction");
       const std::string dir = r.string(j, "", "direction");
       return UiAction::scroll(r.convert("/direction", [&] { return scroll_direction_from_string(dir); }));
     }
-    case ActionType::open_app: {
+    case UiActionType::open_app: {
       require("app_name");
       std::string app = r.string(j, "", "app_name");
       if (app.empty()) r.fail("/app_name", "open_app has an empty app name");
       return UiAction::open_app(std::move(app));
     }
-    case ActionType::input_text:
+    case UiActionType::input_text:
       require("text");
       return UiAction::input_text(r.string(j, "", "text"));
-    case ActionType::navigate_home: return UiAction::navigate_home();
-    case ActionType::navigate_back: return UiAction::navigate_back();
-    case ActionType::wait: return UiAction::wait();
+    case UiActionType::navigate_home: return UiAction::navigate_home();
+    case UiActionType::navigate_back: return UiAction::navigate_back();
+    case UiActionType::wait: return UiAction::wait();
   }
   detail::fail<logic_error>(where, ": unhandled action type ", name);
 }
@@ -117,9 +117,9 @@ inline nlohmann::json action_to_android_control(const UiAction& action, const Ta
   grid.validate(where);
   nlohmann::json j = {{"action_type", to_string(action.type)}};
   switch (action.type) {
-    case ActionType::click:
-    case ActionType::long_press: {
-      Pixel c;
+    case UiActionType::click:
+    case UiActionType::long_press: {
+      ScreenPixel c;
       try {
         c = grid.centre(action.patch);
       } catch (const value_error& e) {
@@ -129,12 +129,12 @@ inline nlohmann::json action_to_android_control(const UiAction& action, const Ta
       j["y"] = std::lround(c.y);
       break;
     }
-    case ActionType::scroll: j["direction"] = to_string(action.direction); break;
-    case ActionType::open_app:
+    case UiActionType::scroll: j["direction"] = to_string(action.direction); break;
+    case UiActionType::open_app:
       if (action.text.empty()) detail::fail<value_error>(where, ": open_app has an empty app name");
       j["app_name"] = action.text;
       break;
-    case ActionType::input_text: j["text"] = action.text; break;
+    case UiActionType::input_text: j["text"] = action.text; break;
     default: break;
   }
   return j;

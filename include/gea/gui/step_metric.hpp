@@ -1,6 +1,6 @@
 // gea/gui/step_metric.hpp: Android Control's per-step accuracy.
 //
-// A step is scored correct under the dataset's rules (gea_facts.md, "Android
+// A step is scored correct under the dataset's rules (docs/paper.md, "Android
 // Control"): a tap within 5 patches horizontally and vertically of the truth,
 // text when either string contains the other.
 #pragma once
@@ -55,12 +55,12 @@ inline bool step_correct(const UiAction& predicted, const UiAction& truth, const
   match.validate("gea::step_correct()");
   if (predicted.type != truth.type) return false;
   switch (truth.type) {
-    case ActionType::click:
-    case ActionType::long_press:
+    case UiActionType::click:
+    case UiActionType::long_press:
       return patch_distance(predicted.patch, truth.patch) <= match.tap_tolerance;
-    case ActionType::scroll: return predicted.direction == truth.direction;
-    case ActionType::open_app: return detail::ui::equal_ignoring_case(predicted.text, truth.text);
-    case ActionType::input_text:
+    case UiActionType::scroll: return predicted.direction == truth.direction;
+    case UiActionType::open_app: return detail::ui::equal_ignoring_case(predicted.text, truth.text);
+    case UiActionType::input_text:
       return detail::ui::contains(predicted.text, truth.text, match.text_ignore_case) ||
              detail::ui::contains(truth.text, predicted.text, match.text_ignore_case);
     default: return true;
@@ -104,11 +104,11 @@ class StepAccuracy {
     }
     return c;
   }
-  Count of(ActionType t) const { return by_type_[std::size_t(t)]; }
+  Count of(UiActionType t) const { return by_type_[std::size_t(t)]; }
   const StepMatchOptions& match() const { return match_; }
 
  private:
-  void count(ActionType t, bool ok) {
+  void count(UiActionType t, bool ok) {
     Count& c = by_type_[std::size_t(t)];
     c.correct += ok ? 1 : 0;
     ++c.total;

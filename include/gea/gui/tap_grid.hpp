@@ -1,7 +1,7 @@
 // gea/gui/tap_grid.hpp: the screen cut into patches, the way GEA names a tap.
 //
 // GEA discretises a tap into a 50 x 50 grid of patches over the screen (a
-// 50-column, 50-row grid: gea_facts.md, "Android Control"); a tap argument is
+// 50-column, 50-row grid: docs/paper.md, "Android Control"); a tap argument is
 // two integers, column then row. The screen size is an input, since Android
 // Control records it per screenshot.
 #pragma once
@@ -16,16 +16,16 @@
 namespace gea {
 
 /// A patch of a TapGrid: column (from the left) and row (from the top).
-struct Patch {
+struct TapPatch {
   std::int32_t col = 0;
   std::int32_t row = 0;
 
-  friend bool operator==(Patch a, Patch b) { return a.col == b.col && a.row == b.row; }
-  friend bool operator!=(Patch a, Patch b) { return !(a == b); }
+  friend bool operator==(TapPatch a, TapPatch b) { return a.col == b.col && a.row == b.row; }
+  friend bool operator!=(TapPatch a, TapPatch b) { return !(a == b); }
 };
 
 /// A position on the screen in pixels (x from the left, y from the top).
-struct Pixel {
+struct ScreenPixel {
   double x = 0;
   double y = 0;
 };
@@ -46,7 +46,7 @@ inline OutOfScreen out_of_screen_from_string(std::string_view s) {
 
 /// Patch distance: the larger of the column and the row differences (a tap is
 /// within t patches "horizontally and vertically" when this is <= t).
-inline std::int64_t patch_distance(Patch a, Patch b) {
+inline std::int64_t patch_distance(TapPatch a, TapPatch b) {
   const std::int64_t dc = std::int64_t(a.col) - b.col, dr = std::int64_t(a.row) - b.row;
   const std::int64_t adc = dc < 0 ? -dc : dc, adr = dr < 0 ? -dr : dr;
   return adc > adr ? adc : adr;
@@ -78,24 +78,24 @@ struct TapGrid {
                                 width, " x ", height);
   }
 
-  bool contains(Patch p) const { return p.col >= 0 && p.col < cols && p.row >= 0 && p.row < rows; }
+  bool contains(TapPatch p) const { return p.col >= 0 && p.col < cols && p.row >= 0 && p.row < rows; }
 
   /// The patch holding pixel (x, y). The screen spans [0, width] x [0, height]:
   /// a pixel on the right or bottom edge belongs to the last patch. A pixel off
   /// the screen is a value_error, or is moved to the nearest edge with
   /// OutOfScreen::clamp; a non-finite coordinate is always a value_error.
-  Patch patch(double x, double y, OutOfScreen off_screen = OutOfScreen::error) const {
+  TapPatch patch(double x, double y, OutOfScreen off_screen = OutOfScreen::error) const {
     static constexpr const char* where = "gea::TapGrid::patch()";
     validate(where);
     return {axis_patch(x, width, cols, off_screen, where, "x"),
             axis_patch(y, height, rows, off_screen, where, "y")};
   }
-  Patch patch(Pixel p, OutOfScreen off_screen = OutOfScreen::error) const {
+  TapPatch patch(ScreenPixel p, OutOfScreen off_screen = OutOfScreen::error) const {
     return patch(p.x, p.y, off_screen);
   }
 
   /// The centre of patch p in pixels; patch(centre(p)) == p.
-  Pixel centre(Patch p) const {
+  ScreenPixel centre(TapPatch p) const {
     static constexpr const char* where = "gea::TapGrid::centre()";
     validate(where);
     if (!contains(p))

@@ -2,7 +2,7 @@
 // the one-line text grammar the model emits them in.
 //
 // An action is one of Android Control's click, long_press, scroll, open_app,
-// input_text, navigate_home, navigate_back and wait (gea_facts.md, "Android
+// input_text, navigate_home, navigate_back and wait (docs/paper.md, "Android
 // Control").
 //
 // Text grammar (format_ui_action writes it, parse_ui_action reads it back), in
@@ -39,25 +39,25 @@
 namespace gea {
 
 /// Android Control's action types, with the dataset's names.
-enum class ActionType { click, long_press, scroll, open_app, input_text, navigate_home, navigate_back, wait };
-inline constexpr std::array<ActionType, 8> action_types = {
-    ActionType::click,      ActionType::long_press,    ActionType::scroll,
-    ActionType::open_app,   ActionType::input_text,    ActionType::navigate_home,
-    ActionType::navigate_back, ActionType::wait};
+enum class UiActionType { click, long_press, scroll, open_app, input_text, navigate_home, navigate_back, wait };
+inline constexpr std::array<UiActionType, 8> action_types = {
+    UiActionType::click,      UiActionType::long_press,    UiActionType::scroll,
+    UiActionType::open_app,   UiActionType::input_text,    UiActionType::navigate_home,
+    UiActionType::navigate_back, UiActionType::wait};
 
 namespace detail {
-inline constexpr EnumName<ActionType> action_type_names[] = {
-    {ActionType::click, "click"}, {ActionType::long_press, "long_press"},
-    {ActionType::scroll, "scroll"}, {ActionType::open_app, "open_app"},
-    {ActionType::input_text, "input_text"}, {ActionType::navigate_home, "navigate_home"},
-    {ActionType::navigate_back, "navigate_back"}, {ActionType::wait, "wait"}
+inline constexpr EnumName<UiActionType> action_type_names[] = {
+    {UiActionType::click, "click"}, {UiActionType::long_press, "long_press"},
+    {UiActionType::scroll, "scroll"}, {UiActionType::open_app, "open_app"},
+    {UiActionType::input_text, "input_text"}, {UiActionType::navigate_home, "navigate_home"},
+    {UiActionType::navigate_back, "navigate_back"}, {UiActionType::wait, "wait"}
 };
 }  // namespace detail
 
-inline const char* to_string(ActionType v) { return detail::enum_to_string(v, detail::action_type_names); }
+inline const char* to_string(UiActionType v) { return detail::enum_to_string(v, detail::action_type_names); }
 
 /// The type named `name` (Android Control's action_type); value_error otherwise.
-inline ActionType action_type_from_string(std::string_view s) {
+inline UiActionType action_type_from_string(std::string_view s) {
   return detail::enum_from_string(s, detail::action_type_names, "gea::action_type_from_string()", "action type");
 }
 
@@ -82,17 +82,17 @@ inline UiActionWording ui_action_wording_from_string(std::string_view s) {
 }
 
 /// The word(s) that name `type` in `wording`: "click" or "tap", "long_press" or "long press", ...
-inline const char* ui_action_verb(ActionType type, UiActionWording wording) {
+inline const char* ui_action_verb(UiActionType type, UiActionWording wording) {
   if (wording == UiActionWording::android_control) return to_string(type);
   switch (type) {
-    case ActionType::click: return "tap";
-    case ActionType::long_press: return "long press";
-    case ActionType::scroll: return "scroll";
-    case ActionType::open_app: return "open app";
-    case ActionType::input_text: return "input text";
-    case ActionType::navigate_home: return "navigate home";
-    case ActionType::navigate_back: return "navigate back";
-    case ActionType::wait: return "wait";
+    case UiActionType::click: return "tap";
+    case UiActionType::long_press: return "long press";
+    case UiActionType::scroll: return "scroll";
+    case UiActionType::open_app: return "open app";
+    case UiActionType::input_text: return "input text";
+    case UiActionType::navigate_home: return "navigate home";
+    case UiActionType::navigate_back: return "navigate back";
+    case UiActionType::wait: return "wait";
   }
   detail::fail<value_error>("gea::ui_action_verb(): action type ", int(type), " is not one of the 8 action types");
 }
@@ -117,49 +117,49 @@ inline ScrollDirection scroll_direction_from_string(std::string_view s) {
 /// take part in ==): `patch` for click and long_press, `direction` for scroll,
 /// `text` for open_app (the app's name) and input_text (the typed text).
 struct UiAction {
-  ActionType type = ActionType::wait;
-  Patch patch;
+  UiActionType type = UiActionType::wait;
+  TapPatch patch;
   ScrollDirection direction = ScrollDirection::down;
   std::string text;
 
-  static UiAction click(Patch p) { return with_patch(ActionType::click, p); }
-  static UiAction long_press(Patch p) { return with_patch(ActionType::long_press, p); }
+  static UiAction click(TapPatch p) { return with_patch(UiActionType::click, p); }
+  static UiAction long_press(TapPatch p) { return with_patch(UiActionType::long_press, p); }
   static UiAction scroll(ScrollDirection d) {
     UiAction a;
-    a.type = ActionType::scroll;
+    a.type = UiActionType::scroll;
     a.direction = d;
     return a;
   }
-  static UiAction open_app(std::string name) { return with_text(ActionType::open_app, std::move(name)); }
-  static UiAction input_text(std::string text) { return with_text(ActionType::input_text, std::move(text)); }
-  static UiAction navigate_home() { return of_type(ActionType::navigate_home); }
-  static UiAction navigate_back() { return of_type(ActionType::navigate_back); }
-  static UiAction wait() { return of_type(ActionType::wait); }
+  static UiAction open_app(std::string name) { return with_text(UiActionType::open_app, std::move(name)); }
+  static UiAction input_text(std::string text) { return with_text(UiActionType::input_text, std::move(text)); }
+  static UiAction navigate_home() { return of_type(UiActionType::navigate_home); }
+  static UiAction navigate_back() { return of_type(UiActionType::navigate_back); }
+  static UiAction wait() { return of_type(UiActionType::wait); }
 
-  bool has_patch() const { return type == ActionType::click || type == ActionType::long_press; }
-  bool has_text() const { return type == ActionType::open_app || type == ActionType::input_text; }
+  bool has_patch() const { return type == UiActionType::click || type == UiActionType::long_press; }
+  bool has_text() const { return type == UiActionType::open_app || type == UiActionType::input_text; }
 
   friend bool operator==(const UiAction& a, const UiAction& b) {
     if (a.type != b.type) return false;
     if (a.has_patch()) return a.patch == b.patch;
-    if (a.type == ActionType::scroll) return a.direction == b.direction;
+    if (a.type == UiActionType::scroll) return a.direction == b.direction;
     if (a.has_text()) return a.text == b.text;
     return true;
   }
   friend bool operator!=(const UiAction& a, const UiAction& b) { return !(a == b); }
 
  private:
-  static UiAction of_type(ActionType t) {
+  static UiAction of_type(UiActionType t) {
     UiAction a;
     a.type = t;
     return a;
   }
-  static UiAction with_patch(ActionType t, Patch p) {
+  static UiAction with_patch(UiActionType t, TapPatch p) {
     UiAction a = of_type(t);
     a.patch = p;
     return a;
   }
-  static UiAction with_text(ActionType t, std::string s) {
+  static UiAction with_text(UiActionType t, std::string s) {
     UiAction a = of_type(t);
     a.text = std::move(s);
     return a;
@@ -237,8 +237,8 @@ class UiActionScanner {
 
   [[noreturn]] void unknown_verb(const std::string& verb) const {
     std::string expected;
-    for (ActionType t : action_types)
-      expected += std::string(expected.empty() ? "" : t == ActionType::wait ? " or " : ", ") +
+    for (UiActionType t : action_types)
+      expected += std::string(expected.empty() ? "" : t == UiActionType::wait ? " or " : ", ") +
                   ui_action_verb(t, wording_);
     fail((verb.empty() ? std::string("no verb") : "unknown verb '" + verb + "'") + " (expected " + expected +
          " in the " + to_string(wording_) + " wording)");
@@ -298,7 +298,7 @@ class UiActionScanner {
     return std::int32_t(value);
   }
 
-  Patch patch() {
+  TapPatch patch() {
     const std::int32_t col = index("column", cols_);
     const std::int32_t row = index("row", rows_);
     return {col, row};
@@ -366,21 +366,21 @@ inline std::string format_ui_action(const UiAction& action, std::int32_t cols = 
   const auto quoted = [](const std::string& s) { return detail::quote_escaped(s, detail::OtherControls::keep); };
   const std::string verb = ui_action_verb(action.type, wording);
   if (action.has_patch()) {
-    const Patch p = action.patch;
+    const TapPatch p = action.patch;
     if (p.col < 0 || p.col >= cols || p.row < 0 || p.row >= rows)
       detail::fail<value_error>(where, ": patch (", p.col, ", ", p.row, ") is outside the ", cols,
                                 " x ", rows, " grid");
     return verb + " " + std::to_string(p.col) + " " + std::to_string(p.row);
   }
   switch (action.type) {
-    case ActionType::scroll: return verb + " " + to_string(action.direction);
-    case ActionType::open_app:
+    case UiActionType::scroll: return verb + " " + to_string(action.direction);
+    case UiActionType::open_app:
       if (action.text.empty()) detail::fail<value_error>(where, ": open_app has an empty app name");
       return verb + " " + quoted(action.text);
-    case ActionType::input_text: return verb + " " + quoted(action.text);
-    case ActionType::navigate_home:
-    case ActionType::navigate_back:
-    case ActionType::wait: return verb;
+    case UiActionType::input_text: return verb + " " + quoted(action.text);
+    case UiActionType::navigate_home:
+    case UiActionType::navigate_back:
+    case UiActionType::wait: return verb;
     default: break;
   }
   detail::fail<value_error>(where, ": action type ", int(action.type), " is not one of the 8 action types");

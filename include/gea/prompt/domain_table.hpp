@@ -1,9 +1,9 @@
 // gea/prompt/domain_table.hpp: what GEA's prompt says about each domain (its
 // agent, action space, simulator and camera), and the table of domains by name.
 //
-// GEA's prompt lines (gea_facts.md, "Training sequences") name the agent, the
+// GEA's prompt lines (docs/paper.md, "Training sequences") name the agent, the
 // actions, the simulation platform and the camera per domain. No JSON here:
-// gea/domains.hpp loads data/domains.json, gea/builtin_domains.hpp has the
+// gea/prompt/domains_json.hpp loads data/domains.json, gea/prompt/builtin_domains.hpp has the
 // same table compiled in.
 #pragma once
 

@@ -2,15 +2,15 @@
 // a template with named fields filled from the domain's description
 // (<gea/prompt/domain_table.hpp>), and the chat wrapping.
 //
-// GEA's prompt (gea_facts.md, "Training sequences") is, line by line,
+// GEA's prompt (docs/paper.md, "Training sequences") is, line by line,
 //   User: / Agent: <agent>. / Actions: / Simulator: <platform> / Camera: <camera> /
 //   Instruction: <instruction> / blank line / Agent:
 // The paper does not show what follows "Actions:"; gea puts the domain's
 // action-space description there. The lines between "User:" and the blank line
 // are the template body; "User:" and the final "Agent:" are the two chat turns,
 // which ChatFormat::raw writes as GEA's text and ChatFormat::chatml as Qwen2's
-// turns (the LLM of LLaVA-OneVision). No JSON here: gea/domains.hpp loads
-// data/domains.json, gea/builtin_domains.hpp has the same table compiled in.
+// turns (the LLM of LLaVA-OneVision). No JSON here: gea/prompt/domains_json.hpp loads
+// data/domains.json, gea/prompt/builtin_domains.hpp has the same table compiled in.
 #pragma once
 
 #include <algorithm>

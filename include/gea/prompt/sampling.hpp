@@ -1,7 +1,7 @@
 // gea/prompt/sampling.hpp: which steps go into a training sequence: a dataset, a
 // trajectory in it, then a span of the context length in that trajectory.
 //
-// gea_facts.md, "Training sequences": a batch samples a dataset, a random
+// docs/paper.md, "Training sequences": a batch samples a dataset, a random
 // trajectory, then a random span of the context length (c = 3 in SFT).
 // Datasets are weighted equally except OpenX x2, Procgen x2 and VQA x3. Every
 // draw comes from gea::Rng, so a seed gives the same draws on every platform.
@@ -24,14 +24,14 @@
 namespace gea {
 
 /// Steps [begin, begin + length) of trajectory `trajectory`.
-struct Span {
+struct StepSpan {
   std::size_t trajectory = 0;
   std::size_t begin = 0;
   std::size_t length = 0;
-  bool operator==(const Span& o) const {
+  bool operator==(const StepSpan& o) const {
     return trajectory == o.trajectory && begin == o.begin && length == o.length;
   }
-  bool operator!=(const Span& o) const { return !(*this == o); }
+  bool operator!=(const StepSpan& o) const { return !(*this == o); }
 };
 
 /// How a span is placed in its trajectory.
@@ -74,8 +74,8 @@ class SpanSampler {
       if (lengths_[i] == 0) detail::fail<value_error>(where, ": trajectory ", i, " has no steps");
   }
 
-  Span sample(Rng& rng) const {
-    Span s;
+  StepSpan sample(Rng& rng) const {
+    StepSpan s;
     s.trajectory = std::size_t(rng.below(lengths_.size()));
     const std::size_t len = lengths_[s.trajectory];
     if (draw_ == SpanDraw::end_steps) {
@@ -130,7 +130,7 @@ inline double gea_mixture_weight(std::string_view dataset) {
 
 struct MixtureDraw {
   std::size_t dataset = 0;
-  Span span;
+  StepSpan span;
   bool operator==(const MixtureDraw& o) const { return dataset == o.dataset && span == o.span; }
   bool operator!=(const MixtureDraw& o) const { return !(*this == o); }
 };

@@ -3,7 +3,7 @@
 // only the action tokens trained; and the same sequence for inference, with the
 // final action left to the model and the ids it may emit.
 //
-// gea_facts.md, "Training sequences": per-domain prompt + instruction, then the
+// docs/paper.md, "Training sequences": per-domain prompt + instruction, then the
 // last c observations (c = 3 in SFT) interleaved with actions; prompt,
 // instruction and image tokens are masked from the loss (label -100, Hugging
 // Face's convention); each image is 196 visual tokens. Continuous actions are
@@ -25,7 +25,7 @@
 #include "gea/error.hpp"
 #include "gea/prompt/prompt.hpp"
 #include "gea/prompt/sampling.hpp"
-#include "gea/tokens.hpp"
+#include "gea/tokenizer/tokens.hpp"
 
 namespace gea {
 
@@ -116,13 +116,13 @@ struct SequenceOptions {
 /// tokenizer); discrete and mixed domains as text: an action word, or Android
 /// Control's action type and arguments ("click 12 30"). A step with no action
 /// is an observation only, e.g. the current one at inference.
-struct Step {
+struct SequenceStep {
   std::vector<std::int32_t> action_ids;
   std::string action_text;
 
-  static Step tokens(std::vector<std::int32_t> ids) { return {std::move(ids), {}}; }
-  static Step text(std::string action) { return {{}, std::move(action)}; }
-  static Step observation() { return {}; }
+  static SequenceStep tokens(std::vector<std::int32_t> ids) { return {std::move(ids), {}}; }
+  static SequenceStep text(std::string action) { return {{}, std::move(action)}; }
+  static SequenceStep observation() { return {}; }
   bool has_action() const { return !action_ids.empty() || !action_text.empty(); }
 };
 
@@ -140,7 +140,7 @@ inline SegmentKind segment_kind_from_string(std::string_view s) {
 
 /// A run of positions [begin, begin + length) of one kind; `step` is the
 /// step's index in the span, -1 for the prompt.
-struct Segment {
+struct SequenceSegment {
   SegmentKind kind;
   std::int32_t step;
   std::size_t begin;
@@ -156,16 +156,16 @@ struct ImageSlot {
   std::size_t length;
 };
 
-struct Sequence {
+struct SequenceLayout {
   std::vector<std::int32_t> input_ids;
   std::vector<ImageSlot> images;
-  std::vector<Segment> segments;
+  std::vector<SequenceSegment> segments;
 };
 
 /// labels[i] is input_ids[i] where trained and ignore_label elsewhere, aligned
 /// with input_ids (the model shifts them, as Hugging Face's causal LMs do);
 /// loss_mask[i] is 1 where trained.
-struct TrainingExample : Sequence {
+struct TrainingExample : SequenceLayout {
   std::vector<std::int32_t> labels;
   std::vector<std::uint8_t> loss_mask;
 };
@@ -248,7 +248,7 @@ class ActionConstraint {
 
 /// The prompt and history for predicting the next action, and the ids that
 /// action may take.
-struct InferenceExample : Sequence {
+struct InferenceExample : SequenceLayout {
   ActionConstraint next_action;
 };
 
@@ -313,12 +313,12 @@ class SequenceBuilder {
 
   /// The training example of `prompt` (rendered text) and `count` steps, each
   /// with its action: [prompt] then per step [image][action][end of action].
-  TrainingExample build(const std::string& prompt, const Step* steps, std::size_t count) const {
+  TrainingExample build(const std::string& prompt, const SequenceStep* steps, std::size_t count) const {
     TrainingExample ex;
-    static_cast<Sequence&>(ex) = layout("gea::SequenceBuilder::build()", prompt, steps, count, true);
+    static_cast<SequenceLayout&>(ex) = layout("gea::SequenceBuilder::build()", prompt, steps, count, true);
     ex.labels.assign(ex.input_ids.size(), ignore_label);
     ex.loss_mask.assign(ex.input_ids.size(), 0);
-    for (const Segment& s : ex.segments) {
+    for (const SequenceSegment& s : ex.segments) {
       if (!s.labelled) continue;
       for (std::size_t i = s.begin; i < s.begin + s.length; ++i) {
         ex.labels[i] = ex.input_ids[i];
@@ -327,7 +327,7 @@ class SequenceBuilder {
     }
     return ex;
   }
-  TrainingExample build(const std::string& prompt, const std::vector<Step>& steps) const {
+  TrainingExample build(const std::string& prompt, const std::vector<SequenceStep>& steps) const {
     return build(prompt, steps.data(), steps.size());
   }
 
@@ -335,14 +335,14 @@ class SequenceBuilder {
   /// last with its action, the last step's observation alone (its action, if
   /// given, is left out). input_ids are the training example's up to the last
   /// action.
-  InferenceExample inference(const std::string& prompt, const Step* steps, std::size_t count) const {
+  InferenceExample inference(const std::string& prompt, const SequenceStep* steps, std::size_t count) const {
     InferenceExample ex;
-    static_cast<Sequence&>(ex) =
+    static_cast<SequenceLayout&>(ex) =
         layout("gea::SequenceBuilder::inference()", prompt, steps, count, false);
     ex.next_action = next_;
     return ex;
   }
-  InferenceExample inference(const std::string& prompt, const std::vector<Step>& steps) const {
+  InferenceExample inference(const std::string& prompt, const std::vector<SequenceStep>& steps) const {
     return inference(prompt, steps.data(), steps.size());
   }
 
@@ -361,7 +361,7 @@ class SequenceBuilder {
     }
   }
 
-  std::vector<std::int32_t> action_ids(const char* where, const Step& s, std::size_t step) const {
+  std::vector<std::int32_t> action_ids(const char* where, const SequenceStep& s, std::size_t step) const {
     const std::string at = " at step " + std::to_string(step);
     if (!s.action_ids.empty() && !s.action_text.empty())
       detail::fail<value_error>(where, ": the step", at, " has both action ids and action text");
@@ -410,11 +410,11 @@ class SequenceBuilder {
     return ids;
   }
 
-  Sequence layout(const char* where, const std::string& prompt, const Step* steps,
+  SequenceLayout layout(const char* where, const std::string& prompt, const SequenceStep* steps,
                   std::size_t count, bool training) const {
     if (count == 0 || steps == nullptr)
       detail::fail<value_error>(where, ": needs at least one step, got none");
-    Sequence seq;
+    SequenceLayout seq;
     auto& ids = seq.input_ids;
     const auto add = [&](SegmentKind kind, std::int32_t step, const std::vector<std::int32_t>& run,
                          bool labelled) {

@@ -2,7 +2,7 @@
 // and which set each row of logits uses (RowSets).
 //
 // GEA constrains decoding to the environment's valid action tokens
-// (gea_facts.md, "RL stage").
+// (docs/paper.md, "RL stage").
 #pragma once
 
 #include <Eigen/Core>
@@ -15,7 +15,7 @@
 #include "gea/error.hpp"
 #include "gea/matrix.hpp"
 #include "gea/rl/types.hpp"
-#include "gea/tokens.hpp"
+#include "gea/tokenizer/tokens.hpp"
 
 namespace gea {
 

@@ -1,12 +1,12 @@
 // gea/rl/distributed.hpp: PPO data-parallel over a Communicator.
 //
-// GEA ran its RL stage on 64 GPUs (gea_facts.md, "RL stage"). Here each rank
+// GEA ran its RL stage on 64 GPUs (docs/paper.md, "RL stage"). Here each rank
 // steps its own environments and computes the PPO loss on its share of every
 // minibatch; what one process with all the environments would compute over
 // the whole minibatch comes from three reductions: the advantages normalised
 // with the global mean and standard deviation (normalize_advantages(), then
 // ppo_loss() with normalize_advantages = false), the gradients averaged
-// (gea::average_gradients() in gea/distributed.hpp), and PopArt's statistics
+// (gea::average_gradients() in gea/distributed/communicator.hpp), and PopArt's statistics
 // from every rank's returns (popart_update()).
 #pragma once
 
@@ -14,10 +14,10 @@
 #include <cmath>
 #include <cstdint>
 
-#include "gea/distributed.hpp"
+#include "gea/distributed/communicator.hpp"
 #include "gea/error.hpp"
 #include "gea/matrix.hpp"
-#include "gea/mlp.hpp"
+#include "gea/nn/mlp.hpp"
 #include "gea/rl/popart.hpp"
 #include "gea/rl/ppo_loss.hpp"
 

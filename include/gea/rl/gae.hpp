@@ -1,6 +1,6 @@
 // gea/rl/gae.hpp: generalised advantage estimation over a T x E rollout.
 //
-// GEA's RL stage (gea_facts.md, "RL stage"): GAE with gamma 0.999 and
+// GEA's RL stage (docs/paper.md, "RL stage"): GAE with gamma 0.999 and
 // lambda (the paper's tau) 0.95. A rollout is T x E (time x environments),
 // row-major, so the flat index of (t, e) is t * E + e.
 #pragma once
@@ -31,6 +31,7 @@ struct GaeResultT {
   RowMatrix<Scalar> returns;     // advantages + values, the value targets
 };
 using GaeResult = GaeResultT<float>;
+using GaeResultD = GaeResultT<double>;
 
 namespace detail {
 

@@ -1,6 +1,6 @@
 // gea/rl/minibatch.hpp: epochs x minibatches over a T x E rollout.
 //
-// GEA's RL stage (gea_facts.md, "RL stage"): 2 epochs of 6 minibatches.
+// GEA's RL stage (docs/paper.md, "RL stage"): 2 epochs of 6 minibatches.
 #pragma once
 
 #include <cstddef>

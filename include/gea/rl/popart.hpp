@@ -1,6 +1,6 @@
 // gea/rl/popart.hpp: PopArt return normalisation for the value head.
 //
-// GEA normalises returns with PopArt in its RL stage (gea_facts.md, "RL stage").
+// GEA normalises returns with PopArt in its RL stage (docs/paper.md, "RL stage").
 #pragma once
 
 #include <Eigen/Core>
@@ -14,7 +14,7 @@
 namespace gea {
 
 // Only the MlpT overload of PopArtT::update() touches an MLP; its body is
-// compiled where it is called, with <gea/mlp.hpp> included by the caller.
+// compiled where it is called, with <gea/nn/mlp.hpp> included by the caller.
 template <class Scalar>
 class MlpT;
 
@@ -173,5 +173,6 @@ class PopArtT {
 };
 
 using PopArt = PopArtT<float>;
+using PopArtD = PopArtT<double>;
 
 }  // namespace gea

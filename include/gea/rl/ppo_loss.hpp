@@ -1,7 +1,7 @@
 // gea/rl/ppo_loss.hpp: the clipped PPO objective of one minibatch, its value loss,
 // diagnostics and gradients.
 //
-// GEA's RL stage (gea_facts.md, "RL stage"): PPO with clip 0.2.
+// GEA's RL stage (docs/paper.md, "RL stage"): PPO with clip 0.2.
 #pragma once
 
 #include <Eigen/Core>
@@ -96,6 +96,7 @@ struct PpoBatchT {
   Vector<Scalar> max_entropies;  // a step's maximum entropy (EntropyNormalization::max_entropy only), > 0
 };
 using PpoBatch = PpoBatchT<float>;
+using PpoBatchD = PpoBatchT<double>;
 
 template <class Scalar>
 struct PpoResultT {
@@ -112,6 +113,7 @@ struct PpoResultT {
   Vector<Scalar> d_entropies;  // d loss / d entropies (empty when none were given)
 };
 using PpoResult = PpoResultT<float>;
+using PpoResultD = PpoResultT<double>;
 
 /// 1 - Var(target - prediction) / Var(target), NaN when Var(target) is 0
 /// (numpy's and Stable-Baselines3's convention); a NaN or Inf input is a

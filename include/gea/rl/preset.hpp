@@ -1,7 +1,7 @@
 // gea/rl/preset.hpp: GEA's RL hyperparameters in one place, as the options of
 // the RL headers take them.
 //
-// gea_facts.md, "RL stage": PPO with 128-step rollouts, AdamW at 3e-4 without
+// docs/paper.md, "RL stage": PPO with 128-step rollouts, AdamW at 3e-4 without
 // a schedule, entropy coefficient 1e-4 on an entropy normalised per
 // environment, 2 epochs x 6 minibatches, clip 0.2, GAE tau 0.95 and gamma
 // 0.999, the SFT loss kept with weight 0.1. RlPreset::gea() holds exactly

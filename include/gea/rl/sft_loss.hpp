@@ -1,7 +1,7 @@
 // gea/rl/sft_loss.hpp: the SFT term kept during RL: token cross-entropy as
 // Hugging Face's causal-LM loss computes it.
 //
-// GEA keeps the SFT loss with weight 0.1 in its RL stage (gea_facts.md, "RL stage").
+// GEA keeps the SFT loss with weight 0.1 in its RL stage (docs/paper.md, "RL stage").
 #pragma once
 
 #include <Eigen/Core>
@@ -97,5 +97,6 @@ class SftLossT {
 };
 
 using SftLoss = SftLossT<float>;
+using SftLossD = SftLossT<double>;
 
 }  // namespace gea

@@ -2,7 +2,7 @@
 // allowed ids, log-probs, entropies, sampling and their gradients.
 //
 // GEA decodes constrained to the environment's valid action tokens
-// (gea_facts.md, "RL stage").
+// (docs/paper.md, "RL stage").
 #pragma once
 
 #include <Eigen/Core>
@@ -287,5 +287,6 @@ class TokenPolicyHeadT {
 };
 
 using TokenPolicyHead = TokenPolicyHeadT<float>;
+using TokenPolicyHeadD = TokenPolicyHeadT<double>;
 
 }  // namespace gea

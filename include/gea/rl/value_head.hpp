@@ -1,7 +1,7 @@
 // gea/rl/value_head.hpp: GEA's value function: its input (mean-pooled visual
 // tokens ++ final LLM activation ++ task state) and its MLP.
 //
-// gea_facts.md, "RL stage": a value MLP of 4 layers, hidden 2048, on the
+// docs/paper.md, "RL stage": a value MLP of 4 layers, hidden 2048, on the
 // mean-pooled visual tokens ++ the final LLM activation for the observation
 // ++ an optional task state.
 #pragma once
@@ -12,7 +12,7 @@
 #include "gea/detail/mean_pool.hpp"
 #include "gea/error.hpp"
 #include "gea/matrix.hpp"
-#include "gea/mlp.hpp"
+#include "gea/nn/mlp.hpp"
 
 namespace gea {
 

@@ -2,7 +2,7 @@
 // quantiser: what a tokenizer config needs to name its codebooks.
 //
 // GEA: 2 codebooks of 512 codes of dim 1024, commitment weight 1.0
-// (gea_facts.md, "Action tokenizer"). The paper does not say how codebooks are
+// (docs/paper.md, "Action tokenizer"). The paper does not say how codebooks are
 // initialised or learnt, nor what happens to unused codes: those fields are
 // gea's choices (docs/rvq.md).
 #pragma once
@@ -14,6 +14,7 @@
 
 #include "gea/detail/enum_names.hpp"
 #include "gea/error.hpp"
+#include "gea/limits.hpp"
 #include "gea/matrix.hpp"
 
 namespace gea {
@@ -56,19 +57,6 @@ inline void require_size(const char* where, const char* name, Index v, Index lim
     fail<value_error>(where, ": ", name, " must be in [1, ", limit, "], got ", v, " (gea::", limit_name, ")");
 }
 }  // namespace detail
-
-// gea's limits on a quantiser's sizes, checked by RvqOptions::validate()
-// before the codebooks are allocated: a value_error naming the field and the
-// limit. GEA's sizes (2 x 512 x 1024) are far inside them; raise them for a
-// larger quantiser.
-/// Levels Q (GEA: 2).
-inline Index max_codebook_levels = 64;
-/// Codes per level K (GEA: 512).
-inline Index max_codebook_size = Index(1) << 20;
-/// Code dimension D (GEA: 1024).
-inline Index max_codebook_dim = Index(1) << 16;
-/// Q * K * D, the values of the codebooks (and of the EMA sums); 2^28 floats are 1 GB.
-inline std::int64_t max_codebook_values = std::int64_t(1) << 28;
 
 struct RvqOptions {
   Index levels = 2;           // Q (GEA: 2)

@@ -4,7 +4,7 @@
 //
 // GEA's action tokenizer quantises the 1024-d encoder output with 2 codebooks
 // of 512 codes, level 2 quantising the residual left by level 1, trained with
-// a commitment loss of weight 1.0 (gea_facts.md, "Action tokenizer"). How
+// a commitment loss of weight 1.0 (docs/paper.md, "Action tokenizer"). How
 // codebooks start and learn, and dead-code restarts, are gea's choices
 // (gea/rvq/options.hpp, docs/rvq.md).
 //
@@ -24,8 +24,8 @@
 #include "gea/error.hpp"
 #include "gea/matrix.hpp"
 #include "gea/random.hpp"
-#include "gea/rvq/beam.hpp"
-#include "gea/rvq/distances.hpp"
+#include "gea/detail/rvq_beam.hpp"
+#include "gea/detail/rvq_distances.hpp"
 #include "gea/rvq/kmeans.hpp"
 #include "gea/rvq/options.hpp"
 

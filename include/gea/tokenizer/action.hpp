@@ -3,7 +3,7 @@
 //
 // GEA zero-pads every continuous action to 21 dims before its tokenizer and
 // truncates the 21-d output from the right to the embodiment's own dim on the
-// way back (gea_facts.md, "Action tokenizer" and "Native action dims"). The
+// way back (docs/paper.md, "Action tokenizer" and "Native action dims"). The
 // paper does not say how actions are normalised first; gea offers none,
 // min-max to [-1, 1] from given bounds or from percentiles of data (OpenVLA
 // uses the 1st/99th), and mean/std, chosen per embodiment.
@@ -24,12 +24,12 @@
 namespace gea {
 
 /// GEA's padded action width.
-inline constexpr Index kGeaPaddedDim = 21;
+inline constexpr Index gea_padded_dim = 21;
 
 /// N x d -> N x padded_dim, zeros on the right. d > padded_dim is a shape_error.
 template <class Derived>
 RowMatrix<typename Derived::Scalar> pad_actions(const Eigen::MatrixBase<Derived>& actions,
-                                                Index padded_dim = kGeaPaddedDim) {
+                                                Index padded_dim = gea_padded_dim) {
   if (actions.cols() > padded_dim)
     detail::fail<shape_error>("gea::pad_actions(): actions have ", actions.cols(),
                               " dims, more than the padded width ", padded_dim);
@@ -303,7 +303,7 @@ struct Embodiment {
 class EmbodimentRegistry {
  public:
   /// Adds or replaces `e`; its dim must be in [1, padded_dim] and match its normaliser.
-  void add(Embodiment e, Index padded_dim = kGeaPaddedDim) {
+  void add(Embodiment e, Index padded_dim = gea_padded_dim) {
     static constexpr const char* where = "gea::EmbodimentRegistry::add()";
     if (e.name.empty()) detail::fail<value_error>(where, ": an embodiment needs a name");
     if (e.dim < 1 || e.dim > padded_dim)

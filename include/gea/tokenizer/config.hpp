@@ -2,7 +2,7 @@
 // tokenizer's shape and behaviour, without JSON (gea/tokenizer/io.hpp reads
 // and writes it).
 //
-// TokenizerConfig{} is GEA's tokenizer (gea_facts.md, "Action tokenizer"):
+// TokenizerConfig{} is GEA's tokenizer (docs/paper.md, "Action tokenizer"):
 // actions zero-padded to 21 dims, MLP encoder {21, 4096, 4096, 4096, 1024},
 // 2 codebooks x 512 codes of dim 1024, commitment weight 1.0, token ids from
 // 30000, MLP decoder {1024, 4096, 4096, 4096, 21}. The activation (relu), the
@@ -14,33 +14,19 @@
 #include <vector>
 
 #include "gea/error.hpp"
+#include "gea/limits.hpp"
 #include "gea/matrix.hpp"
-#include "gea/mlp.hpp"
+#include "gea/nn/mlp.hpp"
 #include "gea/rvq/options.hpp"
 #include "gea/tokenizer/action.hpp"
 #include "gea/tokenizer/tokens.hpp"
 
 namespace gea {
 
-// gea's limits on a tokenizer's sizes, checked by TokenizerConfig::validate()
-// (and so by every constructor and load()) before anything is allocated. A
-// config or checkpoint past one is a value_error (format_error from a file)
-// naming the field and the limit. GEA's own sizes are far inside them; a user
-// with a larger model may raise them (they are variables for that reason).
-// The codebooks' own limits are in gea/rvq/options.hpp (max_codebook_levels,
-// max_codebook_size, max_codebook_dim, max_codebook_values).
-/// padded_dim, hidden and latent (GEA: 21, 4096, 1024).
-inline Index max_tokenizer_width = Index(1) << 16;
-/// Linear layers in each of the encoder and decoder (GEA: 4).
-inline Index max_tokenizer_layers = 64;
-/// Values in the encoder, decoder and codebooks together (GEA: about 77
-/// million); 2^30 floats are 4 GB.
-inline std::int64_t max_tokenizer_parameters = std::int64_t(1) << 30;
-
 /// Everything that fixes the tokenizer's shape and behaviour. The defaults are
 /// GEA's sizes; the activation is not given in the paper (relu here).
 struct TokenizerConfig {
-  Index padded_dim = kGeaPaddedDim;
+  Index padded_dim = gea_padded_dim;
   Index hidden = 4096;
   Index layers = 4;  ///< Linear layers in each of the encoder and decoder
   Index latent = 1024;

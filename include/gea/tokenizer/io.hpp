@@ -23,8 +23,8 @@
 #include "gea/detail/json_reader.hpp"
 #include "gea/error.hpp"
 #include "gea/matrix.hpp"
-#include "gea/mlp.hpp"
-#include "gea/safetensors.hpp"
+#include "gea/nn/mlp.hpp"
+#include "gea/io/safetensors.hpp"
 #include "gea/tokenizer/config.hpp"
 #include "gea/tokenizer/model.hpp"
 

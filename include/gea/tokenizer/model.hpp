@@ -2,7 +2,7 @@
 //
 // actions (N x d, one embodiment) -> normalise -> zero-pad to 21 -> MLP
 // encoder -> residual VQ -> LLM token ids from 30000; and back: ids -> codes ->
-// sum of codes -> MLP decoder -> truncate to d -> denormalise (gea_facts.md,
+// sum of codes -> MLP decoder -> truncate to d -> denormalise (docs/paper.md,
 // "Action tokenizer"; the sizes are TokenizerConfig's).
 //
 // The model holds the config and the weights only. Its inference calls are
@@ -23,7 +23,7 @@
 #include "gea/detail/gemm.hpp"
 #include "gea/error.hpp"
 #include "gea/matrix.hpp"
-#include "gea/mlp.hpp"
+#include "gea/nn/mlp.hpp"
 #include "gea/rvq/quantizer.hpp"
 #include "gea/tokenizer/action.hpp"
 #include "gea/tokenizer/config.hpp"
@@ -31,7 +31,7 @@
 
 namespace gea {
 
-class SafetensorsFile;  // gea/safetensors.hpp, needed only by the load() that takes one
+class SafetensorsFile;  // gea/io/safetensors.hpp, needed only by the load() that takes one
 
 namespace detail {
 /// Checkpoint save and load, defined in gea/tokenizer/io.hpp: save() and
@@ -347,6 +347,7 @@ class TokenizerModelT {
 };
 
 using TokenizerModel = TokenizerModelT<float>;
+using TokenizerModelD = TokenizerModelT<double>;
 /// Per-thread scratch of TokenizerModel's encode and decode.
 using TokenizerWorkspace = TokenizerModel::Workspace;
 

@@ -1,7 +1,7 @@
 // gea/tokenizer/tokens.hpp: mapping RVQ codes to LLM token ids and back.
 //
 // GEA maps the codes of both codebooks to LLM ids starting at 30000
-// (gea_facts.md, "Action tokenizer"). The paper writes "30000-30512"; gea reads
+// (docs/paper.md, "Action tokenizer"). The paper writes "30000-30512"; gea reads
 // that as the 512 ids 30000..30511 shared by both levels, the position in the
 // tuple giving the level: the `shared` layout, the default. `per_level` gives
 // each level its own block of K ids instead (id = offset + q*K + code).

@@ -1,13 +1,13 @@
 // gea/tokenizer/training.hpp: ActionTokenizerT, the action tokenizer with
 // its training: reconstruction MSE + commitment loss (weight 1.0), AdamW with
 // cosine decay to 0 after a linear warmup over the first 10% of updates
-// (gea_facts.md, "Action tokenizer"), EMA or gradient codebooks, k-means init.
+// (docs/paper.md, "Action tokenizer"), EMA or gradient codebooks, k-means init.
 //
 // ActionTokenizerT derives from TokenizerModelT (gea/tokenizer/model.hpp), so
 // every inference call is the model's; it adds the gradient buffers, the
 // optimiser and EMA state, and the training calls. No JSON here.
 //
-// set_communicator() makes training data-parallel (gea/distributed.hpp): each
+// set_communicator() makes training data-parallel (gea/distributed/communicator.hpp): each
 // rank trains on its own shard of every batch, the gradients are averaged
 // before AdamW, the EMA codebook statistics are summed so the codebooks stay
 // identical, k-means and dead-code restarts are rank 0's and broadcast, and
@@ -24,11 +24,12 @@
 #include <utility>
 #include <vector>
 
-#include "gea/distributed.hpp"
+#include "gea/distributed/communicator.hpp"
 #include "gea/error.hpp"
+#include "gea/limits.hpp"
 #include "gea/matrix.hpp"
-#include "gea/mlp.hpp"
-#include "gea/optim.hpp"
+#include "gea/nn/mlp.hpp"
+#include "gea/nn/optim.hpp"
 #include "gea/rvq/quantizer.hpp"
 #include "gea/tokenizer/model.hpp"
 
@@ -36,7 +37,7 @@ namespace gea {
 
 /// How train_step() optimises. The paper gives AdamW, cosine decay to 0 with
 /// warmup over the first 10% of updates, 15k updates; not the peak rate.
-struct TrainOptions {
+struct TokenizerTrainOptions {
   double peak_lr = 1e-3;
   std::int64_t total_steps = 15000;
   double warmup_fraction = 0.1;
@@ -50,13 +51,6 @@ struct TrainOptions {
   /// caller that counts skipped steps and goes on.
   bool skip_bad_steps = false;
 };
-
-/// gea's bound on a trained value: a training step that would leave a weight,
-/// bias or code with |value| above it (or non-finite) is refused. Normalised
-/// actions are of order 1, so a value this large means the batch or the
-/// learning rate is wrong (a batch of 1e12 left unnormalised, say), not that
-/// training is going well. Raise it for a model that needs larger values.
-inline double max_tokenizer_value = 1e6;
 
 /// A training or validation batch: actions of one or more embodiments.
 template <class Scalar>
@@ -83,9 +77,10 @@ class ActionBatchT {
 };
 
 using ActionBatch = ActionBatchT<float>;
+using ActionBatchD = ActionBatchT<double>;
 
 /// What one train_step() did.
-struct TrainStats {
+struct TokenizerTrainStats {
   std::int64_t step = 0;
   double lr = 0;
   double loss = 0;  ///< reconstruction + commitment (+ codebook loss in gradient mode)
@@ -117,7 +112,7 @@ class ActionTokenizerT : public TokenizerModelT<Scalar> {
 
   explicit ActionTokenizerT(TokenizerConfig config, std::uint64_t seed = 0)
       : Base(std::move(config), seed), seed_(seed) {
-    set_train_options(TrainOptions{});
+    set_train_options(TokenizerTrainOptions{});
   }
 
   /// Reads a checkpoint to train on (or for inference; TokenizerModel::load
@@ -149,7 +144,7 @@ class ActionTokenizerT : public TokenizerModelT<Scalar> {
   // ---- training -------------------------------------------------------------
 
   /// Sets the optimiser and schedule, and resets the optimiser state.
-  void set_train_options(TrainOptions options) {
+  void set_train_options(TokenizerTrainOptions options) {
     static constexpr const char* where = "gea::ActionTokenizer::set_train_options()";
     if (!(options.peak_lr >= 0) || !std::isfinite(options.peak_lr))
       detail::fail<value_error>(where, ": peak_lr must be finite and >= 0, got ", options.peak_lr);
@@ -168,7 +163,7 @@ class ActionTokenizerT : public TokenizerModelT<Scalar> {
     optimizers_ready_ = false;  // built at the first train_step(), so inference pays no optimiser memory
     step_ = 0;
   }
-  const TrainOptions& train_options() const { return train_; }
+  const TokenizerTrainOptions& train_options() const { return train_; }
   const CosineWarmupSchedule& schedule() const { return schedule_; }
   std::int64_t steps_done() const { return step_; }
 
@@ -229,7 +224,7 @@ class ActionTokenizerT : public TokenizerModelT<Scalar> {
   /// EMA count or sum non-finite. Then it throws a value_error, or with
   /// TrainOptions::skip_bad_steps returns stats with skipped set; steps_done()
   /// does not advance.
-  TrainStats train_step(const ActionBatchT<Scalar>& batch) {
+  TokenizerTrainStats train_step(const ActionBatchT<Scalar>& batch) {
     static constexpr const char* where = "gea::ActionTokenizer::train_step()";
     // Shape errors come before anything changes; data-parallel, this rank's
     // error waits for the loss reduction below, where the other ranks learn of
@@ -250,7 +245,7 @@ class ActionTokenizerT : public TokenizerModelT<Scalar> {
     const typename Base::Quantizer::VectorType books = rvq_.codebooks(), counts = rvq_.ema_counts(),
                                                sums = rvq_.ema_sums();
     const bool was_initialized = rvq_.initialized();
-    TrainStats stats;
+    TokenizerTrainStats stats;
     stats.step = step_;
     stats.lr = schedule_.lr(step_);
     const bool grad_codebooks = config_.rvq.update == CodebookUpdate::gradient;
@@ -497,7 +492,7 @@ class ActionTokenizerT : public TokenizerModelT<Scalar> {
   // the losses into `stats`, the gradients into the buffers; returns why the
   // step must be refused (a non-finite encoder output, loss or gradient), or
   // nothing.
-  std::string forward_backward(TrainStats& stats) {
+  std::string forward_backward(TokenizerTrainStats& stats) {
     encoder_.set_training(true);
     decoder_.set_training(true);
     encoder_.zero_grad();
@@ -583,7 +578,7 @@ class ActionTokenizerT : public TokenizerModelT<Scalar> {
   friend struct detail::TokenizerIo;
 
   ActionTokenizerT(TokenizerConfig config, detail::TokenizerZeroInit zero) : Base(std::move(config), zero) {
-    set_train_options(TrainOptions{});
+    set_train_options(TokenizerTrainOptions{});
   }
 
   using Base::config_;
@@ -592,7 +587,7 @@ class ActionTokenizerT : public TokenizerModelT<Scalar> {
   using Base::rvq_;
 
   std::uint64_t seed_ = 0;
-  TrainOptions train_;
+  TokenizerTrainOptions train_;
   CosineWarmupSchedule schedule_;
   AdamWT<Scalar> opt_encoder_, opt_decoder_, opt_codebooks_;
   std::int64_t step_ = 0;
@@ -605,5 +600,6 @@ class ActionTokenizerT : public TokenizerModelT<Scalar> {
 };
 
 using ActionTokenizer = ActionTokenizerT<float>;
+using ActionTokenizerD = ActionTokenizerT<double>;
 
 }  // namespace gea

@@ -4,7 +4,7 @@
 // LLaVA-OneVision's SigLIP encoder takes a 384 x 384 RGB image scaled to
 // [0, 1] and normalised with mean 0.5 and std 0.5 per channel; GEA resizes
 // every observation to that square, Android's 1080 x 1920 screens included,
-// with no AnyRes tiling (gea_facts.md, "Observations"). The result is CHW:
+// with no AnyRes tiling (docs/paper.md, "Observations"). The result is CHW:
 // a 3 x (S*S) row-major matrix, one channel per row, which is the layout of a
 // (3, S, S) torch tensor. Pooling the encoder's tokens needs no OpenCV and is
 // in <gea/vision/visual_tokens.hpp>.

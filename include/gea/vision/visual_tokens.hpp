@@ -5,7 +5,7 @@
 // resized bilinearly to 14 x 14 with align_corners false after the projector.
 // GEA's LangR RL keeps 32 tokens per observation (the paper gives only the
 // count); since no integer stride of 27 x 27 gives 32 the target grid must be
-// an explicit h x w, and 4 x 8 is gea's choice (gea_facts.md, "Observations"). The RL
+// an explicit h x w, and 4 x 8 is gea's choice (docs/paper.md, "Observations"). The RL
 // value head takes the mean of an observation's visual tokens ("RL stage").
 //
 // Tokens are a (H*W) x C row-major matrix, one token per row in raster order
@@ -134,6 +134,7 @@ class BilinearTokenPoolT {
 };
 
 using BilinearTokenPool = BilinearTokenPoolT<float>;
+using BilinearTokenPoolD = BilinearTokenPoolT<double>;
 
 /// One-off bilinear resize of (F*H*W) x C tokens to h x w per frame; keep a
 /// BilinearTokenPoolT to resize many batches with the same sizes.

@@ -1,5 +1,5 @@
 // The .npy reader on arbitrary bytes.
-#include <gea/npy.hpp>
+#include <gea/io/npy.hpp>
 
 #include "../fuzz.hpp"
 

@@ -1,5 +1,5 @@
 // The safetensors reader on arbitrary bytes, then every tensor read back.
-#include <gea/safetensors.hpp>
+#include <gea/io/safetensors.hpp>
 
 #include "../fuzz.hpp"
 

@@ -3,8 +3,8 @@
 #define CATCH_CONFIG_RUNNER
 #include <catch2/catch.hpp>
 
-#include <gea/distributed.hpp>
-#include <gea/mpi.hpp>
+#include <gea/distributed/communicator.hpp>
+#include <gea/distributed/mpi.hpp>
 
 #include <cmath>
 #include <limits>

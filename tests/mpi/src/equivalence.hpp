@@ -5,7 +5,7 @@
 #include <catch2/catch.hpp>
 
 #include <gea/matrix.hpp>
-#include <gea/mpi.hpp>
+#include <gea/distributed/mpi.hpp>
 
 namespace gea_mpi_test {
 

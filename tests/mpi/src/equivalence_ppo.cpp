@@ -4,10 +4,10 @@
 #define CATCH_CONFIG_RUNNER
 #include <catch2/catch.hpp>
 
-#include <gea/distributed.hpp>
-#include <gea/mlp.hpp>
-#include <gea/mpi.hpp>
-#include <gea/optim.hpp>
+#include <gea/distributed/communicator.hpp>
+#include <gea/nn/mlp.hpp>
+#include <gea/distributed/mpi.hpp>
+#include <gea/nn/optim.hpp>
 #include <gea/random.hpp>
 #include <gea/rl/allowed_tokens.hpp>
 #include <gea/rl/distributed.hpp>

@@ -5,8 +5,8 @@
 #define CATCH_CONFIG_RUNNER
 #include <catch2/catch.hpp>
 
-#include <gea/distributed.hpp>
-#include <gea/mpi.hpp>
+#include <gea/distributed/communicator.hpp>
+#include <gea/distributed/mpi.hpp>
 #include <gea/random.hpp>
 #include <gea/tokenizer/training.hpp>
 
@@ -61,8 +61,8 @@ Batches make_batch(gea::Rng& rng, gea::Index per_rank, int rank, int ranks) {
   return b;
 }
 
-gea::TrainOptions train_options() {
-  gea::TrainOptions o;
+gea::TokenizerTrainOptions train_options() {
+  gea::TokenizerTrainOptions o;
   o.peak_lr = 3e-3;
   o.total_steps = 20;
   o.max_grad_norm = 1.0;  // the clip must see the averaged gradient
@@ -95,8 +95,8 @@ TEST_CASE("2 ranks at batch b train the tokenizer as 1 process at batch 2b", "[m
   double worst_loss = 0;
   for (int step = 0; step < 20; ++step) {
     const Batches batch = make_batch(data, b, rank, ranks);
-    const gea::TrainStats s1 = one.train_step(batch.full);
-    const gea::TrainStats sp = many.train_step(batch.shard);
+    const gea::TokenizerTrainStats s1 = one.train_step(batch.full);
+    const gea::TokenizerTrainStats sp = many.train_step(batch.shard);
     worst_loss = std::max(worst_loss, std::abs(s1.loss - sp.loss) / s1.loss);
     REQUIRE(sp.grad_norm == Approx(s1.grad_norm).epsilon(1e-4));
   }

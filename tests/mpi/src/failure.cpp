@@ -3,8 +3,8 @@
 // non-zero status and a message instead of rank 0 waiting forever; a job
 // that completes exits 0, which the test counts as a failure.
 //   mpi_failure throw|caught|kill|stuck|count|order
-#include <gea/distributed.hpp>
-#include <gea/mpi.hpp>
+#include <gea/distributed/communicator.hpp>
+#include <gea/distributed/mpi.hpp>
 
 #include <chrono>
 #include <csignal>

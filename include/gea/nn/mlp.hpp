@@ -1,6 +1,6 @@
-// gea/mlp.hpp: a multi-layer perceptron with backprop, laid out like PyTorch.
+// gea/nn/mlp.hpp: a multi-layer perceptron with backprop, laid out like PyTorch.
 //
-// GEA's action tokenizer uses two of them (gea_facts.md, "Action tokenizer"):
+// GEA's action tokenizer uses two of them (docs/paper.md, "Action tokenizer"):
 // the encoder {21, 4096, 4096, 4096, 1024} and the decoder
 // {1024, 4096, 4096, 4096, 21}, 4 Linear layers each; the RL value head is
 // {in, 2048, 2048, 2048, 1}. The paper does not name the activation, so it is

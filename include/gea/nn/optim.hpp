@@ -1,9 +1,9 @@
-// gea/optim.hpp: AdamW, learning-rate schedules and gradient clipping over
+// gea/nn/optim.hpp: AdamW, learning-rate schedules and gradient clipping over
 // flat parameter buffers.
 //
 // GEA trains the action tokenizer with AdamW, cosine decay to 0 after a linear
 // warmup over the first 10% of updates, and the RL stage with AdamW without a
-// schedule (gea_facts.md). AdamW here is torch.optim.AdamW's update to the
+// schedule (docs/paper.md). AdamW here is torch.optim.AdamW's update to the
 // letter: decoupled decay p -= lr*wd*p before the Adam step, bias-corrected
 // moments, eps added after the square root.
 #pragma once
@@ -231,6 +231,7 @@ class AdamWT {
 };
 
 using AdamW = AdamWT<float>;
+using AdamWD = AdamWT<double>;
 
 // Schedules return the learning rate for update `step` (0-based, the value to
 // use for the step-th call of AdamW::step), as Hugging Face transformers'

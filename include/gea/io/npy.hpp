@@ -1,4 +1,4 @@
-// gea/npy.hpp: reading and writing 2-d NumPy .npy files (format versions 1-3).
+// gea/io/npy.hpp: reading and writing 2-d NumPy .npy files (format versions 1-3).
 //
 // Action datasets are often dumped from Python as one [N, d] array per
 // embodiment; load_npy() reads float32 / float64 / int32 / int64 arrays in

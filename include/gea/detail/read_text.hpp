@@ -1,4 +1,4 @@
-// gea/data/detail/read_text.hpp: a whole text file (features.json, statistics
+// gea/detail/read_text.hpp: a whole text file (features.json, statistics
 // JSON) for the data readers, through gea's one file reader.
 #pragma once
 

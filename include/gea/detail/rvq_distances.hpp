@@ -1,4 +1,4 @@
-// gea/rvq/distances.hpp: nearest-code search of the residual quantiser, shared
+// gea/detail/rvq_distances.hpp: nearest-code search of the residual quantiser, shared
 // by its greedy encoder, its training pass, k-means and beam search.
 //
 // The squared distance ||r - c_k||^2 = ||r||^2 + ||c_k||^2 - 2 r.c_k; the

@@ -1,4 +1,4 @@
-// gea/mpi.hpp: MpiCommunicator, gea's Communicator (gea/distributed.hpp) over
+// gea/distributed/mpi.hpp: MpiCommunicator, gea's Communicator (gea/distributed/communicator.hpp) over
 // MPI, for data-parallel training across processes and hosts launched with
 // mpirun. Link gea::mpi (defined when CMake finds MPI); no other gea header
 // includes this one.
@@ -37,7 +37,7 @@
 #include <string>
 #include <thread>
 
-#include "gea/distributed.hpp"
+#include "gea/distributed/communicator.hpp"
 #include "gea/error.hpp"
 
 namespace gea {

@@ -1,7 +1,7 @@
-// gea/rl/lora.hpp: a LoRA adapter on a frozen Linear layer.
+// gea/nn/lora.hpp: a LoRA adapter on a frozen Linear layer.
 //
 // GEA finetunes the LLM in its RL stage with LoRA r = 128, alpha = 32,
-// dropout 0.1 (gea_facts.md, "RL stage"). The layer computes
+// dropout 0.1 (docs/paper.md, "RL stage"). The layer computes
 //   y = W x + b + s * B (A dropout(x)),   s = alpha / r (0.25 for GEA), or alpha / sqrt(r) (rsLoRA),
 // with W [out x in] and b frozen and only A [r x in] and B [out x r] trained.
 // A starts uniform in +-1/sqrt(in) (PEFT's kaiming_uniform with a = sqrt(5))

@@ -1,4 +1,4 @@
-// gea/rvq/beam.hpp: beam search over the residual quantiser's levels.
+// gea/detail/rvq_beam.hpp: beam search over the residual quantiser's levels.
 //
 // Greedy encoding takes the nearest code level by level; beam search keeps
 // the B code tuples of least total error ||z - sum e||^2 at every level and
@@ -16,7 +16,7 @@
 #include "gea/detail/gemm.hpp"
 #include "gea/error.hpp"
 #include "gea/matrix.hpp"
-#include "gea/rvq/distances.hpp"
+#include "gea/detail/rvq_distances.hpp"
 
 namespace gea::detail {
 

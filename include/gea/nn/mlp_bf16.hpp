@@ -1,8 +1,8 @@
-// gea/bf16.hpp: gea::MlpBf16, an inference copy of a gea::Mlp whose Linear
+// gea/nn/mlp_bf16.hpp: gea::MlpBf16, an inference copy of a gea::Mlp whose Linear
 // weights are stored as bfloat16.
 //
 // This is gea's option, not something the paper states: GEA's action decoder
-// {1024, 4096, 4096, 4096, 21} (gea/mlp.hpp) at batch 1 is a chain of
+// {1024, 4096, 4096, 4096, 21} (gea/nn/mlp.hpp) at batch 1 is a chain of
 // matrix-vector products whose time is its weight bytes (151 MB in float32)
 // over memory bandwidth, and bfloat16 halves those bytes. Only the weights
 // are rounded (to nearest even, as torch's Tensor.bfloat16()); biases,
@@ -10,7 +10,7 @@
 // float32 MLP by the weight rounding alone (relative 2^-8 at most per
 // weight: bfloat16 keeps 8 significant bits) plus float summation order. The
 // kernel and its summation order are in gea/detail/bf16.hpp;
-// gea/tokenizer/bf16.hpp decodes action tokens through such a decoder.
+// gea/tokenizer/decoder_bf16.hpp decodes action tokens through such a decoder.
 #pragma once
 
 #include <Eigen/Core>
@@ -20,7 +20,7 @@
 #include "gea/detail/bf16.hpp"
 #include "gea/error.hpp"
 #include "gea/matrix.hpp"
-#include "gea/mlp.hpp"
+#include "gea/nn/mlp.hpp"
 
 namespace gea {
 

@@ -1,10 +1,10 @@
-// gea/tokenizer/bf16.hpp: action detokenization with the decoder's weights in
+// gea/tokenizer/decoder_bf16.hpp: action detokenization with the decoder's weights in
 // bfloat16, TokenizerDecoderBf16 (gea's option; the paper states no
 // precision for the decoder).
 //
 // At batch 1, decoding is a chain of matrix-vector products bound by the
 // weight bytes read: 151 MB in float32 for GEA's decoder, 76 MB in bfloat16.
-// The decoder is gea::MlpBf16 (gea/bf16.hpp): weights rounded to nearest
+// The decoder is gea::MlpBf16 (gea/nn/mlp_bf16.hpp): weights rounded to nearest
 // even, biases, activations and sums in float32. Measured on GEA's decoder
 // with torch-default weights, the outputs are within about 0.4% of the
 // largest float32 output (tests/core/test_bf16.cpp bounds it).
@@ -18,7 +18,7 @@
 #include <string>
 #include <vector>
 
-#include "gea/bf16.hpp"
+#include "gea/nn/mlp_bf16.hpp"
 #include "gea/error.hpp"
 #include "gea/matrix.hpp"
 #include "gea/tokenizer/model.hpp"

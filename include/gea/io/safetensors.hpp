@@ -1,4 +1,4 @@
-// gea/safetensors.hpp: reading and writing safetensors checkpoints.
+// gea/io/safetensors.hpp: reading and writing safetensors checkpoints.
 //
 // The format: an unsigned 64-bit little-endian header length n, n bytes of
 // JSON mapping each tensor name to {"dtype", "shape", "data_offsets": [begin,
@@ -34,16 +34,10 @@
 #include "gea/detail/quote.hpp"
 #include "gea/detail/utf8.hpp"
 #include "gea/error.hpp"
+#include "gea/limits.hpp"
 #include "gea/matrix.hpp"
 
 namespace gea {
-
-/// The largest safetensors header gea reads (the safetensors format's own
-/// reference reader stops at 100 MB too).
-inline constexpr std::uint64_t max_safetensors_header_bytes = 100'000'000;
-/// The most tensors one safetensors file may hold (gea's choice; GEA's
-/// tokenizer checkpoint holds 19).
-inline constexpr std::size_t max_safetensors_tensors = 1'000'000;
 
 namespace detail {
 

@@ -1,7 +1,7 @@
-// gea/rl/scores.hpp: benchmark score normalisation and an evaluation accumulator
+// gea/eval/scores.hpp: benchmark score normalisation and an evaluation accumulator
 // that prints per-task tables.
 //
-// GEA reports (gea_facts.md, "Scores"): Atari as the human-normalised score
+// GEA reports (docs/paper.md, "Scores"): Atari as the human-normalised score
 // (score - random) / (human - random) per game, averaged over 44 games
 // (Multi-Game Decision Transformer's 46 minus Carnival and Pooyan), printing
 // |score - random| in the numerator; Procgen min-max normalised per game with
@@ -202,12 +202,12 @@ inline double mean_procgen_normalized(const std::vector<std::pair<std::string, d
   return sum / double(scores.size());
 }
 
-struct Interval {
+struct ConfidenceInterval {
   double low, high;
 };
 
 /// The Wilson score interval of a binomial proportion (95% for z = 1.96).
-inline Interval wilson_interval(Index successes, Index trials, double z = 1.959963984540054) {
+inline ConfidenceInterval wilson_interval(Index successes, Index trials, double z = 1.959963984540054) {
   if (trials <= 0 || successes < 0 || successes > trials)
     detail::fail<value_error>("gea::wilson_interval(): need 0 <= successes <= trials and trials > 0, got ",
                               successes, " of ", trials);
@@ -218,7 +218,7 @@ inline Interval wilson_interval(Index successes, Index trials, double z = 1.9599
 }
 
 /// What an episode's value means and how a task's episodes become its score.
-enum class Metric {
+enum class EvalMetric {
   success_rate,     // value 0 or 1; the task's score is the success rate, with a Wilson 95% interval
   atari,            // value = episode return; score = human-normalised mean return
   atari_absolute,   // the same with GEA's |score - random| numerator
@@ -228,16 +228,16 @@ enum class Metric {
 };
 
 namespace detail {
-inline constexpr EnumName<Metric> metric_names[] = {
-    {Metric::success_rate, "success_rate"}, {Metric::atari, "atari"},
-    {Metric::atari_absolute, "atari_absolute"}, {Metric::procgen_easy, "procgen_easy"},
-    {Metric::procgen_hard, "procgen_hard"}, {Metric::mean_return, "mean_return"}
+inline constexpr EnumName<EvalMetric> metric_names[] = {
+    {EvalMetric::success_rate, "success_rate"}, {EvalMetric::atari, "atari"},
+    {EvalMetric::atari_absolute, "atari_absolute"}, {EvalMetric::procgen_easy, "procgen_easy"},
+    {EvalMetric::procgen_hard, "procgen_hard"}, {EvalMetric::mean_return, "mean_return"}
 };
 }  // namespace detail
 
-inline const char* to_string(Metric v) { return detail::enum_to_string(v, detail::metric_names); }
+inline const char* to_string(EvalMetric v) { return detail::enum_to_string(v, detail::metric_names); }
 
-inline Metric metric_from_string(std::string_view s) {
+inline EvalMetric metric_from_string(std::string_view s) {
   return detail::enum_from_string(s, detail::metric_names, "gea::metric_from_string()", "metric");
 }
 
@@ -252,13 +252,13 @@ class Evaluation {
     Index episodes = 0;
     double mean_value = 0;  // success rate, or mean return
     double score = 0;       // success rate or normalised score (a fraction: 1 = 100%)
-    Interval ci95{std::nan(""), std::nan("")};  // Wilson interval for success rates, NaN otherwise
+    ConfidenceInterval ci95{std::nan(""), std::nan("")};  // Wilson interval for success rates, NaN otherwise
   };
 
-  Evaluation(std::string benchmark, Metric metric) : benchmark_(std::move(benchmark)), metric_(metric) {}
+  Evaluation(std::string benchmark, EvalMetric metric) : benchmark_(std::move(benchmark)), metric_(metric) {}
 
   const std::string& benchmark() const { return benchmark_; }
-  Metric metric() const { return metric_; }
+  EvalMetric metric() const { return metric_; }
 
   /// One episode of `task`: 0 or 1 for success_rate, the return otherwise.
   void add(const std::string& task, double value) {
@@ -266,10 +266,10 @@ class Evaluation {
     if (task.empty()) detail::fail<value_error>(where, ": the task name is empty");
     if (!std::isfinite(value))
       detail::fail<value_error>(where, ": episode value for '", task, "' must be finite, got ", value);
-    if (metric_ == Metric::success_rate && value != 0.0 && value != 1.0)
+    if (metric_ == EvalMetric::success_rate && value != 0.0 && value != 1.0)
       detail::fail<value_error>(where, ": a success is 0 or 1, got ", value, " for '", task, "'");
-    if (metric_ == Metric::atari || metric_ == Metric::atari_absolute) atari_game(task);
-    if (metric_ == Metric::procgen_easy || metric_ == Metric::procgen_hard) procgen_game(task);
+    if (metric_ == EvalMetric::atari || metric_ == EvalMetric::atari_absolute) atari_game(task);
+    if (metric_ == EvalMetric::procgen_easy || metric_ == EvalMetric::procgen_hard) procgen_game(task);
     auto it = index_.find(task);
     if (it == index_.end()) {
       it = index_.emplace(task, sums_.size()).first;
@@ -289,7 +289,7 @@ class Evaluation {
       t.episodes = sums_[k].second;
       t.mean_value = sums_[k].first / double(t.episodes);
       t.score = score_of(t.name, t.mean_value);
-      if (metric_ == Metric::success_rate)
+      if (metric_ == EvalMetric::success_rate)
         t.ci95 = wilson_interval(Index(std::llround(sums_[k].first)), t.episodes);
       out.push_back(std::move(t));
     }
@@ -306,8 +306,8 @@ class Evaluation {
 
   /// | Task | Episodes | <score> (%) | ... | and a last row with the mean.
   std::string markdown() const {
-    const bool success = metric_ == Metric::success_rate;
-    const bool normalised = !success && metric_ != Metric::mean_return;
+    const bool success = metric_ == EvalMetric::success_rate;
+    const bool normalised = !success && metric_ != EvalMetric::mean_return;
     std::string s = "| " + benchmark_ + " task | Episodes | ";
     if (success)
       s += "Success (%) | 95% CI (%) |\n|---|---:|---:|---|\n";
@@ -346,7 +346,7 @@ class Evaluation {
       first = false;
       s += "{\"task\": " + quote(t.name) + ", \"episodes\": " + std::to_string(t.episodes) +
            ", \"mean_value\": " + number(t.mean_value) + ", \"score\": " + number(t.score);
-      if (metric_ == Metric::success_rate) s += ", \"ci95\": [" + number(t.ci95.low) + ", " + number(t.ci95.high) + "]";
+      if (metric_ == EvalMetric::success_rate) s += ", \"ci95\": [" + number(t.ci95.low) + ", " + number(t.ci95.high) + "]";
       s += "}";
     }
     return s + "]}";
@@ -355,12 +355,12 @@ class Evaluation {
  private:
   double score_of(const std::string& task, double mean_value) const {
     switch (metric_) {
-      case Metric::success_rate:
-      case Metric::mean_return: return mean_value;
-      case Metric::atari: return atari_human_normalized(task, mean_value);
-      case Metric::atari_absolute: return atari_human_normalized(task, mean_value, AtariNumerator::absolute);
-      case Metric::procgen_easy: return procgen_normalized(task, mean_value, ProcgenMode::easy);
-      case Metric::procgen_hard: return procgen_normalized(task, mean_value, ProcgenMode::hard);
+      case EvalMetric::success_rate:
+      case EvalMetric::mean_return: return mean_value;
+      case EvalMetric::atari: return atari_human_normalized(task, mean_value);
+      case EvalMetric::atari_absolute: return atari_human_normalized(task, mean_value, AtariNumerator::absolute);
+      case EvalMetric::procgen_easy: return procgen_normalized(task, mean_value, ProcgenMode::easy);
+      case EvalMetric::procgen_hard: return procgen_normalized(task, mean_value, ProcgenMode::hard);
     }
     return mean_value;
   }
@@ -381,7 +381,7 @@ class Evaluation {
   }
 
   std::string benchmark_;
-  Metric metric_;
+  EvalMetric metric_;
   std::vector<std::string> order_;
   std::map<std::string, std::size_t> index_;
   std::vector<std::pair<double, Index>> sums_;  // sum of values, episodes

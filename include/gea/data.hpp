@@ -1,0 +1,19 @@
+// gea/data.hpp: demonstration datasets and action statistics.
+//
+// The umbrella of gea/data/: every header of the folder that needs no optional
+// library. Include one of them alone to compile only that part:
+//   gea/data/dataset.hpp                 the interface every demonstration format shares
+//   gea/data/example_proto.hpp           tf.train.Example and tf.train.SequenceExample
+//   gea/data/norm_stats.hpp              per-embodiment action statistics as OpenVLA and LeRobot store them
+// Not included here, each needing an optional library (link the CMake target):
+//   gea/data/android_control.hpp         Android Control's released episodes
+//   gea/data/android_control_images.hpp  Android Control's screenshots as images
+//   gea/data/hdf5.hpp                    demonstrations in HDF5 files (robomimic, LIBERO, ManiSkill)
+//   gea/data/openx.hpp                   Open X-Embodiment episodes (RLDS in TFRecord files)
+//   gea/data/tfrecord.hpp                TFRecord files, plain or GZIP-compressed
+// Targets: gea::hdf5 (HDF5), gea::tfrecord (zlib), gea::vision (OpenCV).
+#pragma once
+
+#include "gea/data/dataset.hpp"
+#include "gea/data/example_proto.hpp"
+#include "gea/data/norm_stats.hpp"

@@ -1,0 +1,289 @@
+// gea/distributed/communicator.hpp: the communicator data-parallel training speaks to.
+//
+// GEA trained its tokenizer on 8 GPUs and ran RL on 64 (docs/paper.md,
+// "Action tokenizer", "RL stage"). gea spreads training over processes the
+// same way: every rank holds the same parameters, computes gradients on its
+// own shard of the batch, and the ranks average them before the optimiser
+// step. Communicator is all that training needs for it: rank, size, in-place
+// all-reduce of float and double buffers, broadcast from a root, barrier and
+// abort. SingleProcess is the one-rank implementation; gea/distributed/mpi.hpp backs the
+// interface with MPI, and docs/distributed.md shows NCCL or Gloo behind it.
+//
+// check_replicas() all-reduces a cheap checksum of the parameters, to catch
+// ranks that drifted apart before they train on for hours. No dependency
+// beyond Eigen/Core.
+#pragma once
+
+#include <Eigen/Core>
+#include <cmath>
+#include <cstddef>
+#include <cstdint>
+#include <cstdio>
+#include <cstdlib>
+#include <cstring>
+#include <initializer_list>
+#include <string>
+
+#include "gea/error.hpp"
+#include "gea/matrix.hpp"
+
+namespace gea {
+
+/// A group of `size()` processes that run the same program. Every call below
+/// is collective: each rank makes the same calls in the same order, with the
+/// same counts and root. Buffers are contiguous and reduced or broadcast in
+/// place. Implementations override the protected do_*() members; the public
+/// members check their arguments first.
+class Communicator {
+ public:
+  Communicator() = default;
+  Communicator(const Communicator&) = delete;
+  Communicator& operator=(const Communicator&) = delete;
+  virtual ~Communicator() = default;
+
+  /// This process's rank in [0, size()).
+  virtual int rank() const = 0;
+  /// The number of processes.
+  virtual int size() const = 0;
+  bool is_root() const { return rank() == 0; }
+
+  /// data[i] <- sum over ranks of data[i].
+  void all_reduce_sum(float* data, std::size_t count) {
+    check_buffer(data, count, "all_reduce_sum");
+    if (count > 0) do_all_reduce_sum(data, count);
+  }
+  void all_reduce_sum(double* data, std::size_t count) {
+    check_buffer(data, count, "all_reduce_sum");
+    if (count > 0) do_all_reduce_sum(data, count);
+  }
+  /// data[i] <- mean over ranks of data[i] (the sum divided by size()).
+  void all_reduce_mean(float* data, std::size_t count) {
+    all_reduce_sum(data, count);
+    divide(data, count);
+  }
+  void all_reduce_mean(double* data, std::size_t count) {
+    all_reduce_sum(data, count);
+    divide(data, count);
+  }
+
+  /// data <- root's data.
+  void broadcast(float* data, std::size_t count, int root = 0) {
+    check_buffer(data, count, "broadcast");
+    check_root(root, "broadcast");
+    if (count > 0) do_broadcast(data, count, root);
+  }
+  void broadcast(double* data, std::size_t count, int root = 0) {
+    check_buffer(data, count, "broadcast");
+    check_root(root, "broadcast");
+    if (count > 0) do_broadcast(data, count, root);
+  }
+  void broadcast_bytes(void* data, std::size_t bytes, int root = 0) {
+    check_buffer(data, bytes, "broadcast_bytes");
+    check_root(root, "broadcast_bytes");
+    if (bytes > 0) do_broadcast_bytes(data, bytes, root);
+  }
+
+  /// The same on a whole Eigen vector or matrix (contiguous by construction).
+  template <class Derived>
+  void all_reduce_sum(Eigen::PlainObjectBase<Derived>& x) {
+    all_reduce_sum(x.data(), std::size_t(x.size()));
+  }
+  template <class Derived>
+  void all_reduce_mean(Eigen::PlainObjectBase<Derived>& x) {
+    all_reduce_mean(x.data(), std::size_t(x.size()));
+  }
+  template <class Derived>
+  void broadcast(Eigen::PlainObjectBase<Derived>& x, int root = 0) {
+    broadcast(x.data(), std::size_t(x.size()), root);
+  }
+
+  /// Returns once every rank has called it.
+  void barrier() { do_barrier(); }
+
+  /// Ends every process of the group with exit status `code`, after printing
+  /// `message` on this rank's stderr. For a rank that cannot go on (an
+  /// exception it will not recover from): the others would otherwise wait in
+  /// their next collective.
+  [[noreturn]] void abort(int code, const std::string& message) {
+    std::fprintf(stderr, "gea: rank %d of %d aborts the job: %s\n", rank(), size(), message.c_str());
+    std::fflush(stderr);
+    std::fflush(stdout);
+    do_abort(code);
+    std::_Exit(code);  // an implementation whose do_abort() returned breaks its contract: end this process at least
+  }
+
+ protected:
+  virtual void do_all_reduce_sum(float* data, std::size_t count) = 0;
+  virtual void do_all_reduce_sum(double* data, std::size_t count) = 0;
+  virtual void do_broadcast(float* data, std::size_t count, int root) = 0;
+  virtual void do_broadcast(double* data, std::size_t count, int root) = 0;
+  virtual void do_broadcast_bytes(void* data, std::size_t bytes, int root) = 0;
+  virtual void do_barrier() = 0;
+  /// Must not return.
+  [[noreturn]] virtual void do_abort(int code) = 0;
+
+ private:
+  static void check_buffer(const void* data, std::size_t count, const char* what) {
+    if (data == nullptr && count > 0)
+      detail::fail<value_error>("gea::Communicator::", what, "(): null buffer for ", count, " elements");
+  }
+  void check_root(int root, const char* what) const {
+    if (root < 0 || root >= size())
+      detail::fail<value_error>("gea::Communicator::", what, "(): root must be in [0, ", size(), "), got ", root);
+  }
+  template <class T>
+  void divide(T* data, std::size_t count) const {
+    const T p = T(size());
+    if (p == T(1)) return;
+    for (std::size_t i = 0; i < count; ++i) data[i] /= p;
+  }
+};
+
+/// One process: rank 0 of 1. Reductions and broadcasts leave the buffers as
+/// they are, so code written for a Communicator computes exactly what it
+/// computes without one.
+class SingleProcess final : public Communicator {
+ public:
+  int rank() const override { return 0; }
+  int size() const override { return 1; }
+
+ protected:
+  void do_all_reduce_sum(float*, std::size_t) override {}
+  void do_all_reduce_sum(double*, std::size_t) override {}
+  void do_broadcast(float*, std::size_t, int) override {}
+  void do_broadcast(double*, std::size_t, int) override {}
+  void do_broadcast_bytes(void*, std::size_t, int) override {}
+  void do_barrier() override {}
+  [[noreturn]] void do_abort(int code) override { std::_Exit(code); }
+};
+
+/// Every buffer <- root's, in order: how training starts every rank from
+/// rank 0's parameters.
+template <class Scalar>
+void broadcast_buffers(Communicator& comm, std::initializer_list<Vector<Scalar>*> buffers, int root = 0) {
+  for (Vector<Scalar>* v : buffers) {
+    if (v == nullptr) detail::fail<value_error>("gea::broadcast_buffers(): a buffer is null");
+    comm.broadcast(*v, root);
+  }
+}
+
+/// Averages a data-parallel step's gradients over the ranks so that every
+/// rank holds the gradient one process would compute on the whole batch: each
+/// rank's buffers hold the gradient of its mean loss over its `local_samples`
+/// samples, and they become sum_r n_r g_r / sum_r n_r. When every rank has
+/// the same count (one tiny all-reduce tells) that is a plain mean. One
+/// all-reduce per buffer; one process leaves them untouched. Returns the
+/// samples over all ranks.
+template <class Scalar>
+double average_gradients(Communicator& comm, std::initializer_list<Vector<Scalar>*> buffers, double local_samples) {
+  static constexpr const char* where = "gea::average_gradients()";
+  for (const Vector<Scalar>* g : buffers)
+    if (g == nullptr) detail::fail<value_error>(where, ": a gradient buffer is null");
+  if (!(local_samples >= 0) || !std::isfinite(local_samples))
+    detail::fail<value_error>(where, ": local_samples must be finite and >= 0, got ", local_samples);
+  if (comm.size() == 1) return local_samples;
+  double counts[2] = {local_samples, local_samples * local_samples};
+  comm.all_reduce_sum(counts, 2);
+  if (!(counts[0] > 0)) detail::fail<value_error>(where, ": no rank has samples");
+  const bool equal = double(comm.size()) * counts[1] == counts[0] * counts[0];
+  for (Vector<Scalar>* g : buffers) {
+    if (equal) {
+      comm.all_reduce_mean(*g);
+    } else {
+      *g *= Scalar(local_samples);
+      comm.all_reduce_sum(*g);
+      *g /= Scalar(counts[0]);
+    }
+  }
+  return counts[0];
+}
+
+/// A checksum of parameter buffers: equal on two ranks when their values are
+/// bit for bit equal. `bits` is sum_i b_i (2 i + 1) mod 2^32 over the
+/// buffers' bit patterns b_i taken as one sequence (any single changed value
+/// changes it: odd factors are invertible mod 2^32), `sum` the values summed
+/// in double in index order.
+struct ReplicaChecksum {
+  std::uint32_t bits = 0;
+  double sum = 0;
+  bool operator==(const ReplicaChecksum& o) const { return bits == o.bits && sum == o.sum; }
+  bool operator!=(const ReplicaChecksum& o) const { return !(*this == o); }
+};
+
+template <class Scalar>
+ReplicaChecksum replica_checksum(std::initializer_list<const Vector<Scalar>*> buffers) {
+  static_assert(sizeof(Scalar) == 4 || sizeof(Scalar) == 8, "replica_checksum: float or double");
+  ReplicaChecksum c;
+  std::uint32_t index = 0;  // wraps mod 2^32 with the checksum
+  for (const Vector<Scalar>* v : buffers) {
+    if (v == nullptr) detail::fail<value_error>("gea::replica_checksum(): a buffer is null");
+    const Scalar* x = v->data();
+    const Index n = v->size();
+    std::uint32_t bits = 0;
+    double sum = 0;
+    for (Index i = 0; i < n; ++i, ++index) {
+      std::uint32_t b;
+      if constexpr (sizeof(Scalar) == 4) {
+        std::memcpy(&b, x + i, 4);
+      } else {
+        std::uint64_t w;
+        std::memcpy(&w, x + i, 8);
+        b = std::uint32_t(w) ^ std::uint32_t(w >> 32) * 0x9E3779B9u;
+      }
+      bits += b * (2u * index + 1u);
+      sum += double(x[i]);
+    }
+    c.bits += bits;
+    c.sum += sum;
+  }
+  return c;
+}
+
+/// Compares every rank's checksum of `buffers` with rank 0's (one broadcast
+/// and one all-reduce of a few doubles) and, if any differs, raises a
+/// logic_error on every rank, naming `what` and `step`. Ranks that run the
+/// same program on the same parameters and all-reduced gradients stay bit for
+/// bit equal; a difference means they drifted apart (a rank that skipped an
+/// update, ranks built with different instruction sets, a bug in the caller's
+/// reductions).
+template <class Scalar>
+void check_replicas(Communicator& comm, std::initializer_list<const Vector<Scalar>*> buffers, const std::string& what,
+                    std::int64_t step) {
+  const ReplicaChecksum mine = replica_checksum<Scalar>(buffers);
+  double root[2] = {double(mine.bits), mine.sum};
+  comm.broadcast(root, 2, 0);
+  const ReplicaChecksum theirs{std::uint32_t(root[0]), root[1]};
+  double differ[1] = {mine != theirs ? 1.0 : 0.0};
+  comm.all_reduce_sum(differ, 1);
+  if (differ[0] > 0)
+    detail::fail<logic_error>("gea::check_replicas(): ", what, " at step ", step, ": ", differ[0], " of ",
+                              comm.size(), " ranks differ from rank 0 (rank ", comm.rank(), " has checksum ",
+                              mine.bits, " / sum ", mine.sum, ", rank 0 ", theirs.bits, " / sum ", theirs.sum,
+                              "); the ranks drifted apart");
+}
+
+/// check_replicas() every `interval` steps (0 never): cheap enough to run
+/// often, since each check is a pass over the parameters and two tiny
+/// collectives. Every rank must call it at every step.
+class ReplicaCheck {
+ public:
+  explicit ReplicaCheck(std::int64_t interval = 100) : interval_(interval) {
+    if (interval < 0) detail::fail<value_error>("gea::ReplicaCheck::ReplicaCheck(): interval must be >= 0, got ", interval);
+  }
+  std::int64_t interval() const { return interval_; }
+  bool due(std::int64_t step) const { return interval_ > 0 && step % interval_ == 0; }
+
+  /// Runs the check when due(step); returns whether it did.
+  template <class Scalar>
+  bool operator()(Communicator& comm, std::int64_t step, std::initializer_list<const Vector<Scalar>*> buffers,
+                  const std::string& what = "parameters") const {
+    if (!due(step)) return false;
+    check_replicas<Scalar>(comm, buffers, what, step);
+    return true;
+  }
+
+ private:
+  std::int64_t interval_;
+};
+
+}  // namespace gea
