@@ -33,52 +33,35 @@ if(GEA_USE_CBLAS)
   target_link_libraries(gea INTERFACE BLAS::BLAS)
 endif()
 
-# gea::vision adds OpenCV for <gea/vision/preprocess.hpp>; the core never includes OpenCV.
-find_package(OpenCV 4 QUIET COMPONENTS core imgproc imgcodecs)
-if(OpenCV_FOUND)
-  add_library(gea_vision INTERFACE)
-  add_library(gea::vision ALIAS gea_vision)
-  set_target_properties(gea_vision PROPERTIES EXPORT_NAME vision)
-  target_link_libraries(gea_vision INTERFACE gea ${OpenCV_LIBS})
-  target_include_directories(gea_vision INTERFACE ${OpenCV_INCLUDE_DIRS})
+# The optional targets gea::vision, gea::hdf5, gea::tfrecord and gea::mpi
+# (cmake/geaComponents.cmake says what each needs), each defined when its
+# dependency is found. The core never includes an optional library.
+include(${CMAKE_CURRENT_SOURCE_DIR}/cmake/geaComponents.cmake)
+set(GEA_COMPONENTS vision hdf5 tfrecord mpi)
+set(GEA_BUILT_COMPONENTS "")
+function(gea_add_optional_target component)
+  gea_find_component(${component} found link reason)
+  if(NOT found)
+    message(STATUS "gea: ${reason}, so it is left out")
+    return()
+  endif()
+  add_library(gea_${component} INTERFACE)
+  add_library(gea::${component} ALIAS gea_${component})
+  set_target_properties(gea_${component} PROPERTIES EXPORT_NAME ${component})
+  target_link_libraries(gea_${component} INTERFACE gea ${link})
+  set(GEA_BUILT_COMPONENTS ${GEA_BUILT_COMPONENTS} ${component} PARENT_SCOPE)
+endfunction()
+foreach(component IN LISTS GEA_COMPONENTS)
+  gea_add_optional_target(${component})
+endforeach()
+list(TRANSFORM GEA_BUILT_COMPONENTS PREPEND "gea::" OUTPUT_VARIABLE gea_built_targets)
+list(JOIN gea_built_targets " " gea_built_targets)
+if(NOT gea_built_targets)
+  set(gea_built_targets none)
 endif()
+message(STATUS "gea: optional targets defined: ${gea_built_targets}")
 
-# ---- Optional data-format targets (include/gea/data/) ----------------------
-# gea::hdf5 adds HDF5's C API for <gea/data/hdf5.hpp>; gea::tfrecord adds zlib
-# for the TFRecord headers (<gea/data/tfrecord.hpp> and the RLDS / Android
-# Control readers on top of it), which read GZIP-compressed files as well.
-# Each is defined only when its package is found; the core never includes them.
-# HDF5 is found by its header and library rather than FindHDF5, which needs the
-# C language enabled in gea's project and in every consumer's.
-find_path(GEA_HDF5_INCLUDE_DIR hdf5.h PATH_SUFFIXES hdf5/serial hdf5)
-find_library(GEA_HDF5_LIBRARY NAMES hdf5_serial hdf5 PATH_SUFFIXES hdf5/serial)
-if(GEA_HDF5_INCLUDE_DIR AND GEA_HDF5_LIBRARY)
-  add_library(gea_hdf5 INTERFACE)
-  add_library(gea::hdf5 ALIAS gea_hdf5)
-  set_target_properties(gea_hdf5 PROPERTIES EXPORT_NAME hdf5)
-  target_link_libraries(gea_hdf5 INTERFACE gea ${GEA_HDF5_LIBRARY})
-  target_include_directories(gea_hdf5 INTERFACE ${GEA_HDF5_INCLUDE_DIR})
-endif()
-find_package(ZLIB QUIET)
-if(ZLIB_FOUND)
-  add_library(gea_tfrecord INTERFACE)
-  add_library(gea::tfrecord ALIAS gea_tfrecord)
-  set_target_properties(gea_tfrecord PROPERTIES EXPORT_NAME tfrecord)
-  target_link_libraries(gea_tfrecord INTERFACE gea ZLIB::ZLIB)
-endif()
-# ---- end of the optional data-format targets --------------------------------
-
-# gea::mpi adds MPI for <gea/distributed/mpi.hpp>; the core never includes MPI. gea
-# calls MPI's C API, found through the CXX component (FindMPI searches only
-# enabled languages and gea enables CXX alone) without the old C++ bindings.
-set(MPI_CXX_SKIP_MPICXX ON)
-find_package(MPI QUIET COMPONENTS CXX)
-set(GEA_HAVE_MPI ${MPI_CXX_FOUND})
-if(GEA_HAVE_MPI)
-  add_library(gea_mpi INTERFACE)
-  add_library(gea::mpi ALIAS gea_mpi)
-  set_target_properties(gea_mpi PROPERTIES EXPORT_NAME mpi)
-  target_link_libraries(gea_mpi INTERFACE gea MPI::MPI_CXX)
+if(TARGET gea_mpi)
   # For gea's own mpirun tests: Open MPI needs leave to run as root (CI) and to
   # start more ranks than there are cores; the variables are harmless to
   # other MPIs. Under AddressSanitizer, leak reports would be
@@ -104,34 +87,38 @@ if(GEA_BUILD_BENCHMARKS)
   add_subdirectory(benchmarks)
 endif()
 
-# The targets, exported from the build tree as well: a sibling project can use
-# this build without installing it (-Dgea_DIR=<this build directory>).
-set(gea_targets gea)
-if(TARGET gea_vision)
-  list(APPEND gea_targets gea_vision)
-endif()
-foreach(optional IN ITEMS gea_hdf5 gea_tfrecord)  # the optional data-format targets
-  if(TARGET ${optional})
-    list(APPEND gea_targets ${optional})
-  endif()
-endforeach()
-if(TARGET gea_mpi)
-  list(APPEND gea_targets gea_mpi)
-endif()
+# The package: geaTargets.cmake holds gea::gea and geaTargets-<component>.cmake
+# each optional target, which geaConfig.cmake loads only when the component's
+# dependency is found on the consumer's machine. The same files are written
+# into the build tree, so a sibling project can use this build without
+# installing it (-Dgea_DIR=<this build directory>).
 include(CMakePackageConfigHelpers)
-export(TARGETS ${gea_targets} NAMESPACE gea:: FILE ${CMAKE_CURRENT_BINARY_DIR}/geaTargets.cmake)
+export(TARGETS gea NAMESPACE gea:: FILE ${CMAKE_CURRENT_BINARY_DIR}/geaTargets.cmake)
+foreach(component IN LISTS GEA_BUILT_COMPONENTS)
+  export(TARGETS gea_${component} NAMESPACE gea::
+         FILE ${CMAKE_CURRENT_BINARY_DIR}/geaTargets-${component}.cmake)
+endforeach()
 configure_package_config_file(cmake/geaConfig.cmake.in ${CMAKE_CURRENT_BINARY_DIR}/geaConfig.cmake
   INSTALL_DESTINATION ${CMAKE_INSTALL_DATADIR}/cmake/gea)
 write_basic_package_version_file(${CMAKE_CURRENT_BINARY_DIR}/geaConfigVersion.cmake
   COMPATIBILITY SameMinorVersion ARCH_INDEPENDENT)
+set(gea_package_modules cmake/geaComponents.cmake cmake/FindgeaHDF5.cmake)
+foreach(module IN LISTS gea_package_modules)
+  configure_file(${module} ${CMAKE_CURRENT_BINARY_DIR} COPYONLY)
+endforeach()
 
 if(GEA_INSTALL)
   install(DIRECTORY include/gea DESTINATION ${CMAKE_INSTALL_INCLUDEDIR})
   install(FILES data/domains.json DESTINATION ${CMAKE_INSTALL_DATADIR}/gea)
-  install(TARGETS ${gea_targets} EXPORT geaTargets)
   set(GEA_CMAKE_DIR ${CMAKE_INSTALL_DATADIR}/cmake/gea)
+  install(TARGETS gea EXPORT geaTargets)
   install(EXPORT geaTargets NAMESPACE gea:: DESTINATION ${GEA_CMAKE_DIR})
+  foreach(component IN LISTS GEA_BUILT_COMPONENTS)
+    install(TARGETS gea_${component} EXPORT geaTargets-${component})
+    install(EXPORT geaTargets-${component} NAMESPACE gea:: DESTINATION ${GEA_CMAKE_DIR})
+  endforeach()
   install(FILES ${CMAKE_CURRENT_BINARY_DIR}/geaConfig.cmake
                 ${CMAKE_CURRENT_BINARY_DIR}/geaConfigVersion.cmake
+                ${gea_package_modules}
           DESTINATION ${GEA_CMAKE_DIR})
 endif()

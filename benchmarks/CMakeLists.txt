@@ -1,8 +1,25 @@
-# One Google Benchmark binary, gea_bench, from every benchmarks/*.cpp. The peers
-# (libtorch from libtorch-dev, FAISS from libfaiss-dev) are measured in the same
-# binary on the same data when found; GEA_BENCH_HAVE_TORCH / GEA_BENCH_HAVE_FAISS
-# tell the sources which are present.
-find_package(benchmark REQUIRED)
+# One Google Benchmark binary, gea_bench, from every benchmarks/*.cpp, built
+# when Google Benchmark is found. The peers (libtorch from libtorch-dev, FAISS
+# from libfaiss-dev) are measured in the same binary on the same data when
+# found; GEA_BENCH_HAVE_TORCH / GEA_BENCH_HAVE_FAISS tell the sources which are
+# present.
+
+# gea_bench_mpi: data-parallel costs under mpirun (every rank runs the same
+# fixed repetitions, so it is a plain program rather than Google Benchmark).
+if(TARGET gea::mpi)
+  add_executable(gea_bench_mpi mpi/data_parallel.cpp)
+  target_link_libraries(gea_bench_mpi PRIVATE gea::mpi)
+  if(GEA_NATIVE)
+    target_compile_options(gea_bench_mpi PRIVATE -march=native)
+  endif()
+endif()
+
+find_package(benchmark QUIET)
+if(NOT benchmark_FOUND)
+  message(STATUS "gea_bench: Google Benchmark not found (Debian package libbenchmark-dev), gea_bench is not built")
+  return()
+endif()
+message(STATUS "gea_bench: Google Benchmark found, gea_bench is built")
 find_package(OpenMP QUIET)  # libtorch's exported targets name OpenMP::OpenMP_CXX
 find_package(Torch QUIET)
 find_package(faiss QUIET)
@@ -10,12 +27,12 @@ find_package(faiss QUIET)
 if(Torch_FOUND)
   message(STATUS "gea_bench: libtorch found, measured as a peer")
 else()
-  message(STATUS "gea_bench: libtorch not found (apt-get install libtorch-dev), peer cases skipped")
+  message(STATUS "gea_bench: libtorch not found (Debian package libtorch-dev), peer cases skipped")
 endif()
 if(faiss_FOUND)
   message(STATUS "gea_bench: FAISS found, measured as a peer")
 else()
-  message(STATUS "gea_bench: FAISS not found (apt-get install libfaiss-dev), peer cases skipped")
+  message(STATUS "gea_bench: FAISS not found (Debian package libfaiss-dev), peer cases skipped")
 endif()
 # gea_bench_cblas is the same program with gea's products routed to CBLAS; it
 # doubles the compile time, so only an explicit target (benchmarks/run with
@@ -50,12 +67,3 @@ if(BLAS_FOUND AND NOT GEA_USE_CBLAS)
   target_link_libraries(gea_bench_cblas PRIVATE BLAS::BLAS)
 endif()
 
-# gea_bench_mpi: data-parallel costs under mpirun (every rank runs the same
-# fixed repetitions, so it is a plain program rather than Google Benchmark).
-if(TARGET gea::mpi)
-  add_executable(gea_bench_mpi mpi/data_parallel.cpp)
-  target_link_libraries(gea_bench_mpi PRIVATE gea::mpi)
-  if(GEA_NATIVE)
-    target_compile_options(gea_bench_mpi PRIVATE -march=native)
-  endif()
-endif()

@@ -1,14 +1,23 @@
 # One Catch2 executable per component folder tests/<component>/, all .cpp in it.
-find_package(Catch2 2 REQUIRED)
+# Without Catch2 they are left out, and so are the mpirun tests; the checks
+# that need no Catch2 (headers_alone, tree_layout, the examples' runs) remain.
+# gea's CI makes Catch2 required (CMAKE_REQUIRE_FIND_PACKAGE_Catch2 in
+# tools/check.sh), so a missing Catch2 cannot pass it unnoticed.
+find_package(Catch2 2 QUIET)
+if(NOT Catch2_FOUND)
+  message(STATUS "gea: Catch2 2 not found (Debian package catch2), the unit tests are left out")
+endif()
 
 option(GEA_TEST_SKIP_LARGE "Skip the tests tagged [large] (full GEA-size models)" OFF)
 
-add_library(gea_catch_main OBJECT catch_main.cpp)
-target_link_libraries(gea_catch_main PUBLIC Catch2::Catch2)
-
 set(GEA_TEST_DATA_DIR "${CMAKE_CURRENT_SOURCE_DIR}/data")
 
-file(GLOB gea_test_entries LIST_DIRECTORIES true CONFIGURE_DEPENDS "${CMAKE_CURRENT_SOURCE_DIR}/*")
+set(gea_test_entries "")
+if(Catch2_FOUND)
+  add_library(gea_catch_main OBJECT catch_main.cpp)
+  target_link_libraries(gea_catch_main PUBLIC Catch2::Catch2)
+  file(GLOB gea_test_entries LIST_DIRECTORIES true CONFIGURE_DEPENDS "${CMAKE_CURRENT_SOURCE_DIR}/*")
+endif()
 foreach(entry IN LISTS gea_test_entries)
   get_filename_component(component "${entry}" NAME)
   if(NOT IS_DIRECTORY "${entry}" OR component STREQUAL "data" OR component STREQUAL "consumer" OR component STREQUAL "tree")
@@ -18,22 +27,31 @@ foreach(entry IN LISTS gea_test_entries)
   if(NOT sources)
     continue()
   endif()
+  # The folders that test an optional target are left out without it (the
+  # configure output says which, and why); gea's CI requires every one.
+  set(needs "")
+  if(component STREQUAL "vision")
+    set(needs gea::vision)
+  elseif(component STREQUAL "data_formats")
+    set(needs gea::tfrecord gea::vision)
+  endif()
+  set(missing "")
+  foreach(t IN LISTS needs)
+    if(NOT TARGET ${t})
+      list(APPEND missing ${t})
+    endif()
+  endforeach()
+  if(missing)
+    list(JOIN missing " and " missing)
+    message(STATUS "gea: tests/${component} needs ${missing}, left out")
+    continue()
+  endif()
   set(target test_${component})
   add_executable(${target} ${sources} $<TARGET_OBJECTS:gea_catch_main>)
-  target_link_libraries(${target} PRIVATE gea::gea Catch2::Catch2)
+  target_link_libraries(${target} PRIVATE gea::gea Catch2::Catch2 ${needs})
   target_include_directories(${target} PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/support)
-  if(component STREQUAL "vision")
-    if(NOT TARGET gea::vision)
-      message(FATAL_ERROR "tests/vision needs OpenCV (libopencv-dev)")
-    endif()
-    target_link_libraries(${target} PRIVATE gea::vision)
-  endif()
   # ---- tests/data_formats: the optional data-format targets ----
   if(component STREQUAL "data_formats")
-    if(NOT TARGET gea::tfrecord OR NOT TARGET gea::vision)
-      message(FATAL_ERROR "tests/data_formats needs zlib (zlib1g-dev) and OpenCV (libopencv-dev)")
-    endif()
-    target_link_libraries(${target} PRIVATE gea::tfrecord gea::vision)
     if(TARGET gea::hdf5)
       target_link_libraries(${target} PRIVATE gea::hdf5)
       target_compile_definitions(${target} PRIVATE GEA_TEST_HAVE_HDF5=1)
@@ -108,6 +126,6 @@ add_test(NAME tree_layout COMMAND ${CMAKE_COMMAND} -DGEA_INCLUDE_DIR=${gea_inclu
          -DGEA_VERSION=${PROJECT_VERSION} -P ${CMAKE_CURRENT_SOURCE_DIR}/tree/check_tree.cmake)
 
 # Multi-process tests under mpirun (tests/mpi/src/, outside the glob above).
-if(TARGET gea::mpi)
+if(TARGET gea::mpi AND Catch2_FOUND)
   add_subdirectory(mpi)
 endif()
