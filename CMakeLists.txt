@@ -87,16 +87,17 @@ if(GEA_BUILD_BENCHMARKS)
   add_subdirectory(benchmarks)
 endif()
 
-# The package: geaTargets.cmake holds gea::gea and geaTargets-<component>.cmake
+# The package: geaTargets.cmake holds gea::gea and gea-<component>-targets.cmake
 # each optional target, which geaConfig.cmake loads only when the component's
-# dependency is found on the consumer's machine. The same files are written
+# dependency is found on the consumer's machine. (Not geaTargets-<component>:
+# geaTargets.cmake loads every geaTargets-*.cmake as a per-configuration file.) The same files are written
 # into the build tree, so a sibling project can use this build without
 # installing it (-Dgea_DIR=<this build directory>).
 include(CMakePackageConfigHelpers)
 export(TARGETS gea NAMESPACE gea:: FILE ${CMAKE_CURRENT_BINARY_DIR}/geaTargets.cmake)
 foreach(component IN LISTS GEA_BUILT_COMPONENTS)
   export(TARGETS gea_${component} NAMESPACE gea::
-         FILE ${CMAKE_CURRENT_BINARY_DIR}/geaTargets-${component}.cmake)
+         FILE ${CMAKE_CURRENT_BINARY_DIR}/gea-${component}-targets.cmake)
 endforeach()
 configure_package_config_file(cmake/geaConfig.cmake.in ${CMAKE_CURRENT_BINARY_DIR}/geaConfig.cmake
   INSTALL_DESTINATION ${CMAKE_INSTALL_DATADIR}/cmake/gea)
@@ -114,8 +115,8 @@ if(GEA_INSTALL)
   install(TARGETS gea EXPORT geaTargets)
   install(EXPORT geaTargets NAMESPACE gea:: DESTINATION ${GEA_CMAKE_DIR})
   foreach(component IN LISTS GEA_BUILT_COMPONENTS)
-    install(TARGETS gea_${component} EXPORT geaTargets-${component})
-    install(EXPORT geaTargets-${component} NAMESPACE gea:: DESTINATION ${GEA_CMAKE_DIR})
+    install(TARGETS gea_${component} EXPORT gea-${component}-targets)
+    install(EXPORT gea-${component}-targets NAMESPACE gea:: DESTINATION ${GEA_CMAKE_DIR})
   endforeach()
   install(FILES ${CMAKE_CURRENT_BINARY_DIR}/geaConfig.cmake
                 ${CMAKE_CURRENT_BINARY_DIR}/geaConfigVersion.cmake

@@ -49,8 +49,8 @@ rm -rf build/prefix build/prefix-moved build/consumer-*
 cmake --install build/release --prefix build/prefix >/dev/null
 # The package names no path of this machine: its optional targets link
 # imported targets, which the consumer's own find_package defines.
-if grep -n -e /usr/ -e "$PWD" build/prefix/share/cmake/gea/geaTargets*.cmake; then
-  echo "tools/check.sh: the installed geaTargets*.cmake name paths of this machine (above)" >&2
+if grep -n -e /usr/ -e "$PWD" build/prefix/share/cmake/gea/*.cmake; then
+  echo "tools/check.sh: the installed package files name paths of this machine (above)" >&2
   exit 1
 fi
 all="vision;hdf5;tfrecord;mpi"
