@@ -20,14 +20,15 @@
 # Debian package that provides it.
 function(gea_find_component component found_var link_var reason_var)
   # <component>_package: the find_package() arguments; _link: the imported
-  # targets they define; _what: the dependency and its Debian package.
+  # targets they define; _what: the dependency and its Debian package (no
+  # semicolon: the text travels in CMake lists).
   set(vision_package OpenCV 4 COMPONENTS core imgproc imgcodecs)
   set(vision_link opencv_core opencv_imgproc opencv_imgcodecs)
-  set(vision_what "OpenCV 4 (core, imgproc, imgcodecs; Debian package libopencv-dev)")
+  set(vision_what "OpenCV 4 with core, imgproc and imgcodecs (Debian package libopencv-dev)")
   # FindgeaHDF5.cmake, next to this file, says why not CMake's FindHDF5.
   set(hdf5_package geaHDF5 MODULE)
   set(hdf5_link geaHDF5::hdf5)
-  set(hdf5_what "HDF5's C library (hdf5.h and libhdf5; Debian package libhdf5-dev)")
+  set(hdf5_what "HDF5's C library, hdf5.h and libhdf5 (Debian package libhdf5-dev)")
   set(tfrecord_package ZLIB)
   set(tfrecord_link ZLIB::ZLIB)
   set(tfrecord_what "zlib (Debian package zlib1g-dev)")

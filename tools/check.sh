@@ -78,7 +78,7 @@ if cmake -S tests/consumer -B build/consumer-missing -DCMAKE_PREFIX_PATH="$PWD/b
   echo "tools/check.sh: find_package(gea REQUIRED COMPONENTS vision) succeeded without OpenCV" >&2
   exit 1
 fi
-expected="gea::vision needs OpenCV 4 (core, imgproc, imgcodecs; Debian package libopencv-dev), but CMAKE_DISABLE_FIND_PACKAGE_OpenCV is set"
+expected="gea::vision needs OpenCV 4 with core, imgproc and imgcodecs (Debian package libopencv-dev), but CMAKE_DISABLE_FIND_PACKAGE_OpenCV is set"
 if ! tr -s ' \n' '  ' <build/consumer-missing.log | grep -qF "$expected"; then
   cat build/consumer-missing.log
   echo "tools/check.sh: the failed configure above does not say: $expected" >&2
