@@ -1,10 +1,11 @@
 #!/usr/bin/env bash
 # Builds and runs every test: the Release suite (examples included), the same
 # suite under AddressSanitizer + UndefinedBehaviorSanitizer, the shared-model
-# test under ThreadSanitizer, the fuzz targets, and the consumer project each
-# supported way (find_package after install and from the build tree,
-# add_subdirectory, FetchContent), without the optional packages, asking for
-# a missing component, and from a moved install prefix.
+# test under ThreadSanitizer, the fuzz targets, a configure without every
+# package gea can do without, and the consumer project each supported way
+# (find_package after install and from the build tree, add_subdirectory,
+# FetchContent), without the optional packages, asking for a missing
+# component, and from a moved install prefix.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 tools/deps.sh --peers
@@ -44,8 +45,18 @@ TSAN_OPTIONS=halt_on_error=1 build/tsan/tests/test_concurrency
 echo "== Fuzzing (libFuzzer, clang 14): every target for a few seconds on its seed corpus"
 tests/fuzz/run "${GEA_FUZZ_SECONDS:-8}"
 
+echo "== Configure without the packages gea can do without"
+# The optional targets' packages turned off, as on a machine that lacks them.
+without=(-DCMAKE_DISABLE_FIND_PACKAGE_OpenCV=ON -DCMAKE_DISABLE_FIND_PACKAGE_geaHDF5=ON
+         -DCMAKE_DISABLE_FIND_PACKAGE_ZLIB=ON -DCMAKE_DISABLE_FIND_PACKAGE_MPI=ON)
+rm -rf build/without build/without-peers
+cmake -S . -B build/without "${without[@]}" -DCMAKE_DISABLE_FIND_PACKAGE_Catch2=ON \
+      -DCMAKE_DISABLE_FIND_PACKAGE_benchmark=ON -DCMAKE_DISABLE_FIND_PACKAGE_mujoco=ON
+cmake -S . -B build/without-peers -DGEA_BUILD_TESTS=OFF -DGEA_BUILD_EXAMPLES=OFF \
+      -DCMAKE_DISABLE_FIND_PACKAGE_Torch=ON -DCMAKE_DISABLE_FIND_PACKAGE_faiss=ON
+
 echo "== Consumers"
-rm -rf build/prefix build/prefix-moved build/consumer-*
+rm -rf build/prefix build/prefix-moved build/consumer-* build/package-*
 cmake --install build/release --prefix build/prefix >/dev/null
 # The package names no path of this machine: its optional targets link
 # imported targets, which the consumer's own find_package defines.
@@ -54,9 +65,6 @@ if grep -n -e /usr/ -e "$PWD" build/prefix/share/cmake/gea/*.cmake; then
   exit 1
 fi
 all="vision;hdf5;tfrecord;mpi"
-# The optional packages turned off, as on a machine that lacks them.
-without=(-DCMAKE_DISABLE_FIND_PACKAGE_OpenCV=ON -DCMAKE_DISABLE_FIND_PACKAGE_geaHDF5=ON
-         -DCMAKE_DISABLE_FIND_PACKAGE_ZLIB=ON -DCMAKE_DISABLE_FIND_PACKAGE_MPI=ON)
 consumer() {  # consumer <name> <cmake arguments>...: configure, build and run tests/consumer
   local dir="build/consumer-$1"
   shift
@@ -70,6 +78,7 @@ consumer buildtree -Dgea_DIR="$PWD/build/release" -DGEA_CONSUMER_LINK="$all"
 consumer subdir -DGEA_CONSUMER_SUBDIR="$PWD" -DGEA_CONSUMER_LINK="$all"
 # FetchContent from this repository at its checked-out commit (committed files only).
 consumer fetch -DGEA_CONSUMER_GIT="$PWD" -DGEA_CONSUMER_TAG="$(git rev-parse HEAD)"
+# Without the optional packages gea::gea is found and works, and no optional target is defined.
 consumer without -DCMAKE_PREFIX_PATH="$PWD/build/prefix" "${without[@]}" -DGEA_CONSUMER_ABSENT="$all"
 # A required component whose dependency is missing stops the configure, naming
 # the Debian package (CMake wraps the message, so its spaces are normalised).
@@ -84,6 +93,11 @@ if ! tr -s ' \n' '  ' <build/consumer-missing.log | grep -qF "$expected"; then
   echo "tools/check.sh: the failed configure above does not say: $expected" >&2
   exit 1
 fi
+# find_package(gea)'s answers to optional, required and unknown components,
+# from this package and from build/without, built with no optional target.
+cmake -S tests/consumer/package -B build/package-installed -DCMAKE_PREFIX_PATH="$PWD/build/prefix" "${without[@]}"
+cmake -S tests/consumer/package -B build/package-built-without -Dgea_DIR="$PWD/build/without" \
+      -DGEA_PACKAGE_BUILT_WITHOUT=ON "${without[@]}"
 # The installed tree still works once moved: nothing in it names its prefix.
 mv build/prefix build/prefix-moved
 consumer moved -DCMAKE_PREFIX_PATH="$PWD/build/prefix-moved" -DGEA_CONSUMER_COMPONENTS="$all" -DGEA_CONSUMER_LINK="$all"
