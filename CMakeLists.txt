@@ -89,18 +89,19 @@ endif()
 
 # The package: geaTargets.cmake holds gea::gea and gea-<component>-targets.cmake
 # each optional target, which geaConfig.cmake loads only when the component's
-# dependency is found on the consumer's machine. (Not geaTargets-<component>:
-# geaTargets.cmake loads every geaTargets-*.cmake as a per-configuration file.) The same files are written
-# into the build tree, so a sibling project can use this build without
-# installing it (-Dgea_DIR=<this build directory>).
+# dependency is found on the consumer's machine (not geaTargets-<component>:
+# geaTargets.cmake loads every geaTargets-*.cmake as a per-configuration
+# file). The same files are written into the build tree, so a sibling project
+# can use this build without installing it (-Dgea_DIR=<this build directory>).
 include(CMakePackageConfigHelpers)
+set(GEA_CMAKE_DIR ${CMAKE_INSTALL_DATADIR}/cmake/gea)
 export(TARGETS gea NAMESPACE gea:: FILE ${CMAKE_CURRENT_BINARY_DIR}/geaTargets.cmake)
 foreach(component IN LISTS GEA_BUILT_COMPONENTS)
   export(TARGETS gea_${component} NAMESPACE gea::
          FILE ${CMAKE_CURRENT_BINARY_DIR}/gea-${component}-targets.cmake)
 endforeach()
 configure_package_config_file(cmake/geaConfig.cmake.in ${CMAKE_CURRENT_BINARY_DIR}/geaConfig.cmake
-  INSTALL_DESTINATION ${CMAKE_INSTALL_DATADIR}/cmake/gea)
+  INSTALL_DESTINATION ${GEA_CMAKE_DIR})
 write_basic_package_version_file(${CMAKE_CURRENT_BINARY_DIR}/geaConfigVersion.cmake
   COMPATIBILITY SameMinorVersion ARCH_INDEPENDENT)
 set(gea_package_modules cmake/geaComponents.cmake cmake/FindgeaHDF5.cmake)
@@ -111,7 +112,6 @@ endforeach()
 if(GEA_INSTALL)
   install(DIRECTORY include/gea DESTINATION ${CMAKE_INSTALL_INCLUDEDIR})
   install(FILES data/domains.json DESTINATION ${CMAKE_INSTALL_DATADIR}/gea)
-  set(GEA_CMAKE_DIR ${CMAKE_INSTALL_DATADIR}/cmake/gea)
   install(TARGETS gea EXPORT geaTargets)
   install(EXPORT geaTargets NAMESPACE gea:: DESTINATION ${GEA_CMAKE_DIR})
   foreach(component IN LISTS GEA_BUILT_COMPONENTS)
