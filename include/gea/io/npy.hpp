@@ -11,7 +11,6 @@
 #include <cctype>
 #include <cstdint>
 #include <cstring>
-#include <fstream>
 #include <string>
 #include <vector>
 
@@ -176,16 +175,14 @@ void save_npy(const std::string& path, const Eigen::MatrixBase<Derived>& m) {
   const std::size_t total = 10 + header.size() + 1;
   header.append((64 - total % 64) % 64, ' ');
   header.push_back('\n');
-  std::ofstream out(path, std::ios::binary | std::ios::trunc);
-  if (!out) detail::fail<io_error>("gea::save_npy(): cannot open '", path, "'");
-  out.write("\x93NUMPY\x01\x00", 8);
   const auto len = std::uint16_t(header.size());
-  const unsigned char le[2] = {static_cast<unsigned char>(len & 0xff), static_cast<unsigned char>(len >> 8)};
-  out.write(reinterpret_cast<const char*>(le), 2);
-  out.write(header.data(), std::streamsize(header.size()));
+  const char le[2] = {static_cast<char>(len & 0xff), static_cast<char>(len >> 8)};
   const RowMatrix<S> rm = m;
-  out.write(reinterpret_cast<const char*>(rm.data()), std::streamsize(sizeof(S) * std::size_t(rm.size())));
-  if (!out) detail::fail<io_error>("gea::save_npy(): cannot write '", path, "'");
+  std::string bytes("\x93NUMPY\x01\x00", 8);
+  bytes.append(le, 2);
+  bytes += header;
+  bytes.append(reinterpret_cast<const char*>(rm.data()), sizeof(S) * std::size_t(rm.size()));
+  detail::write_file_atomic(path, bytes, "gea::save_npy()");
 }
 
 }  // namespace gea

@@ -17,9 +17,7 @@
 #include <Eigen/Core>
 #include <algorithm>
 #include <cstdint>
-#include <cstdio>
 #include <cstring>
-#include <fstream>
 #include <limits>
 #include <map>
 #include <nlohmann/json.hpp>
@@ -499,21 +497,11 @@ class SafetensorsWriter {
     return out;
   }
 
-  /// Writes the file through a temporary beside it, renamed into place, so
-  /// that a failed write never leaves a truncated checkpoint at `path`.
+  /// Writes the file atomically: a failed write never leaves a truncated
+  /// checkpoint at `path`.
   void save(const std::string& path) const {
     const std::vector<unsigned char> bytes = serialize();
-    const std::string tmp = path + ".tmp";
-    {
-      std::ofstream out(tmp, std::ios::binary | std::ios::trunc);
-      if (!out) detail::fail<io_error>("gea::SafetensorsWriter::save(): cannot open '", tmp, "'");
-      out.write(reinterpret_cast<const char*>(bytes.data()), std::streamsize(bytes.size()));
-      if (!out) detail::fail<io_error>("gea::SafetensorsWriter::save(): cannot write '", tmp, "'");
-    }
-    if (std::rename(tmp.c_str(), path.c_str()) != 0) {
-      std::remove(tmp.c_str());
-      detail::fail<io_error>("gea::SafetensorsWriter::save(): cannot rename '", tmp, "' to '", path, "'");
-    }
+    detail::write_file_atomic(path, bytes.data(), bytes.size(), "gea::SafetensorsWriter::save()");
   }
 
  private:
