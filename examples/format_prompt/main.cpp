@@ -107,7 +107,7 @@ int main(int argc, char** argv) {
     const gea::DomainTable table =
         domains_path.empty() ? gea::builtin_domains() : gea::load_domains(domains_path);
     const gea::Domain& domain = table.at(rest[0]);
-    const gea::PromptFormatter formatter(gea::chat_format_from_string(chat));
+    const gea::PromptFormatter formatter(gea::from_string<gea::ChatFormat>(chat));
     const std::string prompt = formatter.render(domain, instruction);
     std::cout << "== prompt (" << chat << ") ==\n" << prompt << "\n\n";
 

@@ -114,12 +114,12 @@ TEST_CASE("malformed Android Control actions are format errors", "[gui]") {
   REQUIRE_THAT(error_of("[1, 2]"), Contains("/: expected an object, got an array of 2 values"));
   REQUIRE_THAT(error_of(R"({"x": 3, "y": 4})"), Contains("/action_type: is missing"));
   REQUIRE_THAT(error_of(R"({"action_type": 3})"), Contains("/action_type: expected a string, got number 3"));
-  REQUIRE_THAT(error_of(R"({"action_type": "swipe"})"), Contains("/action_type: gea::action_type_from_string(): unknown action type 'swipe'"));
+  REQUIRE_THAT(error_of(R"({"action_type": "swipe"})"), Contains("/action_type: gea::from_string<gea::UiActionType>(): 'swipe' is not one of click, long_press, scroll, open_app, input_text, navigate_home, navigate_back, wait"));
   REQUIRE_THAT(error_of(R"({"action_type": "click", "y": 4})"), Contains("/x: is missing (click needs it)"));
   REQUIRE_THAT(error_of(R"({"action_type": "long_press", "x": 4})"), Contains("/y: is missing (long_press needs it)"));
   REQUIRE_THAT(error_of(R"({"action_type": "click", "x": "4", "y": 4})"), Contains("/x: expected a number, got string \"4\""));
   REQUIRE_THAT(error_of(R"({"action_type": "scroll"})"), Contains("/direction: is missing (scroll needs it)"));
-  REQUIRE_THAT(error_of(R"({"action_type": "scroll", "direction": "sideways"})"), Contains("/direction: gea::scroll_direction_from_string(): unknown direction 'sideways'"));
+  REQUIRE_THAT(error_of(R"({"action_type": "scroll", "direction": "sideways"})"), Contains("/direction: gea::from_string<gea::ScrollDirection>(): 'sideways' is not one of up, down, left, right"));
   REQUIRE_THAT(error_of(R"({"action_type": "scroll", "direction": 1})"), Contains("/direction: expected a string, got number 1"));
   REQUIRE_THAT(error_of(R"({"action_type": "open_app"})"), Contains("/app_name: is missing (open_app needs it)"));
   REQUIRE_THAT(error_of(R"({"action_type": "open_app", "app_name": ""})"), Contains("/app_name: open_app has an empty app name"));

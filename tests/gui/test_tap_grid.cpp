@@ -118,7 +118,7 @@ TEST_CASE("patch_distance is the larger of the column and row differences", "[gu
 
 TEST_CASE("OutOfScreen has string forms", "[gui]") {
   for (auto v : {gea::OutOfScreen::error, gea::OutOfScreen::clamp})
-    REQUIRE(gea::out_of_screen_from_string(gea::to_string(v)) == v);
-  GEA_REQUIRE_THROWS(gea::out_of_screen_from_string("wrap"), gea::value_error,
-                     Catch::Contains("unknown off-screen rule 'wrap' (expected error or clamp)"));
+    REQUIRE(gea::from_string<gea::OutOfScreen>(gea::to_string(v)) == v);
+  GEA_REQUIRE_THROWS(gea::from_string<gea::OutOfScreen>("wrap"), gea::value_error,
+                     Catch::Contains("gea::from_string<gea::OutOfScreen>(): 'wrap' is not one of error, clamp"));
 }

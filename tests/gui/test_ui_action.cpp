@@ -198,13 +198,14 @@ TEST_CASE("UiAction equality looks only at the fields of its type", "[gui]") {
 }
 
 TEST_CASE("action type and direction names follow Android Control", "[gui]") {
-  for (UiActionType t : gea::action_types) REQUIRE(gea::action_type_from_string(gea::to_string(t)) == t);
+  for (UiActionType t : gea::action_types) REQUIRE(gea::from_string<gea::UiActionType>(gea::to_string(t)) == t);
   REQUIRE(std::string(gea::to_string(UiActionType::long_press)) == "long_press");
-  GEA_REQUIRE_THROWS(gea::action_type_from_string("swipe"), gea::value_error,
-                     Contains("gea::action_type_from_string(): unknown action type 'swipe'"));
-  REQUIRE(gea::scroll_direction_from_string("left") == ScrollDirection::left);
-  GEA_REQUIRE_THROWS(gea::scroll_direction_from_string("Up"), gea::value_error,
-                     Contains("unknown direction 'Up' (expected up, down, left or right)"));
+  GEA_REQUIRE_THROWS(gea::from_string<gea::UiActionType>("swipe"), gea::value_error,
+                     Contains("gea::from_string<gea::UiActionType>(): 'swipe' is not one of click, long_press, scroll, open_app, input_text, "
+                              "navigate_home, navigate_back, wait"));
+  REQUIRE(gea::from_string<gea::ScrollDirection>("left") == ScrollDirection::left);
+  GEA_REQUIRE_THROWS(gea::from_string<gea::ScrollDirection>("Up"), gea::value_error,
+                     Contains("gea::from_string<gea::ScrollDirection>(): 'Up' is not one of up, down, left, right"));
 }
 
 TEST_CASE("the text actions start with the android_control domain's action words", "[gui]") {
@@ -257,6 +258,6 @@ TEST_CASE("The paper's wording: tap, long press, input text, ...", "[gui]") {
   CHECK(std::string(gea::ui_action_verb(gea::UiActionType::input_text, paper)) == "input text");
   CHECK(std::string(gea::ui_action_verb(gea::UiActionType::input_text, UiActionWording::android_control)) ==
         "input_text");
-  CHECK(gea::ui_action_wording_from_string("paper") == paper);
-  GEA_REQUIRE_THROWS(gea::ui_action_wording_from_string("tap"), gea::value_error, Contains("action wording"));
+  CHECK(gea::from_string<gea::UiActionWording>("paper") == paper);
+  GEA_REQUIRE_THROWS(gea::from_string<gea::UiActionWording>("tap"), gea::value_error, Contains("gea::from_string<gea::UiActionWording>(): 'tap' is not one of android_control, paper"));
 }

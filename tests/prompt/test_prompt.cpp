@@ -295,8 +295,8 @@ TEST_CASE("A chatml system turn comes first", "[prompt]") {
         "<|im_start|>user\nhi<|im_end|>\n<|im_start|>assistant\n");
   GEA_REQUIRE_THROWS(gea::PromptFormatter(gea::ChatFormat::raw, "system text"), gea::value_error,
                      Contains("chatml"));
-  CHECK(gea::chat_format_from_string("chatml") == gea::ChatFormat::chatml);
-  GEA_REQUIRE_THROWS(gea::chat_format_from_string("llama"), gea::value_error, Contains("'llama'"));
+  CHECK(gea::from_string<gea::ChatFormat>("chatml") == gea::ChatFormat::chatml);
+  GEA_REQUIRE_THROWS(gea::from_string<gea::ChatFormat>("llama"), gea::value_error, Contains("'llama'"));
 }
 
 TEST_CASE("User fields, braces and the fields a template uses", "[prompt]") {
@@ -397,6 +397,6 @@ TEST_CASE("Domain::validate rejects unusable domains", "[prompt][errors]") {
   gea::DomainTable t;
   t.add(tiny_domain());
   GEA_REQUIRE_THROWS(t.add(tiny_domain()), gea::value_error, Contains("'tiny' is already present"));
-  CHECK(gea::action_kind_from_string("mixed") == gea::ActionKind::mixed);
-  GEA_REQUIRE_THROWS(gea::action_kind_from_string("hybrid"), gea::value_error, Contains("'hybrid'"));
+  CHECK(gea::from_string<gea::ActionKind>("mixed") == gea::ActionKind::mixed);
+  GEA_REQUIRE_THROWS(gea::from_string<gea::ActionKind>("hybrid"), gea::value_error, Contains("'hybrid'"));
 }

@@ -203,7 +203,7 @@ TEST_CASE("SpanSampler end_steps: every step is a span's last step with probabil
   // The mixture passes the draw on to each dataset.
   const gea::MixtureSampler m({{"a", 1.0, {4}}, {"b", 1.0, {1}}}, 3, gea::SpanDraw::end_steps);
   REQUIRE(m.spans(0).draw() == gea::SpanDraw::end_steps);
-  REQUIRE(gea::span_draw_from_string("end_steps") == gea::SpanDraw::end_steps);
+  REQUIRE(gea::from_string<gea::SpanDraw>("end_steps") == gea::SpanDraw::end_steps);
   REQUIRE(std::string(gea::to_string(gea::SpanDraw::windows)) == "windows");
 }
 

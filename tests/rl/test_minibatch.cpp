@@ -69,7 +69,7 @@ TEST_CASE("Minibatches drawn with the caller's generator equal the deprecated se
 
 TEST_CASE("MinibatchOver has string forms", "[ppo][minibatch]") {
   for (auto v : {gea::MinibatchOver::samples, gea::MinibatchOver::environments})
-    REQUIRE(gea::minibatch_over_from_string(gea::to_string(v)) == v);
-  GEA_REQUIRE_THROWS(gea::minibatch_over_from_string("steps"), gea::value_error,
-                     Catch::Contains("gea::minibatch_over_from_string(): unknown minibatch unit 'steps'"));
+    REQUIRE(gea::from_string<gea::MinibatchOver>(gea::to_string(v)) == v);
+  GEA_REQUIRE_THROWS(gea::from_string<gea::MinibatchOver>("steps"), gea::value_error,
+                     Catch::Contains("gea::from_string<gea::MinibatchOver>(): 'steps' is not one of samples, environments"));
 }

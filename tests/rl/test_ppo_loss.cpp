@@ -70,7 +70,7 @@ void check_ppo_against_torch(double tol) {
       INFO("case " << tag);
       gea::PpoOptions o;
       o.clip = fx.meta("clip");
-      o.value_loss = gea::value_loss_from_string(mode);
+      o.value_loss = gea::from_string<gea::ValueLoss>(mode);
       o.value_clip = fx.meta("value_clip");
       o.value_coef = fx.meta("value_coef");
       o.entropy_coef = fx.meta("entropy_coef");
@@ -134,10 +134,10 @@ TEST_CASE("PPO options default to GEA's clip and reject bad values", "[ppo][erro
   const gea::PpoOptions o;
   REQUIRE(o.clip == 0.2);
   REQUIRE(o.normalize_advantages);
-  REQUIRE_THROWS_AS(gea::value_loss_from_string("huber"), gea::value_error);
+  REQUIRE_THROWS_AS(gea::from_string<gea::ValueLoss>("huber"), gea::value_error);
   for (auto v : {gea::ValueLoss::none, gea::ValueLoss::mse, gea::ValueLoss::clipped_max,
                  gea::ValueLoss::clipped_prediction})
-    REQUIRE(gea::value_loss_from_string(gea::to_string(v)) == v);
+    REQUIRE(gea::from_string<gea::ValueLoss>(gea::to_string(v)) == v);
   gea::PpoBatchT<double> b;
   b.log_probs = gea::Vector<double>::Zero(3);
   b.old_log_probs = gea::Vector<double>::Zero(3);

@@ -74,7 +74,7 @@ TEST_CASE("The entropy normalisation needs a positive finite maximum per step", 
   const auto r = gea::ppo_loss(b, o);
   CHECK(r.entropy == Approx(0.5 / std::log(4.0)));
   CHECK(r.d_entropies(2) == Approx(-1e-4 / 3 / std::log(4.0)));
-  CHECK(gea::entropy_normalization_from_string("max_entropy") == gea::EntropyNormalization::max_entropy);
+  CHECK(gea::from_string<gea::EntropyNormalization>("max_entropy") == gea::EntropyNormalization::max_entropy);
 }
 
 TEST_CASE("RlPreset::gea() holds the paper's RL values", "[ppo][preset]") {

@@ -144,13 +144,14 @@ TEST_CASE("Evaluation of normalised scores", "[scores][eval]") {
 TEST_CASE("Score enums have string forms", "[scores]") {
   for (auto m : {gea::EvalMetric::success_rate, gea::EvalMetric::atari, gea::EvalMetric::atari_absolute,
                  gea::EvalMetric::procgen_easy, gea::EvalMetric::procgen_hard, gea::EvalMetric::mean_return})
-    REQUIRE(gea::metric_from_string(gea::to_string(m)) == m);
+    REQUIRE(gea::from_string<gea::EvalMetric>(gea::to_string(m)) == m);
   REQUIRE(std::string(gea::to_string(gea::EvalMetric::atari_absolute)) == "atari_absolute");
   for (auto a : {gea::AtariNumerator::difference, gea::AtariNumerator::absolute})
-    REQUIRE(gea::atari_numerator_from_string(gea::to_string(a)) == a);
+    REQUIRE(gea::from_string<gea::AtariNumerator>(gea::to_string(a)) == a);
   for (auto p : {gea::ProcgenMode::easy, gea::ProcgenMode::hard})
-    REQUIRE(gea::procgen_mode_from_string(gea::to_string(p)) == p);
-  GEA_REQUIRE_THROWS(gea::metric_from_string("elo"), gea::value_error,
-                     Catch::Contains("gea::metric_from_string(): unknown metric 'elo'"));
-  REQUIRE_THROWS_AS(gea::procgen_mode_from_string("medium"), gea::value_error);
+    REQUIRE(gea::from_string<gea::ProcgenMode>(gea::to_string(p)) == p);
+  GEA_REQUIRE_THROWS(gea::from_string<gea::EvalMetric>("elo"), gea::value_error,
+                     Catch::Contains("gea::from_string<gea::EvalMetric>(): 'elo' is not one of success_rate, atari, atari_absolute, "
+                                     "procgen_easy, procgen_hard, mean_return"));
+  REQUIRE_THROWS_AS(gea::from_string<gea::ProcgenMode>("medium"), gea::value_error);
 }

@@ -108,16 +108,16 @@ TEST_CASE("encode then decode leaves exactly the quantisation error", "[rvq][dec
 }
 
 TEST_CASE("options and names are validated", "[rvq][errors]") {
-  REQUIRE(gea::codebook_update_from_string("ema") == gea::CodebookUpdate::ema);
-  REQUIRE(gea::codebook_update_from_string(gea::to_string(gea::CodebookUpdate::gradient)) ==
+  REQUIRE(gea::from_string<gea::CodebookUpdate>("ema") == gea::CodebookUpdate::ema);
+  REQUIRE(gea::from_string<gea::CodebookUpdate>(gea::to_string(gea::CodebookUpdate::gradient)) ==
           gea::CodebookUpdate::gradient);
-  REQUIRE(gea::codebook_init_from_string("kmeans") == gea::CodebookInit::kmeans);
-  REQUIRE(gea::codebook_init_from_string(gea::to_string(gea::CodebookInit::random)) ==
+  REQUIRE(gea::from_string<gea::CodebookInit>("kmeans") == gea::CodebookInit::kmeans);
+  REQUIRE(gea::from_string<gea::CodebookInit>(gea::to_string(gea::CodebookInit::random)) ==
           gea::CodebookInit::random);
-  GEA_REQUIRE_THROWS(gea::codebook_update_from_string("adam"), gea::value_error,
-                     Catch::Contains("gea::codebook_update_from_string()") && Catch::Contains("'adam'"));
-  GEA_REQUIRE_THROWS(gea::codebook_init_from_string("zeros"), gea::value_error,
-                     Catch::Contains("gea::codebook_init_from_string()"));
+  GEA_REQUIRE_THROWS(gea::from_string<gea::CodebookUpdate>("adam"), gea::value_error,
+                     Catch::Contains("gea::from_string<gea::CodebookUpdate>(): 'adam' is not one of ema, gradient"));
+  GEA_REQUIRE_THROWS(gea::from_string<gea::CodebookInit>("zeros"), gea::value_error,
+                     Catch::Contains("gea::from_string<gea::CodebookInit>(): 'zeros' is not one of kmeans, random"));
 
   const gea::RvqOptions good = rvq_test::options(2, 8, 4);
   REQUIRE_NOTHROW(good.validate("here"));

@@ -136,18 +136,13 @@ inline const ProcgenGame& procgen_game(std::string_view name) {
 /// standard), or |score - random| as GEA prints it.
 enum class AtariNumerator { difference, absolute };
 
-namespace detail {
-inline constexpr EnumName<AtariNumerator> atari_numerator_names[] = {
-    {AtariNumerator::difference, "difference"}, {AtariNumerator::absolute, "absolute"}
+template <>
+struct enum_names<AtariNumerator> {
+  static constexpr const char* type = "gea::AtariNumerator";
+  static constexpr detail::EnumName<AtariNumerator> table[] = {
+      {AtariNumerator::difference, "difference"}, {AtariNumerator::absolute, "absolute"}
+  };
 };
-}  // namespace detail
-
-inline const char* to_string(AtariNumerator v) { return detail::enum_to_string(v, detail::atari_numerator_names); }
-
-inline AtariNumerator atari_numerator_from_string(std::string_view s) {
-  return detail::enum_from_string(s, detail::atari_numerator_names, "gea::atari_numerator_from_string()",
-                                  "Atari numerator");
-}
 
 namespace detail {
 inline void require_finite_score(double score, const char* where) {
@@ -165,15 +160,13 @@ inline double atari_human_normalized(std::string_view game, double score,
 
 enum class ProcgenMode { easy, hard };
 
-namespace detail {
-inline constexpr EnumName<ProcgenMode> procgen_mode_names[] = {{ProcgenMode::easy, "easy"}, {ProcgenMode::hard, "hard"}};
-}  // namespace detail
-
-inline const char* to_string(ProcgenMode v) { return detail::enum_to_string(v, detail::procgen_mode_names); }
-
-inline ProcgenMode procgen_mode_from_string(std::string_view s) {
-  return detail::enum_from_string(s, detail::procgen_mode_names, "gea::procgen_mode_from_string()", "Procgen mode");
-}
+template <>
+struct enum_names<ProcgenMode> {
+  static constexpr const char* type = "gea::ProcgenMode";
+  static constexpr detail::EnumName<ProcgenMode> table[] = {
+      {ProcgenMode::easy, "easy"}, {ProcgenMode::hard, "hard"}
+  };
+};
 
 /// (score - min) / (max - min) with the mode's constants.
 inline double procgen_normalized(std::string_view game, double score, ProcgenMode mode = ProcgenMode::easy) {
@@ -227,19 +220,15 @@ enum class EvalMetric {
   mean_return,      // value = episode return; score = its mean, unnormalised
 };
 
-namespace detail {
-inline constexpr EnumName<EvalMetric> metric_names[] = {
-    {EvalMetric::success_rate, "success_rate"}, {EvalMetric::atari, "atari"},
-    {EvalMetric::atari_absolute, "atari_absolute"}, {EvalMetric::procgen_easy, "procgen_easy"},
-    {EvalMetric::procgen_hard, "procgen_hard"}, {EvalMetric::mean_return, "mean_return"}
+template <>
+struct enum_names<EvalMetric> {
+  static constexpr const char* type = "gea::EvalMetric";
+  static constexpr detail::EnumName<EvalMetric> table[] = {
+      {EvalMetric::success_rate, "success_rate"}, {EvalMetric::atari, "atari"},
+      {EvalMetric::atari_absolute, "atari_absolute"}, {EvalMetric::procgen_easy, "procgen_easy"},
+      {EvalMetric::procgen_hard, "procgen_hard"}, {EvalMetric::mean_return, "mean_return"}
+  };
 };
-}  // namespace detail
-
-inline const char* to_string(EvalMetric v) { return detail::enum_to_string(v, detail::metric_names); }
-
-inline EvalMetric metric_from_string(std::string_view s) {
-  return detail::enum_from_string(s, detail::metric_names, "gea::metric_from_string()", "metric");
-}
 
 /// Collects episodes per task and reports per-task scores and the benchmark
 /// mean (the unweighted mean over tasks), as a Markdown table like the

@@ -38,7 +38,7 @@ inline UiAction action_from_android_control(const nlohmann::json& j, const TapGr
   const detail::JsonReader r(where, "");
   r.object(j, "");  // not only_keys(): the dataset's records carry more fields (element_id)
   const std::string name = r.string(j, "", "action_type");
-  const UiActionType type = r.convert("/action_type", [&] { return action_type_from_string(name); });
+  const UiActionType type = r.convert("/action_type", [&] { return from_string<UiActionType>(name); });
   auto require = [&](const char* key) {
     if (!r.optional(j, "", key)) r.fail(detail::json_child("", key), "is missing (", name, " needs it)");
   };
@@ -60,7 +60,7 @@ inline UiAction action_from_android_control(const nlohmann::json& j, const TapGr
     case UiActionType::scroll: {
       require("direction");
       const std::string dir = r.string(j, "", "direction");
-      return UiAction::scroll(r.convert("/direction", [&] { return scroll_direction_from_string(dir); }));
+      return UiAction::scroll(r.convert("/direction", [&] { return from_string<ScrollDirection>(dir); }));
     }
     case UiActionType::open_app: {
       require("app_name");

@@ -33,16 +33,13 @@ struct ScreenPixel {
 /// What TapGrid::patch() does with a pixel off the screen.
 enum class OutOfScreen { error, clamp };
 
-namespace detail {
-inline constexpr EnumName<OutOfScreen> out_of_screen_names[] = {{OutOfScreen::error, "error"}, {OutOfScreen::clamp, "clamp"}};
-}  // namespace detail
-
-inline const char* to_string(OutOfScreen v) { return detail::enum_to_string(v, detail::out_of_screen_names); }
-
-inline OutOfScreen out_of_screen_from_string(std::string_view s) {
-  return detail::enum_from_string(s, detail::out_of_screen_names, "gea::out_of_screen_from_string()",
-                                  "off-screen rule");
-}
+template <>
+struct enum_names<OutOfScreen> {
+  static constexpr const char* type = "gea::OutOfScreen";
+  static constexpr detail::EnumName<OutOfScreen> table[] = {
+      {OutOfScreen::error, "error"}, {OutOfScreen::clamp, "clamp"}
+  };
+};
 
 /// Patch distance: the larger of the column and the row differences (a tap is
 /// within t patches "horizontally and vertically" when this is <= t).

@@ -45,21 +45,16 @@ inline constexpr std::array<UiActionType, 8> action_types = {
     UiActionType::open_app,   UiActionType::input_text,    UiActionType::navigate_home,
     UiActionType::navigate_back, UiActionType::wait};
 
-namespace detail {
-inline constexpr EnumName<UiActionType> action_type_names[] = {
-    {UiActionType::click, "click"}, {UiActionType::long_press, "long_press"},
-    {UiActionType::scroll, "scroll"}, {UiActionType::open_app, "open_app"},
-    {UiActionType::input_text, "input_text"}, {UiActionType::navigate_home, "navigate_home"},
-    {UiActionType::navigate_back, "navigate_back"}, {UiActionType::wait, "wait"}
+template <>
+struct enum_names<UiActionType> {
+  static constexpr const char* type = "gea::UiActionType";
+  static constexpr detail::EnumName<UiActionType> table[] = {
+      {UiActionType::click, "click"}, {UiActionType::long_press, "long_press"},
+      {UiActionType::scroll, "scroll"}, {UiActionType::open_app, "open_app"},
+      {UiActionType::input_text, "input_text"}, {UiActionType::navigate_home, "navigate_home"},
+      {UiActionType::navigate_back, "navigate_back"}, {UiActionType::wait, "wait"}
+  };
 };
-}  // namespace detail
-
-inline const char* to_string(UiActionType v) { return detail::enum_to_string(v, detail::action_type_names); }
-
-/// The type named `name` (Android Control's action_type); value_error otherwise.
-inline UiActionType action_type_from_string(std::string_view s) {
-  return detail::enum_from_string(s, detail::action_type_names, "gea::action_type_from_string()", "action type");
-}
 
 /// How an action's type is written. android_control: the dataset's
 /// action_type names (click, long_press, ..., with underscores). paper: the
@@ -69,17 +64,13 @@ inline UiActionType action_type_from_string(std::string_view s) {
 /// names (gea's reading). The built-in android_control domain uses android_control.
 enum class UiActionWording { android_control, paper };
 
-namespace detail {
-inline constexpr EnumName<UiActionWording> ui_action_wording_names[] = {
-    {UiActionWording::android_control, "android_control"}, {UiActionWording::paper, "paper"}};
-}  // namespace detail
-
-inline const char* to_string(UiActionWording v) { return detail::enum_to_string(v, detail::ui_action_wording_names); }
-
-inline UiActionWording ui_action_wording_from_string(std::string_view s) {
-  return detail::enum_from_string(s, detail::ui_action_wording_names, "gea::ui_action_wording_from_string()",
-                                  "action wording");
-}
+template <>
+struct enum_names<UiActionWording> {
+  static constexpr const char* type = "gea::UiActionWording";
+  static constexpr detail::EnumName<UiActionWording> table[] = {
+      {UiActionWording::android_control, "android_control"}, {UiActionWording::paper, "paper"}
+  };
+};
 
 /// The word(s) that name `type` in `wording`: "click" or "tap", "long_press" or "long press", ...
 inline const char* ui_action_verb(UiActionType type, UiActionWording wording) {
@@ -99,19 +90,14 @@ inline const char* ui_action_verb(UiActionType type, UiActionWording wording) {
 
 enum class ScrollDirection { up, down, left, right };
 
-namespace detail {
-inline constexpr EnumName<ScrollDirection> scroll_direction_names[] = {
-    {ScrollDirection::up, "up"}, {ScrollDirection::down, "down"}, {ScrollDirection::left, "left"},
-    {ScrollDirection::right, "right"}
+template <>
+struct enum_names<ScrollDirection> {
+  static constexpr const char* type = "gea::ScrollDirection";
+  static constexpr detail::EnumName<ScrollDirection> table[] = {
+      {ScrollDirection::up, "up"}, {ScrollDirection::down, "down"}, {ScrollDirection::left, "left"},
+      {ScrollDirection::right, "right"}
+  };
 };
-}  // namespace detail
-
-inline const char* to_string(ScrollDirection v) { return detail::enum_to_string(v, detail::scroll_direction_names); }
-
-/// The direction named `name` (up, down, left or right); value_error otherwise.
-inline ScrollDirection scroll_direction_from_string(std::string_view s) {
-  return detail::enum_from_string(s, detail::scroll_direction_names, "gea::scroll_direction_from_string()", "direction");
-}
 
 /// One UI action. Only the fields of its type mean anything (and only they
 /// take part in ==): `patch` for click and long_press, `direction` for scroll,

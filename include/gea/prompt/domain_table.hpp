@@ -28,18 +28,14 @@ namespace gea {
 /// text arguments.
 enum class ActionKind { continuous, discrete, mixed };
 
-namespace detail {
-inline constexpr EnumName<ActionKind> action_kind_names[] = {
-    {ActionKind::continuous, "continuous"}, {ActionKind::discrete, "discrete"},
-    {ActionKind::mixed, "mixed"}
+template <>
+struct enum_names<ActionKind> {
+  static constexpr const char* type = "gea::ActionKind";
+  static constexpr detail::EnumName<ActionKind> table[] = {
+      {ActionKind::continuous, "continuous"}, {ActionKind::discrete, "discrete"},
+      {ActionKind::mixed, "mixed"}
+  };
 };
-}  // namespace detail
-
-inline const char* to_string(ActionKind v) { return detail::enum_to_string(v, detail::action_kind_names); }
-
-inline ActionKind action_kind_from_string(std::string_view s) {
-  return detail::enum_from_string(s, detail::action_kind_names, "gea::action_kind_from_string()", "action kind");
-}
 
 /// Width x height of a domain's observation image; 0 x 0 when the paper does not
 /// state it (the vision encoder resizes every image anyway).

@@ -162,17 +162,13 @@ class PromptTemplate {
 /// "<|im_end|>\n<|im_start|>assistant\n", after an optional system turn.
 enum class ChatFormat { raw, chatml };
 
-namespace detail {
-inline constexpr EnumName<ChatFormat> chat_format_names[] = {
-    {ChatFormat::raw, "raw"}, {ChatFormat::chatml, "chatml"}
+template <>
+struct enum_names<ChatFormat> {
+  static constexpr const char* type = "gea::ChatFormat";
+  static constexpr detail::EnumName<ChatFormat> table[] = {
+      {ChatFormat::raw, "raw"}, {ChatFormat::chatml, "chatml"}
+  };
 };
-}  // namespace detail
-
-inline const char* to_string(ChatFormat v) { return detail::enum_to_string(v, detail::chat_format_names); }
-
-inline ChatFormat chat_format_from_string(std::string_view s) {
-  return detail::enum_from_string(s, detail::chat_format_names, "gea::chat_format_from_string()", "chat format");
-}
 
 /// Renders a domain's prompt: the template filled from the domain and the
 /// instruction, inside the chat turns.

@@ -46,16 +46,13 @@ struct StepSpan {
 ///    choice, the paper does not say how it samples for such a loss.
 enum class SpanDraw { windows, end_steps };
 
-namespace detail {
-inline constexpr EnumName<SpanDraw> span_draw_names[] = {{SpanDraw::windows, "windows"},
-                                                         {SpanDraw::end_steps, "end_steps"}};
-}  // namespace detail
-
-inline const char* to_string(SpanDraw v) { return detail::enum_to_string(v, detail::span_draw_names); }
-
-inline SpanDraw span_draw_from_string(std::string_view s) {
-  return detail::enum_from_string(s, detail::span_draw_names, "gea::span_draw_from_string()", "span draw");
-}
+template <>
+struct enum_names<SpanDraw> {
+  static constexpr const char* type = "gea::SpanDraw";
+  static constexpr detail::EnumName<SpanDraw> table[] = {
+      {SpanDraw::windows, "windows"}, {SpanDraw::end_steps, "end_steps"}
+  };
+};
 
 /// A trajectory uniformly at random, then a span in it (SpanDraw). With
 /// windows, a trajectory shorter than the context gives its whole length

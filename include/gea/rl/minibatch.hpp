@@ -22,18 +22,13 @@ namespace gea {
 /// or single samples.
 enum class MinibatchOver { samples, environments };
 
-namespace detail {
-inline constexpr EnumName<MinibatchOver> minibatch_over_names[] = {
-    {MinibatchOver::samples, "samples"}, {MinibatchOver::environments, "environments"}
+template <>
+struct enum_names<MinibatchOver> {
+  static constexpr const char* type = "gea::MinibatchOver";
+  static constexpr detail::EnumName<MinibatchOver> table[] = {
+      {MinibatchOver::samples, "samples"}, {MinibatchOver::environments, "environments"}
+  };
 };
-}  // namespace detail
-
-inline const char* to_string(MinibatchOver v) { return detail::enum_to_string(v, detail::minibatch_over_names); }
-
-inline MinibatchOver minibatch_over_from_string(std::string_view s) {
-  return detail::enum_from_string(s, detail::minibatch_over_names, "gea::minibatch_over_from_string()",
-                                  "minibatch unit");
-}
 
 struct MinibatchOptions {
   Index epochs = 2;       // GEA

@@ -23,18 +23,14 @@ namespace gea {
 /// the 0.5: its vf_coef c is gea's value_coef 2c.
 enum class ValueLoss { none, mse, clipped_max, clipped_prediction };
 
-namespace detail {
-inline constexpr EnumName<ValueLoss> value_loss_names[] = {
-    {ValueLoss::none, "none"}, {ValueLoss::mse, "mse"}, {ValueLoss::clipped_max, "clipped_max"},
-    {ValueLoss::clipped_prediction, "clipped_prediction"}
+template <>
+struct enum_names<ValueLoss> {
+  static constexpr const char* type = "gea::ValueLoss";
+  static constexpr detail::EnumName<ValueLoss> table[] = {
+      {ValueLoss::none, "none"}, {ValueLoss::mse, "mse"}, {ValueLoss::clipped_max, "clipped_max"},
+      {ValueLoss::clipped_prediction, "clipped_prediction"}
+  };
 };
-}  // namespace detail
-
-inline const char* to_string(ValueLoss v) { return detail::enum_to_string(v, detail::value_loss_names); }
-
-inline ValueLoss value_loss_from_string(std::string_view s) {
-  return detail::enum_from_string(s, detail::value_loss_names, "gea::value_loss_from_string()", "value loss");
-}
 
 /// How the entropy bonus weighs each step's entropy. none: mean(H). max_entropy:
 /// mean(H / H_max) with H_max the step's maximum entropy in its environment
@@ -44,18 +40,13 @@ inline ValueLoss value_loss_from_string(std::string_view s) {
 /// normalised per environment"; max_entropy is gea's reading of that.
 enum class EntropyNormalization { none, max_entropy };
 
-namespace detail {
-inline constexpr EnumName<EntropyNormalization> entropy_normalization_names[] = {
-    {EntropyNormalization::none, "none"}, {EntropyNormalization::max_entropy, "max_entropy"}};
-}  // namespace detail
-
-inline const char* to_string(EntropyNormalization v) {
-  return detail::enum_to_string(v, detail::entropy_normalization_names);
-}
-inline EntropyNormalization entropy_normalization_from_string(std::string_view s) {
-  return detail::enum_from_string(s, detail::entropy_normalization_names,
-                                  "gea::entropy_normalization_from_string()", "entropy normalisation");
-}
+template <>
+struct enum_names<EntropyNormalization> {
+  static constexpr const char* type = "gea::EntropyNormalization";
+  static constexpr detail::EnumName<EntropyNormalization> table[] = {
+      {EntropyNormalization::none, "none"}, {EntropyNormalization::max_entropy, "max_entropy"}
+  };
+};
 
 /// What ppo_loss() adds to the advantages' standard deviation before dividing by it.
 inline constexpr double advantage_norm_eps = 1e-8;

@@ -23,32 +23,24 @@ namespace gea {
 /// (VQ-VAE-2 style), or the VQ-VAE codebook loss through an optimiser.
 enum class CodebookUpdate { ema, gradient };
 
-namespace detail {
-inline constexpr EnumName<CodebookUpdate> codebook_update_names[] = {
-    {CodebookUpdate::ema, "ema"}, {CodebookUpdate::gradient, "gradient"}
+template <>
+struct enum_names<CodebookUpdate> {
+  static constexpr const char* type = "gea::CodebookUpdate";
+  static constexpr detail::EnumName<CodebookUpdate> table[] = {
+      {CodebookUpdate::ema, "ema"}, {CodebookUpdate::gradient, "gradient"}
+  };
 };
-}  // namespace detail
-
-inline const char* to_string(CodebookUpdate v) { return detail::enum_to_string(v, detail::codebook_update_names); }
-
-inline CodebookUpdate codebook_update_from_string(std::string_view s) {
-  return detail::enum_from_string(s, detail::codebook_update_names, "gea::codebook_update_from_string()", "update");
-}
 
 /// How codebooks start: k-means on the first batch's residuals, or random.
 enum class CodebookInit { kmeans, random };
 
-namespace detail {
-inline constexpr EnumName<CodebookInit> codebook_init_names[] = {
-    {CodebookInit::kmeans, "kmeans"}, {CodebookInit::random, "random"}
+template <>
+struct enum_names<CodebookInit> {
+  static constexpr const char* type = "gea::CodebookInit";
+  static constexpr detail::EnumName<CodebookInit> table[] = {
+      {CodebookInit::kmeans, "kmeans"}, {CodebookInit::random, "random"}
+  };
 };
-}  // namespace detail
-
-inline const char* to_string(CodebookInit v) { return detail::enum_to_string(v, detail::codebook_init_names); }
-
-inline CodebookInit codebook_init_from_string(std::string_view s) {
-  return detail::enum_from_string(s, detail::codebook_init_names, "gea::codebook_init_from_string()", "init");
-}
 
 namespace detail {
 /// A size must be in [1, limit]; the value_error names gea's limit variable.

@@ -48,17 +48,13 @@ RowMatrix<typename Derived::Scalar> truncate_actions(const Eigen::MatrixBase<Der
 
 enum class NormKind { none, min_max, mean_std };
 
-namespace detail {
-inline constexpr EnumName<NormKind> norm_kind_names[] = {
-    {NormKind::none, "none"}, {NormKind::min_max, "min_max"}, {NormKind::mean_std, "mean_std"}
+template <>
+struct enum_names<NormKind> {
+  static constexpr const char* type = "gea::NormKind";
+  static constexpr detail::EnumName<NormKind> table[] = {
+      {NormKind::none, "none"}, {NormKind::min_max, "min_max"}, {NormKind::mean_std, "mean_std"}
+  };
 };
-}  // namespace detail
-
-inline const char* to_string(NormKind v) { return detail::enum_to_string(v, detail::norm_kind_names); }
-
-inline NormKind norm_kind_from_string(std::string_view s) {
-  return detail::enum_from_string(s, detail::norm_kind_names, "gea::norm_kind_from_string()", "normaliser");
-}
 
 /// What min_max normalisation does with values outside [low, high].
 enum class OutOfRange {
@@ -66,17 +62,13 @@ enum class OutOfRange {
   extrapolate  ///< keep the linear map beyond [-1, 1]
 };
 
-namespace detail {
-inline constexpr EnumName<OutOfRange> out_of_range_names[] = {
-    {OutOfRange::clip, "clip"}, {OutOfRange::extrapolate, "extrapolate"}
+template <>
+struct enum_names<OutOfRange> {
+  static constexpr const char* type = "gea::OutOfRange";
+  static constexpr detail::EnumName<OutOfRange> table[] = {
+      {OutOfRange::clip, "clip"}, {OutOfRange::extrapolate, "extrapolate"}
+  };
 };
-}  // namespace detail
-
-inline const char* to_string(OutOfRange v) { return detail::enum_to_string(v, detail::out_of_range_names); }
-
-inline OutOfRange out_of_range_from_string(std::string_view s) {
-  return detail::enum_from_string(s, detail::out_of_range_names, "gea::out_of_range_from_string()", "policy");
-}
 
 /// Per-dimension affine normalisation of one embodiment's actions.
 ///

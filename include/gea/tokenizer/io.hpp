@@ -116,7 +116,7 @@ inline TokenizerConfig tokenizer_config_from_json(const nlohmann::json& j, const
   c.layers = count(j, "", "layers", gea_default.layers, 1, max_tokenizer_layers);
   c.latent = count(j, "", "latent", gea_default.latent, 1, max_tokenizer_width);
   if (!defaults(j, "", "activation"))
-    c.activation = r.convert("/activation", [&] { return activation_from_string(r.string(j, "", "activation")); });
+    c.activation = r.convert("/activation", [&] { return from_string<Activation>(r.string(j, "", "activation")); });
   const auto& q = section(j, "", "rvq");
   r.only_keys(q, "/rvq", {"levels", "codebook_size", "beta", "update", "ema_decay", "ema_eps",
                           "dead_code_threshold", "init", "kmeans_iters"});
@@ -126,18 +126,18 @@ inline TokenizerConfig tokenizer_config_from_json(const nlohmann::json& j, const
   c.rvq.dim = c.latent;
   c.rvq.beta = real(q, "/rvq", "beta", dq.beta);
   if (!defaults(q, "/rvq", "update"))
-    c.rvq.update = r.convert("/rvq/update", [&] { return codebook_update_from_string(r.string(q, "/rvq", "update")); });
+    c.rvq.update = r.convert("/rvq/update", [&] { return from_string<CodebookUpdate>(r.string(q, "/rvq", "update")); });
   c.rvq.ema_decay = real(q, "/rvq", "ema_decay", dq.ema_decay);
   c.rvq.ema_eps = real(q, "/rvq", "ema_eps", dq.ema_eps);
   c.rvq.dead_code_threshold = real(q, "/rvq", "dead_code_threshold", dq.dead_code_threshold);
   if (!defaults(q, "/rvq", "init"))
-    c.rvq.init = r.convert("/rvq/init", [&] { return codebook_init_from_string(r.string(q, "/rvq", "init")); });
+    c.rvq.init = r.convert("/rvq/init", [&] { return from_string<CodebookInit>(r.string(q, "/rvq", "init")); });
   c.rvq.kmeans_iters = count(q, "/rvq", "kmeans_iters", dq.kmeans_iters, 0, index_max);
   const auto& t = section(j, "", "tokens");
   r.only_keys(t, "/tokens", {"offset", "layout"});
   c.token_offset = std::int32_t(count(t, "/tokens", "offset", gea_default.token_offset, 0, index_max));
   if (!defaults(t, "/tokens", "layout"))
-    c.token_layout = r.convert("/tokens/layout", [&] { return token_layout_from_string(r.string(t, "/tokens", "layout")); });
+    c.token_layout = r.convert("/tokens/layout", [&] { return from_string<TokenLayout>(r.string(t, "/tokens", "layout")); });
   if (!defaults(j, "", "mse_includes_padding")) c.mse_includes_padding = r.boolean(j, "", "mse_includes_padding");
   static const nlohmann::json no_embodiments = nlohmann::json::array();
   const auto& emb = defaults(j, "", "embodiments") ? no_embodiments : r.member(j, "", "embodiments");
@@ -151,7 +151,7 @@ inline TokenizerConfig tokenizer_config_from_json(const nlohmann::json& j, const
     static const nlohmann::json no_normalizer = {{"kind", "none"}, {"passthrough", nlohmann::json::array()}};
     const auto& nj = defaults(e, p, "normalizer") ? no_normalizer : r.member(e, p, "normalizer");
     const std::string np = json_child(p, "normalizer");
-    const NormKind kind = r.convert(json_child(np, "kind"), [&] { return norm_kind_from_string(r.string(nj, np, "kind")); });
+    const NormKind kind = r.convert(json_child(np, "kind"), [&] { return from_string<NormKind>(r.string(nj, np, "kind")); });
     if (kind == NormKind::min_max)
       r.only_keys(nj, np, {"kind", "low", "high", "out_of_range", "passthrough"});
     else if (kind == NormKind::mean_std)
@@ -163,7 +163,7 @@ inline TokenizerConfig tokenizer_config_from_json(const nlohmann::json& j, const
         return Normalizer::min_max(r.numbers(nj, np, "low"), r.numbers(nj, np, "high"),
                                    defaults(nj, np, "out_of_range")
                                        ? OutOfRange::clip
-                                       : out_of_range_from_string(r.string(nj, np, "out_of_range")));
+                                       : from_string<OutOfRange>(r.string(nj, np, "out_of_range")));
       if (kind == NormKind::mean_std) return Normalizer::mean_std(r.numbers(nj, np, "mean"), r.numbers(nj, np, "std"));
       return Normalizer::none(dim);
     });

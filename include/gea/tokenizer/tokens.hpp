@@ -20,17 +20,13 @@ namespace gea {
 
 enum class TokenLayout { shared, per_level };
 
-namespace detail {
-inline constexpr EnumName<TokenLayout> token_layout_names[] = {
-    {TokenLayout::shared, "shared"}, {TokenLayout::per_level, "per_level"}
+template <>
+struct enum_names<TokenLayout> {
+  static constexpr const char* type = "gea::TokenLayout";
+  static constexpr detail::EnumName<TokenLayout> table[] = {
+      {TokenLayout::shared, "shared"}, {TokenLayout::per_level, "per_level"}
+  };
 };
-}  // namespace detail
-
-inline const char* to_string(TokenLayout v) { return detail::enum_to_string(v, detail::token_layout_names); }
-
-inline TokenLayout token_layout_from_string(std::string_view s) {
-  return detail::enum_from_string(s, detail::token_layout_names, "gea::token_layout_from_string()", "layout");
-}
 
 /// Codes (N x Q, each in [0, K)) <-> LLM token ids (N x Q).
 struct TokenMap {
