@@ -116,6 +116,14 @@ template <class E = error, class... Args>
   throw E(cat(std::forward<Args>(args)...));
 }
 
+/// `options` once its validate() passed: for a constructor's initialiser list,
+/// where the options must be checked before a member is built from them.
+template <class Options>
+Options validated(Options options) {
+  options.validate();
+  return options;
+}
+
 }  // namespace detail
 }  // namespace gea
 

@@ -54,5 +54,16 @@ void require_shape(const Eigen::DenseBase<Derived>& m, Index rows, Index cols, c
                       m.cols());
 }
 
+/// Throws shape_error unless `m` is a vector (one row, one column, or empty):
+/// for a parameter that means a list of values, where a matrix bound to an
+/// Eigen::Ref of a vector would silently become its first column or its
+/// column-major flattening.
+template <class Derived>
+void require_vector(const Eigen::DenseBase<Derived>& m, const char* where, const char* what) {
+  if (m.rows() != 1 && m.cols() != 1 && m.size() != 0)
+    fail<shape_error>(where, ": ", what, " must be a vector (one row or one column), got ", m.rows(), " x ",
+                      m.cols());
+}
+
 }  // namespace detail
 }  // namespace gea

@@ -192,3 +192,16 @@ TEST_CASE("safetensors names the tensor a request does not fit", "[safetensors][
   REQUIRE_THROWS_AS(w.add_vector("w2", gea::RowMatrix<float>::Zero(2, 2)), gea::shape_error);
   REQUIRE_THROWS_AS(w.add("w", gea::RowMatrix<float>::Zero(1, 1)), gea::value_error);
 }
+
+TEST_CASE("SafetensorsWriter::add_vector takes a list: a 2 x 3 matrix is a shape_error", "[safetensors][errors]") {
+  gea::SafetensorsWriter w;
+  gea::RowMatrix<float> m(2, 3);
+  m << 1, 2, 3, 4, 5, 6;
+  GEA_REQUIRE_THROWS(w.add_vector("m", m), gea::shape_error,
+                     Catch::Equals("gea::SafetensorsWriter::add_vector(): 'm' must be a vector (one row or one "
+                                   "column), got 2 x 3"));
+  w.add_vector("row", m.row(1));
+  const gea::SafetensorsFile f = gea::SafetensorsFile::parse(w.serialize());
+  REQUIRE(f.shape("row") == std::vector<std::int64_t>{3});
+  REQUIRE(f.vector<float>("row") == m.row(1).transpose());
+}

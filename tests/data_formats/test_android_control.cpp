@@ -103,3 +103,13 @@ TEST_CASE("Android Control: bad shards name the file, record, episode and step",
   REQUIRE(gea::read_android_control(path, clamp)[0].actions[0] == gea::UiAction::click({49, 0}));
   std::remove(path.c_str());
 }
+
+TEST_CASE("AndroidControlOptions are validated before any record is read", "[android_control][errors]") {
+  gea::AndroidControlOptions a;
+  a.off_screen = static_cast<gea::OutOfScreen>(9);
+  GEA_REQUIRE_THROWS(gea::AndroidControlReader("/nonexistent/x.tfrecord", a), gea::value_error,
+                     Catch::Equals("gea::AndroidControlOptions::validate(): off_screen must be one of error, clamp, "
+                                   "got 9"));
+  GEA_REQUIRE_THROWS(gea::parse_android_control_episode("", "ctx", a), gea::value_error, Contains("off_screen"));
+  REQUIRE_NOTHROW(gea::AndroidControlOptions{}.validate());
+}

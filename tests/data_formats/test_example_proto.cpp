@@ -106,3 +106,12 @@ TEST_CASE("parse_example rejects malformed bytes with a format_error, never wors
     }
   }
 }
+
+TEST_CASE("ProtoFeature::Kind has the proto's field names in both directions", "[example_proto]") {
+  using Kind = gea::ProtoFeature::Kind;
+  for (Kind k : {Kind::none, Kind::bytes, Kind::floats, Kind::int64s}) REQUIRE(gea::from_string<Kind>(gea::to_string(k)) == k);
+  REQUIRE(gea::to_string(Kind::floats) == std::string("float_list"));
+  GEA_REQUIRE_THROWS(gea::from_string<Kind>("floats"), gea::value_error,
+                     Catch::Equals("gea::from_string<gea::ProtoFeature::Kind>(): 'floats' is not one of none, "
+                                   "bytes_list, float_list, int64_list"));
+}

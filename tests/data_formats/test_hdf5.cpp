@@ -105,4 +105,19 @@ TEST_CASE("ActionStatistics of HDF5 actions match numpy's (OpenVLA's file)", "[h
   REQUIRE(got.num_transitions == want.num_transitions);
   REQUIRE(got.num_trajectories == want.num_trajectories);
 }
+
+TEST_CASE("Hdf5Layout round trips through its string form", "[hdf5]") {
+  for (const auto& n : gea::enum_names<gea::Hdf5Layout>::table)
+    REQUIRE(gea::from_string<gea::Hdf5Layout>(gea::to_string(n.value)) == n.value);
+  GEA_REQUIRE_THROWS(gea::from_string<gea::Hdf5Layout>("libero"), gea::value_error,
+                     Catch::Equals("gea::from_string<gea::Hdf5Layout>(): 'libero' is not one of robomimic, maniskill, "
+                                   "dataset, pattern"));
+}
+
+TEST_CASE("Hdf5Options are validated before the file is opened", "[hdf5][errors]") {
+  gea::Hdf5Options o;
+  o.max_episode_bytes = 0;
+  GEA_REQUIRE_THROWS(gea::Hdf5Demos("/nonexistent/x.h5", "arm", o), gea::value_error,
+                     Catch::Equals("gea::Hdf5Options::validate(): max_episode_bytes must be at least 1, got 0"));
+}
 #endif

@@ -1,6 +1,7 @@
 #include <catch2/catch.hpp>
 
 #include <cstdio>
+#include <filesystem>
 #include <fstream>
 #include <gea/data/norm_stats.hpp>
 
@@ -66,6 +67,18 @@ TEST_CASE("save_action_statistics round trips exactly", "[norm_stats]") {
   REQUIRE(s.q01(0) == Approx(0.049).epsilon(1e-6));
   REQUIRE(s.q99(0) == Approx(4.851).epsilon(1e-6));
   std::remove(path.c_str());
+}
+
+TEST_CASE("save_action_statistics writes atomically: a failed save leaves the old file", "[norm_stats][errors]") {
+  gea::RowMatrix<float> a(4, 2);
+  a << 1, 2, 3, 4, 5, 6, 7, 8;
+  const std::string dir = gea_test::temp_path("stats_dir");
+  std::filesystem::create_directories(dir);
+  GEA_REQUIRE_THROWS(gea::save_action_statistics(dir, {{"x", gea::ActionStatistics::compute(a)}}), gea::io_error,
+                     Contains("gea::save_action_statistics(): cannot replace '" + dir + "'"));
+  REQUIRE(std::filesystem::is_directory(dir));
+  REQUIRE(std::filesystem::is_empty(dir));
+  std::filesystem::remove(dir);
 }
 
 TEST_CASE("load_action_statistics rejects bad files with the JSON path", "[norm_stats][errors]") {

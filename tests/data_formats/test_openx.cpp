@@ -75,3 +75,17 @@ TEST_CASE("OpenXEpisodes rejects bad datasets naming the file, record and embodi
   std::remove((dir + "/features.json").c_str());
   ::rmdir(dir.c_str());
 }
+
+TEST_CASE("OpenXOptions and TFRecordOptions are validated before any file is read", "[openx][errors]") {
+  gea::OpenXOptions o;
+  o.action_key = "";
+  GEA_REQUIRE_THROWS(gea::OpenXEpisodes("/nonexistent/openx", "arm", o), gea::value_error,
+                     Catch::Equals("gea::OpenXOptions::validate(): action_key must be a feature name, got ''"));
+  o = {};
+  o.tfrecord.max_record_bytes = 0;
+  GEA_REQUIRE_THROWS(gea::OpenXEpisodes("/nonexistent/openx", "arm", o), gea::value_error,
+                     Catch::Equals("gea::TFRecordOptions::validate(): max_record_bytes must be at least 1, got 0"));
+  GEA_REQUIRE_THROWS(gea::TFRecordReader("/nonexistent/x.tfrecord", o.tfrecord), gea::value_error,
+                     Contains("max_record_bytes must be at least 1"));
+  REQUIRE_NOTHROW(gea::OpenXOptions{}.validate());
+}

@@ -1,6 +1,7 @@
 #include <catch2/catch.hpp>
 
 #include <cstdio>
+#include <stdexcept>
 #include <gea/data/tfrecord.hpp>
 #include <string>
 #include <vector>
@@ -58,6 +59,33 @@ TEST_CASE("TFRecordWriter round trips plain and GZIP files", "[tfrecord]") {
   w.close();
   REQUIRE(data_test::read_bytes(path) == data_test::read_bytes(shard));
   std::remove(path.c_str());
+}
+
+TEST_CASE("TFRecordWriter writes atomically: nothing at the path before close(), the old file after a throw", "[tfrecord][errors]") {
+  const std::string path = gea_test::temp_path("atomic.tfrecord");
+  {
+    gea::TFRecordWriter w(path);
+    w.write("old");
+  }  // the destructor closes when no exception is in flight
+  REQUIRE(gea::read_tfrecords(path) == std::vector<std::string>{"old"});
+  {
+    gea::TFRecordWriter w(path, gea::TFRecordWriter::Compression::gzip);
+    w.write("new");
+    REQUIRE(gea::read_tfrecords(path) == std::vector<std::string>{"old"});  // still the old file
+    w.close();
+  }
+  REQUIRE(gea::read_tfrecords(path) == std::vector<std::string>{"new"});
+  REQUIRE_THROWS_AS(
+      [&] {
+        gea::TFRecordWriter w(path);
+        w.write(std::string(1 << 20, 'p'));
+        throw std::runtime_error("the producer failed");
+      }(),
+      std::runtime_error);
+  REQUIRE(gea::read_tfrecords(path) == std::vector<std::string>{"new"});
+  std::remove(path.c_str());
+  GEA_REQUIRE_THROWS(gea::TFRecordWriter("/nonexistent/dir/x.tfrecord"), gea::io_error,
+                     Contains("cannot write '/nonexistent/dir/x.tfrecord'"));
 }
 
 TEST_CASE("TFRecordReader rejects damaged files with the file and the record", "[tfrecord][errors]") {

@@ -59,11 +59,17 @@ struct AndroidControlOptions {
   /// A tap outside its screen: an error (default) or moved to the nearest edge.
   OutOfScreen off_screen = OutOfScreen::error;
   TFRecordOptions tfrecord;
+
+  void validate() const {
+    detail::require_named(off_screen, "gea::AndroidControlOptions::validate()", "off_screen");
+    tfrecord.validate();
+  }
 };
 
 /// Decodes one record of an Android Control shard; `context` names the record.
 inline AndroidControlEpisode parse_android_control_episode(std::string_view record, const std::string& context,
                                                            const AndroidControlOptions& options = {}) {
+  options.validate();
   const ProtoFeatures f = parse_example(record, context);
   AndroidControlEpisode ep;
   ep.source = context;
@@ -116,7 +122,7 @@ inline AndroidControlEpisode parse_android_control_episode(std::string_view reco
 class AndroidControlReader {
  public:
   explicit AndroidControlReader(std::string path, AndroidControlOptions options = {})
-      : options_(std::move(options)), reader_(std::move(path), options_.tfrecord) {}
+      : options_(detail::validated(std::move(options))), reader_(std::move(path), options_.tfrecord) {}
 
   /// The next episode; false at the end of the shard.
   bool next(AndroidControlEpisode& episode) {
@@ -136,6 +142,7 @@ class AndroidControlReader {
 /// Every episode of a shard.
 inline std::vector<AndroidControlEpisode> read_android_control(const std::string& path,
                                                                const AndroidControlOptions& options = {}) {
+  options.validate();
   AndroidControlReader reader(path, options);
   std::vector<AndroidControlEpisode> out;
   for (AndroidControlEpisode ep; reader.next(ep);) out.push_back(std::move(ep));

@@ -31,6 +31,7 @@
 #include <vector>
 
 #include "gea/detail/bytes.hpp"
+#include "gea/detail/enum_names.hpp"
 #include "gea/error.hpp"
 
 namespace gea {
@@ -48,14 +49,14 @@ struct ProtoFeature {
   }
 };
 
-inline const char* to_string(ProtoFeature::Kind k) {
-  switch (k) {
-    case ProtoFeature::Kind::bytes: return "bytes_list";
-    case ProtoFeature::Kind::floats: return "float_list";
-    case ProtoFeature::Kind::int64s: return "int64_list";
-    default: return "no list";
-  }
-}
+// The names of tf.train.Feature's oneof fields; "none" when it is not set.
+template <>
+struct enum_names<ProtoFeature::Kind> {
+  static constexpr const char* type = "gea::ProtoFeature::Kind";
+  static constexpr detail::EnumName<ProtoFeature::Kind> table[] = {
+      {ProtoFeature::Kind::none, "none"}, {ProtoFeature::Kind::bytes, "bytes_list"},
+      {ProtoFeature::Kind::floats, "float_list"}, {ProtoFeature::Kind::int64s, "int64_list"}};
+};
 
 /// tf.train.Features: features by name, with typed look-ups whose errors
 /// name `context` (e.g. "'shard.tfrecord' record 3").
@@ -174,6 +175,21 @@ class ProtoReader {
     if (wire_type != want) bad(field, " has wire type ", wire_type, ", expected ", want);
   }
 
+  /// The bytes of a field that must be length-delimited (`what` names it in errors).
+  std::string_view bytes(int wire_type, const char* what) {
+    expect(wire_type, 2, what);
+    std::size_t start = 0;
+    return delimited(start);
+  }
+
+  /// A field holding a message, as a reader of its own.
+  ProtoReader message(int wire_type, const char* what) {
+    expect(wire_type, 2, what);
+    std::size_t start = 0;
+    const std::string_view b = delimited(start);
+    return ProtoReader(b, start, context_);
+  }
+
   template <class... Args>
   [[noreturn]] void bad(Args&&... args) const { bad_at(pos_, std::forward<Args>(args)...); }
   template <class... Args>
@@ -196,13 +212,20 @@ inline float float_from_bits(std::uint32_t bits) {
   return f;
 }
 
-inline void parse_float_list(ProtoReader r, ProtoFeature& f) {
+/// Calls on_field(number, wire_type) for each field of r's message; a field
+/// on_field does not read (it returns false) is skipped, as protobuf skips
+/// unknown fields.
+template <class OnField>
+void for_each_field(ProtoReader& r, OnField&& on_field) {
   while (!r.done()) {
     const auto [field, wt] = r.tag();
-    if (field != 1) {
-      r.skip(wt);
-      continue;
-    }
+    if (!on_field(field, wt)) r.skip(wt);
+  }
+}
+
+inline void parse_float_list(ProtoReader r, ProtoFeature& f) {
+  for_each_field(r, [&](std::uint32_t field, int wt) {
+    if (field != 1) return false;
     if (wt == 5) {
       f.floats.push_back(float_from_bits(r.fixed32()));
     } else if (wt == 2) {  // packed
@@ -214,52 +237,38 @@ inline void parse_float_list(ProtoReader r, ProtoFeature& f) {
     } else {
       r.bad("a float list value has wire type ", wt);
     }
-  }
+    return true;
+  });
 }
 
 inline void parse_int64_list(ProtoReader r, ProtoFeature& f) {
-  while (!r.done()) {
-    const auto [field, wt] = r.tag();
-    if (field != 1) {
-      r.skip(wt);
-      continue;
-    }
+  for_each_field(r, [&](std::uint32_t field, int wt) {
+    if (field != 1) return false;
     if (wt == 0) {
       f.int64s.push_back(std::int64_t(r.varint()));
     } else if (wt == 2) {  // packed
-      std::size_t start = 0;
-      ProtoReader packed(r.delimited(start), start, r.context());
+      ProtoReader packed = r.message(wt, "a packed int64 list");
       while (!packed.done()) f.int64s.push_back(std::int64_t(packed.varint()));
     } else {
       r.bad("an int64 list value has wire type ", wt);
     }
-  }
+    return true;
+  });
 }
 
 inline void parse_bytes_list(ProtoReader r, ProtoFeature& f) {
-  while (!r.done()) {
-    const auto [field, wt] = r.tag();
-    if (field != 1) {
-      r.skip(wt);
-      continue;
-    }
-    r.expect(wt, 2, "a bytes list value");
-    std::size_t start = 0;
-    f.bytes.emplace_back(r.delimited(start));
-  }
+  for_each_field(r, [&](std::uint32_t field, int wt) {
+    if (field != 1) return false;
+    f.bytes.emplace_back(r.bytes(wt, "a bytes list value"));
+    return true;
+  });
 }
 
 inline ProtoFeature parse_feature(ProtoReader r) {
   ProtoFeature f;
-  while (!r.done()) {
-    const auto [field, wt] = r.tag();
-    if (field < 1 || field > 3) {
-      r.skip(wt);
-      continue;
-    }
-    r.expect(wt, 2, "a Feature's list");
-    std::size_t start = 0;
-    ProtoReader list(r.delimited(start), start, r.context());
+  for_each_field(r, [&](std::uint32_t field, int wt) {
+    if (field < 1 || field > 3) return false;
+    const ProtoReader list = r.message(wt, "a Feature's list");
     // oneof: a later member replaces an earlier one.
     f = ProtoFeature{};
     if (field == 1) {
@@ -272,7 +281,8 @@ inline ProtoFeature parse_feature(ProtoReader r) {
       f.kind = ProtoFeature::Kind::int64s;
       parse_int64_list(list, f);
     }
-  }
+    return true;
+  });
   return f;
 }
 
@@ -281,50 +291,36 @@ template <class V, class ParseValue>
 void parse_map_entry(ProtoReader r, std::map<std::string, V>& out, ParseValue value_of) {
   std::string key;
   V value{};
-  while (!r.done()) {
-    const auto [field, wt] = r.tag();
-    std::size_t start = 0;
-    if (field == 1) {
-      r.expect(wt, 2, "a map key");
-      key = std::string(r.delimited(start));
-    } else if (field == 2) {
-      r.expect(wt, 2, "a map value");
-      value = value_of(ProtoReader(r.delimited(start), start, r.context()));
-    } else {
-      r.skip(wt);
-    }
-  }
+  for_each_field(r, [&](std::uint32_t field, int wt) {
+    if (field == 1)
+      key = std::string(r.bytes(wt, "a map key"));
+    else if (field == 2)
+      value = value_of(r.message(wt, "a map value"));
+    else
+      return false;
+    return true;
+  });
   out[key] = std::move(value);
 }
 
-inline ProtoFeatures parse_features(ProtoReader r) {
-  ProtoFeatures out;
-  while (!r.done()) {
-    const auto [field, wt] = r.tag();
-    if (field != 1) {
-      r.skip(wt);
-      continue;
-    }
-    r.expect(wt, 2, "a Features entry");
-    std::size_t start = 0;
-    parse_map_entry(ProtoReader(r.delimited(start), start, r.context()), out.by_name,
-                    [](ProtoReader v) { return parse_feature(v); });
-  }
-  return out;
+// Features { map<string, Feature> feature = 1; }, merged into `out`: a
+// message field given twice merges (protobuf's rule), later entries winning
+// per key.
+inline void parse_features(ProtoReader r, ProtoFeatures& out) {
+  for_each_field(r, [&](std::uint32_t field, int wt) {
+    if (field != 1) return false;
+    parse_map_entry(r.message(wt, "a Features entry"), out.by_name, [](ProtoReader v) { return parse_feature(v); });
+    return true;
+  });
 }
 
 inline std::vector<ProtoFeature> parse_feature_list(ProtoReader r) {
   std::vector<ProtoFeature> out;
-  while (!r.done()) {
-    const auto [field, wt] = r.tag();
-    if (field != 1) {
-      r.skip(wt);
-      continue;
-    }
-    r.expect(wt, 2, "a FeatureList entry");
-    std::size_t start = 0;
-    out.push_back(parse_feature(ProtoReader(r.delimited(start), start, r.context())));
-  }
+  for_each_field(r, [&](std::uint32_t field, int wt) {
+    if (field != 1) return false;
+    out.push_back(parse_feature(r.message(wt, "a FeatureList entry")));
+    return true;
+  });
   return out;
 }
 
@@ -334,18 +330,11 @@ inline std::vector<ProtoFeature> parse_feature_list(ProtoReader r) {
 inline ProtoFeatures parse_example(std::string_view record, const std::string& context = "gea::parse_example()") {
   detail::ProtoReader r(record, 0, context);
   ProtoFeatures out;
-  while (!r.done()) {
-    const auto [field, wt] = r.tag();
-    if (field != 1) {
-      r.skip(wt);
-      continue;
-    }
-    r.expect(wt, 2, "Example.features");
-    std::size_t start = 0;
-    // A message field given twice merges (protobuf's rule): later entries win per key.
-    ProtoFeatures part = detail::parse_features(detail::ProtoReader(r.delimited(start), start, context));
-    for (auto& kv : part.by_name) out.by_name[kv.first] = std::move(kv.second);
-  }
+  detail::for_each_field(r, [&](std::uint32_t field, int wt) {
+    if (field != 1) return false;
+    detail::parse_features(r.message(wt, "Example.features"), out);
+    return true;
+  });
   return out;
 }
 
@@ -354,31 +343,22 @@ inline SequenceExample parse_sequence_example(std::string_view record,
                                               const std::string& context = "gea::parse_sequence_example()") {
   detail::ProtoReader r(record, 0, context);
   SequenceExample out;
-  while (!r.done()) {
-    const auto [field, wt] = r.tag();
-    std::size_t start = 0;
+  detail::for_each_field(r, [&](std::uint32_t field, int wt) {
     if (field == 1) {
-      r.expect(wt, 2, "SequenceExample.context");
-      ProtoFeatures part = detail::parse_features(detail::ProtoReader(r.delimited(start), start, context));
-      for (auto& kv : part.by_name) out.context.by_name[kv.first] = std::move(kv.second);
+      detail::parse_features(r.message(wt, "SequenceExample.context"), out.context);
     } else if (field == 2) {
-      r.expect(wt, 2, "SequenceExample.feature_lists");
-      detail::ProtoReader lists(r.delimited(start), start, context);
-      while (!lists.done()) {
-        const auto [f2, wt2] = lists.tag();
-        if (f2 != 1) {
-          lists.skip(wt2);
-          continue;
-        }
-        lists.expect(wt2, 2, "a FeatureLists entry");
-        std::size_t s2 = 0;
-        detail::parse_map_entry(detail::ProtoReader(lists.delimited(s2), s2, context), out.feature_lists,
+      detail::ProtoReader lists = r.message(wt, "SequenceExample.feature_lists");
+      detail::for_each_field(lists, [&](std::uint32_t f2, int wt2) {
+        if (f2 != 1) return false;
+        detail::parse_map_entry(lists.message(wt2, "a FeatureLists entry"), out.feature_lists,
                                 [](detail::ProtoReader v) { return detail::parse_feature_list(v); });
-      }
+        return true;
+      });
     } else {
-      r.skip(wt);
+      return false;
     }
-  }
+    return true;
+  });
   return out;
 }
 

@@ -26,6 +26,7 @@
 #include <vector>
 
 #include "gea/data/dataset.hpp"
+#include "gea/detail/enum_names.hpp"
 #include "gea/detail/file.hpp"
 #include "gea/error.hpp"
 #include "gea/matrix.hpp"
@@ -39,21 +40,26 @@ enum class Hdf5Layout {
   pattern     ///< a key GROUP/*/NAME: one episode per child of GROUP
 };
 
-inline const char* to_string(Hdf5Layout l) {
-  switch (l) {
-    case Hdf5Layout::robomimic: return "robomimic";
-    case Hdf5Layout::maniskill: return "maniskill";
-    case Hdf5Layout::dataset: return "dataset";
-    case Hdf5Layout::pattern: return "pattern";
-  }
-  return "?";
-}
+template <>
+struct enum_names<Hdf5Layout> {
+  static constexpr const char* type = "gea::Hdf5Layout";
+  static constexpr detail::EnumName<Hdf5Layout> table[] = {{Hdf5Layout::robomimic, "robomimic"},
+                                                           {Hdf5Layout::maniskill, "maniskill"},
+                                                           {Hdf5Layout::dataset, "dataset"},
+                                                           {Hdf5Layout::pattern, "pattern"}};
+};
 
 struct Hdf5Options {
   /// Empty: recognise a known layout. Otherwise the actions dataset's path, or GROUP/*/NAME.
   std::string key;
   /// The largest array one read may allocate (gea's bound: 1 GiB).
   std::uint64_t max_episode_bytes = std::uint64_t(1) << 30;
+
+  void validate() const {
+    if (max_episode_bytes < 1)
+      detail::fail<value_error>("gea::Hdf5Options::validate(): max_episode_bytes must be at least 1, got ",
+                                max_episode_bytes);
+  }
 };
 
 namespace detail {
@@ -222,7 +228,9 @@ inline long long int_attribute(hid_t file, const std::string& object, const char
 class Hdf5Demos : public DemoDataset {
  public:
   Hdf5Demos(std::string path, std::string embodiment, Hdf5Options options = {})
-      : path_(std::move(path)), embodiment_(std::move(embodiment)), options_(std::move(options)) {
+      : path_(std::move(path)),
+        embodiment_(std::move(embodiment)),
+        options_(detail::validated(std::move(options))) {
     static constexpr const char* where = "gea::Hdf5Demos";
     const std::string context = detail::cat(where, ": ", describe());
     detail::require_regular_file(path_, context.c_str());

@@ -17,13 +17,13 @@
 #include <Eigen/Core>
 #include <cstdint>
 #include <cmath>
-#include <fstream>
 #include <map>
 #include <nlohmann/json.hpp>
 #include <string>
 #include <vector>
 
 #include "gea/tokenizer/action.hpp"
+#include "gea/detail/file.hpp"
 #include "gea/detail/read_text.hpp"
 #include "gea/detail/json_reader.hpp"
 #include "gea/error.hpp"
@@ -209,10 +209,7 @@ inline void save_action_statistics(const std::string& path, const std::map<std::
     if (s.num_trajectories >= 0) entry["num_trajectories"] = s.num_trajectories;
     j[name] = entry;
   }
-  std::ofstream out(path, std::ios::trunc);
-  if (!out) detail::fail<io_error>(where, ": cannot open the file for writing");
-  out << j.dump(2) << '\n';
-  if (!out) detail::fail<io_error>(where, ": cannot write the file");
+  detail::write_file_atomic(path, j.dump(2) + '\n', "gea::save_action_statistics()");
 }
 
 }  // namespace gea

@@ -39,6 +39,12 @@ struct OpenXOptions {
   /// The step feature that holds the action (RLDS: "action").
   std::string action_key = "action";
   TFRecordOptions tfrecord;
+
+  void validate() const {
+    if (action_key.empty())
+      detail::fail<value_error>("gea::OpenXOptions::validate(): action_key must be a feature name, got ''");
+    tfrecord.validate();
+  }
 };
 
 /// One field of an RLDS action: its feature name in the records and its size per step.
@@ -185,6 +191,7 @@ class OpenXEpisodes : public DemoDataset {
   OpenXEpisodes(std::string path, std::string embodiment, OpenXOptions options = {})
       : path_(std::move(path)), embodiment_(std::move(embodiment)) {
     static constexpr const char* where = "gea::OpenXEpisodes";
+    options.validate();
     const bool dir = detail::is_directory(path_);
     const std::string folder = dir ? path_ : detail::dirname_of(path_);
     fields_ = rlds_action_fields(folder + "/features.json", options.action_key);

@@ -36,8 +36,8 @@ namespace gea {
 namespace detail {
 
 /// CRC32C (Castagnoli, reflected polynomial 0x82f63b78), the checksum TFRecord
-/// uses; slicing by 8 bytes (eight 256-entry tables): about 0.85 GB/s on one
-/// core here, 4x a byte at a time.
+/// uses; slicing by 8 bytes (eight 256-entry tables), which breaks the chain
+/// of one table look-up per byte that bounds the simple loop.
 inline std::uint32_t crc32c(const unsigned char* p, std::size_t n, std::uint32_t crc = 0) {
   using Tables = std::array<std::array<std::uint32_t, 256>, 8>;
   static const Tables t = [] {
@@ -85,6 +85,12 @@ struct TFRecordOptions {
   /// A record longer than this is a format_error (gea's choice of bound: 1 GiB,
   /// far above any released RLDS episode or Android Control episode).
   std::uint64_t max_record_bytes = std::uint64_t(1) << 30;
+
+  void validate() const {
+    if (max_record_bytes < 1)
+      detail::fail<value_error>("gea::TFRecordOptions::validate(): max_record_bytes must be at least 1, got ",
+                                max_record_bytes);
+  }
 };
 
 /// Reads the records of one TFRecord file in order, plain or GZIP (detected
@@ -93,7 +99,7 @@ struct TFRecordOptions {
 class TFRecordReader {
  public:
   explicit TFRecordReader(std::string path, TFRecordOptions options = {})
-      : path_(std::move(path)), options_(options) {
+      : path_(std::move(path)), options_(detail::validated(options)) {
     static constexpr const char* where = "gea::TFRecordReader";
     detail::require_regular_file(path_, where);
     file_.reset(gzopen(path_.c_str(), "rb"));
@@ -194,23 +200,43 @@ class TFRecordReader {
 
 /// Every record of a TFRecord file.
 inline std::vector<std::string> read_tfrecords(const std::string& path, TFRecordOptions options = {}) {
+  options.validate();
   TFRecordReader reader(path, options);
   std::vector<std::string> out;
   for (std::string r; reader.next(r);) out.push_back(std::move(r));
   return out;
 }
 
-/// Writes TFRecord files, plain or GZIP (TensorFlow reads both).
+/// Writes TFRecord files, plain or GZIP (TensorFlow reads both). The records
+/// go to a temporary file beside `path` that close() renames into place, so a
+/// reader never sees a part of the file. The destructor closes too (without
+/// reporting a failure), unless it runs because an exception is unwinding the
+/// stack: then the temporary file is removed and `path` is left as it was.
 class TFRecordWriter {
  public:
   enum class Compression { none, gzip };
 
   explicit TFRecordWriter(std::string path, Compression compression = Compression::none)
-      : path_(std::move(path)) {
-    file_.reset(gzopen(path_.c_str(), compression == Compression::gzip ? "wb9" : "wbT"));
-    if (!file_) detail::fail<io_error>("gea::TFRecordWriter: cannot open '", path_, "' for writing");
+      : path_(std::move(path)), unwinding_(std::uncaught_exceptions()) {
+    temp_ = std::make_unique<detail::AtomicFile>(path_, "gea::TFRecordWriter");
+    // zlib closes the descriptor it is given; the AtomicFile keeps its own to
+    // flush and rename after gzclose.
+    const int fd = detail::os::duplicate(temp_->descriptor());
+    if (fd >= 0) file_.reset(gzdopen(fd, compression == Compression::gzip ? "wb9" : "wbT"));
+    if (!file_) {
+      if (fd >= 0) detail::os::close(fd);
+      detail::fail<io_error>("gea::TFRecordWriter: cannot open '", path_, "' for writing");
+    }
   }
-  ~TFRecordWriter() = default;
+  TFRecordWriter(TFRecordWriter&&) = default;
+  TFRecordWriter& operator=(TFRecordWriter&&) = delete;
+  ~TFRecordWriter() {
+    if (std::uncaught_exceptions() > unwinding_) return;  // the members discard the temporary file
+    try {
+      close();
+    } catch (const error&) {
+    }
+  }
 
   void write(const std::string& record) {
     unsigned char header[12], footer[4];
@@ -227,7 +253,9 @@ class TFRecordWriter {
   void close() {
     if (!file_) return;
     const int r = gzclose(file_.release());
+    const std::unique_ptr<detail::AtomicFile> temp = std::move(temp_);
     if (r != Z_OK) detail::fail<io_error>("gea::TFRecordWriter::close(): cannot write '", path_, "'");
+    temp->commit();
   }
 
  private:
@@ -243,7 +271,9 @@ class TFRecordWriter {
   }
 
   std::string path_;
-  detail::GzHandle file_;
+  int unwinding_;  // std::uncaught_exceptions() when constructed
+  std::unique_ptr<detail::AtomicFile> temp_;
+  detail::GzHandle file_;  // after temp_: closed before it is discarded
 };
 
 }  // namespace gea

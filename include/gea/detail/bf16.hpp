@@ -163,9 +163,9 @@ GEA_BF16_AVX512_TARGET void tile_avx512(const Linear& p, Index r, Index j) {
 #endif
 
 // Output rows of one block by input rows in fours, so each widened weight
-// serves up to four inputs: batch 4 on a 4096 x 4096 layer takes about 2 ms
-// where four passes of the one-row kernel take 4 ms or more. (Four output rows
-// a tile rather than two or eight: no difference measured.)
+// serves up to four inputs: a batch reads the weights once per four rows
+// instead of once per row, and the weights are what a layer's time goes to.
+// (Four output rows a tile rather than two or eight: no difference measured.)
 template <int R>
 void tile_rows(Isa isa, const Linear& p, Index r, Index j, Index block) {
   constexpr int C = 4;
@@ -199,8 +199,8 @@ inline void slice(Isa isa, const Linear& p, Index begin, Index end) {
   }
 }
 
-// Below this many weights a product stays in the calling thread: the hand-off
-// to a worker costs a few microseconds.
+// Below this many weights per slice a product stays in the calling thread
+// (detail::slice_work).
 inline constexpr double min_weights_per_part = double(1 << 16);
 // Slices of the outputs start at multiples of this.
 inline constexpr Index grain = 64;
@@ -214,14 +214,9 @@ inline void linear(const Linear& p, Isa isa = best_isa()) {
   GEA_ASSERT(p.n <= 1 || (p.ldx >= p.depth && p.ldy >= p.out));
   GEA_ASSERT(isa == Isa::portable || has_avx512());
   if (p.n <= 0 || p.out <= 0) return;
-  const int threads = ThreadPool::instance().threads();
-  const double work = double(p.out) * double(p.depth);
-  int parts = 1;
-  if (threads > 1 && work >= 2 * min_weights_per_part)
-    parts = int(std::min({double(threads), work / min_weights_per_part, double((p.out + grain - 1) / grain)}));
-  const Index grains = (p.out + grain - 1) / grain;
-  auto begin = [&](int part) { return std::min(p.out, grains * Index(part) / Index(parts) * grain); };
-  ThreadPool::instance().parallel_for(parts, [&](int part) { slice(isa, p, begin(part), begin(part + 1)); });
+  const Slices slices = slice_work(p.out, grain, double(p.out) * double(p.depth), min_weights_per_part);
+  ThreadPool::instance().parallel_for(slices.parts,
+                                      [&](int part) { slice(isa, p, slices.begin(part), slices.end(part)); });
 }
 
 }  // namespace gea::detail::bf16

@@ -127,11 +127,11 @@ class GemmPlan {
     const Index block = by_rows ? blocking_[0]->nc() : blocking_[0]->mc();
     using Traits = Eigen::internal::gebp_traits<Scalar, Scalar>;
     const Index grain = block < side ? block : Index(by_rows ? Traits::nr : Traits::mr) * 4;
-    const int parts = split(double(m) * double(n) * double(k), side, grain, min_macs_per_part);
-    prepare(m, n, k, parts);
+    const Slices slices = slice_work(side, grain, double(m) * double(n) * double(k), min_macs_per_part);
+    prepare(m, n, k, slices.parts);
     constexpr int R = Eigen::RowMajor, C = Eigen::ColMajor;
-    ThreadPool::instance().parallel_for(parts, [&](int p) {
-      const Index begin = slice_begin(side, parts, p, grain), len = slice_begin(side, parts, p + 1, grain) - begin;
+    ThreadPool::instance().parallel_for(slices.parts, [&](int p) {
+      const Index begin = slices.begin(p), len = slices.end(p) - begin;
       // op(A) of a row-major buffer is row-major; its transpose is column-major.
       if (by_rows)
         product<TransA ? C : R, TransB ? C : R>(len, n, k, a + (TransA ? begin : begin * lda), lda, b,
@@ -151,26 +151,12 @@ class GemmPlan {
       out *= beta;
   }
 
-  // Below these sizes a product stays in one thread: the hand-off to a worker
-  // costs a few microseconds.
+  // Below these sizes per slice a product stays in one thread (detail::slice_work).
   static constexpr double min_macs_per_part = double(1 << 21);
   static constexpr double min_gemv_values_per_part = double(1 << 16);
   // A one-row product is cut at multiples of 64 outputs (Eigen's kernels take
   // rows of a matrix-vector product 8 or 4 at a time).
   static constexpr Index gemv_grain = 64;
-
-  // Threads for `work`, at most one per `grain` entries of the side that is cut.
-  static int split(double work, Index side, Index grain, double min_per_part) {
-    const int threads = ThreadPool::instance().threads();
-    if (threads <= 1 || work < 2 * min_per_part) return 1;
-    const double by_work = work / min_per_part, by_side = double((side + grain - 1) / grain);
-    return int(std::max(1.0, std::min({double(threads), by_work, by_side})));
-  }
-  // Slice p of [0, side) in `parts`, on `grain`-entry boundaries.
-  static Index slice_begin(Index side, int parts, int p, Index grain) {
-    const Index grains = (side + grain - 1) / grain;
-    return std::min(side, grains * Index(p) / Index(parts) * grain);
-  }
 
   // One row: a matrix-vector product, which needs no packing of op(B); its
   // outputs are cut into slices, one per thread.
@@ -180,9 +166,9 @@ class GemmPlan {
     using VecMap = Eigen::Map<const Eigen::Matrix<Scalar, Eigen::Dynamic, 1>, 0, Eigen::InnerStride<>>;
     using OutMap = Eigen::Map<Eigen::Matrix<Scalar, Eigen::Dynamic, 1>>;
     const VecMap x(a, k, Eigen::InnerStride<>(TransA ? lda : 1));
-    const int parts = split(double(n) * double(k), n, gemv_grain, min_gemv_values_per_part);
-    ThreadPool::instance().parallel_for(parts, [&](int p) {
-      const Index begin = slice_begin(n, parts, p, gemv_grain), len = slice_begin(n, parts, p + 1, gemv_grain) - begin;
+    const Slices slices = slice_work(n, gemv_grain, double(n) * double(k), min_gemv_values_per_part);
+    ThreadPool::instance().parallel_for(slices.parts, [&](int p) {
+      const Index begin = slices.begin(p), len = slices.end(p) - begin;
       OutMap y(c + begin, len);
       if constexpr (TransB) {
         Eigen::Map<const RowMatrix<Scalar>, 0, Eigen::OuterStride<>> bt(b + begin * ldb, len, k,
@@ -198,16 +184,16 @@ class GemmPlan {
   // C (m x n) += alpha A B^T for m <= few_rows_max: output slices over the
   // pool as gemv(); within a slice, blocks of few_rows_block weight rows
   // (256 KB at k = 4096, in L2) times each row of A, by Eigen's
-  // matrix-vector kernel. At 4096 x 4096 and 2 threads this took 7-27 ms for
-  // 2-16 rows where blocked packing took 33-35 ms for 9-16.
+  // matrix-vector kernel. For so few rows, packing op(B) costs more than the
+  // product it prepares.
   static constexpr Index few_rows_max = 16, few_rows_block = 16;
   static void few_rows(Index m, Index n, Index k, Scalar alpha, const Scalar* a, Index lda, const Scalar* b,
                        Index ldb, Scalar* c, Index ldc) {
     using VecMap = Eigen::Map<const Eigen::Matrix<Scalar, Eigen::Dynamic, 1>>;
     using OutMap = Eigen::Map<Eigen::Matrix<Scalar, Eigen::Dynamic, 1>>;
-    const int parts = split(double(m) * double(n) * double(k), n, gemv_grain, min_gemv_values_per_part);
-    ThreadPool::instance().parallel_for(parts, [&](int p) {
-      const Index begin = slice_begin(n, parts, p, gemv_grain), end = slice_begin(n, parts, p + 1, gemv_grain);
+    const Slices slices = slice_work(n, gemv_grain, double(m) * double(n) * double(k), min_gemv_values_per_part);
+    ThreadPool::instance().parallel_for(slices.parts, [&](int p) {
+      const Index begin = slices.begin(p), end = slices.end(p);
       for (Index j = begin; j < end; j += few_rows_block) {
         const Index len = std::min(few_rows_block, end - j);
         const Eigen::Map<const RowMatrix<Scalar>, 0, Eigen::OuterStride<>> block(b + j * ldb, len, k,

@@ -11,7 +11,9 @@
 #include <algorithm>
 #include <atomic>
 #include <condition_variable>
+#include <cstddef>
 #include <cstdlib>
+#include <limits>
 #include <memory>
 #include <mutex>
 #include <thread>
@@ -70,7 +72,7 @@ class ThreadPool {
     }
     wake_.notify_all();
     work(job);  // the caller takes parts too; part 0 is always its own
-    // The workers usually finish within microseconds of the caller: spin a
+    // The workers usually finish just after the caller: spin a
     // little before sleeping, so a chain of products (an MLP's layers) does
     // not pay a sleep and a wake-up per layer.
     for (int i = 0; i < spin_rounds && pending_.load(std::memory_order_acquire) != 0; ++i) pause();
@@ -200,6 +202,35 @@ class ThreadPool {
   pid_t owner_pid_ = 0;
 #endif
 };
+
+/// A range [0, size) cut into `parts` slices for the pool, each starting on a
+/// multiple of `grain` entries, so that a kernel working `grain` entries at a
+/// time runs the same path on every slice as on the uncut range.
+struct Slices {
+  std::ptrdiff_t size = 0, grain = 1;
+  int parts = 1;
+
+  std::ptrdiff_t begin(int part) const {
+    const std::ptrdiff_t grains = (size + grain - 1) / grain;
+    return std::min(size, grains * part / parts * grain);
+  }
+  std::ptrdiff_t end(int part) const { return begin(part + 1); }
+};
+
+/// How to cut `size` entries that hold `work` units of work: one slice per
+/// `min_work_per_part` units (below that, the hand-off to a worker costs more
+/// than it saves), at most one per `grain` entries, per thread of the pool
+/// and `max_parts`; a single slice under two slices' worth of work.
+inline Slices slice_work(std::ptrdiff_t size, std::ptrdiff_t grain, double work, double min_work_per_part,
+                         int max_parts = std::numeric_limits<int>::max()) {
+  Slices s{size, grain, 1};
+  const int threads = ThreadPool::instance().threads();
+  if (threads > 1 && work >= 2 * min_work_per_part) {
+    const double by_work = work / min_work_per_part, by_size = double((size + grain - 1) / grain);
+    s.parts = int(std::max(1.0, std::min({double(threads), double(max_parts), by_work, by_size})));
+  }
+  return s;
+}
 
 }  // namespace detail
 }  // namespace gea

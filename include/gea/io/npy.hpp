@@ -129,31 +129,15 @@ RowMatrix<S> parse_npy(const std::vector<unsigned char>& bytes, const std::strin
     bad("data has " + std::to_string(bytes.size() - data_at) + " bytes, shape needs " + std::to_string(need));
   const bool host_little = detail::host_is_little_endian();
   const bool swap = (h.byte_order == '<' && !host_little) || (h.byte_order == '>' && host_little);
+  const detail::ElementType type = h.kind == 'f' ? (h.item == 4 ? detail::ElementType::f32 : detail::ElementType::f64)
+                                                 : (h.item == 4 ? detail::ElementType::i32 : detail::ElementType::i64);
   RowMatrix<S> out(rows, cols);
-  for (Index i = 0; i < rows * cols; ++i) {
-    unsigned char buf[8];
-    std::memcpy(buf, bytes.data() + data_at + std::size_t(i) * h.item, h.item);
-    if (swap) detail::reverse_bytes(buf, h.item);
-    double v = 0;
-    if (h.kind == 'f' && h.item == 4) {
-      float f;
-      std::memcpy(&f, buf, 4);
-      v = f;
-    } else if (h.kind == 'f') {
-      std::memcpy(&v, buf, 8);
-    } else if (h.item == 4) {
-      std::int32_t x;
-      std::memcpy(&x, buf, 4);
-      v = double(x);
-    } else {
-      std::int64_t x;
-      std::memcpy(&x, buf, 8);
-      v = double(x);
-    }
-    // Fortran order stores column after column.
-    const Index r = h.fortran ? i % rows : i / cols;
-    const Index c = h.fortran ? i / rows : i % cols;
-    out(r, c) = S(v);
+  if (!h.fortran) {
+    detail::decode_elements(type, bytes.data() + data_at, std::size_t(rows * cols), swap, out.data());
+  } else {  // column after column
+    Eigen::Matrix<S, Eigen::Dynamic, Eigen::Dynamic, Eigen::ColMajor> by_column(rows, cols);
+    detail::decode_elements(type, bytes.data() + data_at, std::size_t(rows * cols), swap, by_column.data());
+    out = by_column;
   }
   return out;
 }

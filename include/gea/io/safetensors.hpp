@@ -44,43 +44,21 @@ struct DtypeInfo {
   std::size_t size;
   bool is_float;
   bool readable;  // gea converts it on load
+  ElementType type;  // when readable
 };
 
 inline const DtypeInfo* find_dtype(const std::string& name) {
+  using E = ElementType;
   static const DtypeInfo table[] = {
-      {"F64", 8, true, true},   {"F32", 4, true, true},      {"F16", 2, true, true},
-      {"BF16", 2, true, true},  {"I64", 8, false, true},     {"I32", 4, false, true},
-      {"I16", 2, false, true},  {"I8", 1, false, true},      {"U64", 8, false, true},
-      {"U32", 4, false, true},  {"U16", 2, false, true},     {"U8", 1, false, true},
-      {"BOOL", 1, false, true}, {"F8_E4M3", 1, true, false}, {"F8_E5M2", 1, true, false},
+      {"F64", 8, true, true, E::f64},      {"F32", 4, true, true, E::f32},       {"F16", 2, true, true, E::f16},
+      {"BF16", 2, true, true, E::bf16},    {"I64", 8, false, true, E::i64},      {"I32", 4, false, true, E::i32},
+      {"I16", 2, false, true, E::i16},     {"I8", 1, false, true, E::i8},        {"U64", 8, false, true, E::u64},
+      {"U32", 4, false, true, E::u32},     {"U16", 2, false, true, E::u16},      {"U8", 1, false, true, E::u8},
+      {"BOOL", 1, false, true, E::boolean}, {"F8_E4M3", 1, true, false, E::u8}, {"F8_E5M2", 1, true, false, E::u8},
   };
   for (const auto& d : table)
     if (name == d.name) return &d;
   return nullptr;
-}
-
-inline float half_to_float(std::uint16_t h) {
-  const std::uint32_t sign = std::uint32_t(h & 0x8000u) << 16;
-  std::uint32_t exp = (h >> 10) & 0x1fu;
-  std::uint32_t mant = h & 0x3ffu;
-  std::uint32_t bits;
-  if (exp == 0x1f) {
-    bits = sign | 0x7f800000u | (mant << 13);  // Inf or NaN
-  } else if (exp != 0) {
-    bits = sign | ((exp + 112u) << 23) | (mant << 13);
-  } else if (mant == 0) {
-    bits = sign;  // +-0
-  } else {        // subnormal half: normalise
-    exp = 113;
-    while ((mant & 0x400u) == 0) {
-      mant <<= 1;
-      --exp;
-    }
-    bits = sign | (exp << 23) | ((mant & 0x3ffu) << 13);
-  }
-  float f;
-  std::memcpy(&f, &bits, 4);
-  return f;
 }
 
 template <class S>
@@ -279,37 +257,21 @@ class SafetensorsFile {
     if (!d->readable) fail("tensor()", name, "has dtype " + t.dtype + ", which gea does not convert");
     if (d->is_float && !std::is_floating_point_v<S>)
       fail("tensor()", name, "is " + t.dtype + " and cannot be read as integers");
-    const unsigned char* p = bytes_.data() + data_start_ + t.begin;
-    const std::size_t n = element_count(t);
-    const std::string& dt = t.dtype;
-    auto each = [&](auto tag) {
-      using T = decltype(tag);
-      for (std::size_t i = 0; i < n; ++i) out[i] = static_cast<S>(detail::load_le<T>(p + i * sizeof(T)));
-    };
-    if (dt == "F32") each(float{});
-    else if (dt == "F64") each(double{});
-    else if (dt == "I64") each(std::int64_t{});
-    else if (dt == "I32") each(std::int32_t{});
-    else if (dt == "I16") each(std::int16_t{});
-    else if (dt == "I8") each(std::int8_t{});
-    else if (dt == "U64") each(std::uint64_t{});
-    else if (dt == "U32") each(std::uint32_t{});
-    else if (dt == "U16") each(std::uint16_t{});
-    else if (dt == "U8") each(std::uint8_t{});
-    else if (dt == "BOOL") {
-      for (std::size_t i = 0; i < n; ++i) out[i] = static_cast<S>(p[i] != 0);
-    } else if (dt == "F16" || dt == "BF16") {
-      const bool half = dt == "F16";
-      for (std::size_t i = 0; i < n; ++i) {
-        const auto h = detail::load_le<std::uint16_t>(p + 2 * i);
-        out[i] = static_cast<S>(half ? detail::half_to_float(h) : detail::bf16_to_float(h));
-      }
-    } else {
-      GEA_ASSERT(false);
-    }
+    // validate() refused a big-endian host: the data is in the host's order.
+    detail::decode_elements(d->type, bytes_.data() + data_start_ + t.begin, element_count(t), false, out);
   }
 
+  // The file's checks, in the order a reader depends on them: the header's
+  // length, its JSON, every entry, and the entries' ranges tiling the data.
   void validate() {
+    const std::size_t header_bytes = check_header_length();
+    const nlohmann::json header = parse_header(header_bytes);
+    read_entries(header, bytes_.size() - data_start_);
+    check_tiling(bytes_.size() - data_start_);
+  }
+
+  /// Checks the 8-byte length field against the file and the limit; sets data_start_.
+  std::size_t check_header_length() {
     if (!detail::host_is_little_endian())
       fail_file("gea reads safetensors only on little-endian machines");
     const std::uint64_t size = bytes_.size();
@@ -319,31 +281,34 @@ class SafetensorsFile {
       fail_file("header length " + std::to_string(n) + " is larger than the file (" +
                 std::to_string(size) + " bytes)");
     data_start_ = 8 + std::size_t(n);
-    const std::size_t data_size = std::size_t(size) - data_start_;
-
     if (n > max_safetensors_header_bytes)
       fail_file("header of " + std::to_string(n) + " bytes is larger than gea::max_safetensors_header_bytes (" +
                 std::to_string(max_safetensors_header_bytes) + ")");
+    return std::size_t(n);
+  }
 
+  /// The header's JSON object, refused if it has a duplicate key, nests too
+  /// deep or has too many entries.
+  nlohmann::json parse_header(std::size_t n) const {
     // Duplicate keys are legal JSON that nlohmann would silently collapse, so a
     // linear SAX pass finds them (and bounds nesting and the tensor count)
     // before the document is built.
     const char* begin = reinterpret_cast<const char*>(bytes_.data() + 8);
     detail::SafetensorsHeaderCheck check;
+    nlohmann::json header;
     try {
       nlohmann::json::sax_parse(begin, begin + n, &check);
+      if (check.problem.empty()) header = nlohmann::json::parse(begin, begin + n);
     } catch (const nlohmann::json::exception& e) {
       fail_file(std::string("header is not valid JSON: ") + e.what());
     }
     if (!check.problem.empty()) fail_file(check.problem);
-    nlohmann::json header;
-    try {
-      header = nlohmann::json::parse(begin, begin + n);
-    } catch (const nlohmann::json::exception& e) {
-      fail_file(std::string("header is not valid JSON: ") + e.what());
-    }
     if (!header.is_object()) fail_file("header must be a JSON object");
+    return header;
+  }
 
+  /// __metadata__ into metadata_, every other entry into tensors_.
+  void read_entries(const nlohmann::json& header, std::size_t data_size) {
     for (auto it = header.begin(); it != header.end(); ++it) {
       const std::string& name = it.key();
       const nlohmann::json& v = it.value();
@@ -358,8 +323,10 @@ class SafetensorsFile {
       }
       tensors_[name] = parse_entry(name, v, data_size);
     }
+  }
 
-    // The ranges must tile the data section exactly.
+  /// The tensors' byte ranges must tile the data section exactly: no overlap, no gap.
+  void check_tiling(std::size_t data_size) const {
     std::vector<std::pair<const std::string*, const TensorInfo*>> order;
     for (const auto& kv : tensors_) order.emplace_back(&kv.first, &kv.second);
     std::sort(order.begin(), order.end(), [](const auto& a, const auto& b) {
@@ -439,10 +406,8 @@ class SafetensorsWriter {
   template <class Derived>
   void add_vector(const std::string& name, const Eigen::MatrixBase<Derived>& v) {
     using S = typename Derived::Scalar;
-    if (v.rows() != 1 && v.cols() != 1)
-      detail::fail<shape_error>("gea::SafetensorsWriter::add_vector(): '", name, "' is ", v.rows(),
-                                " x ", v.cols(), ", not a vector");
-    const Vector<S> c = v.reshaped();
+    detail::require_vector(v, "gea::SafetensorsWriter::add_vector()", ("'" + name + "'").c_str());
+    const Vector<S> c = v.reshaped();  // a vector: either order is its order
     add_tensor<S>(name, {std::int64_t(c.size())}, c.data());
   }
 
