@@ -42,8 +42,12 @@ void gea_forward(benchmark::State& state, Index batch) {
   const gea::Mlp& mlp = encoder();
   gea::Mlp::Workspace ws;
   const auto x = gea_bench::normal(batch, kEncoder.front(), 1);
-  mlp.forward(x, ws);
-  for (auto _ : state) benchmark::DoNotOptimize(mlp.forward(x, ws).data());
+  gea::RowMatrix<float> y(batch, kEncoder.back());
+  mlp.predict_into(x, y, ws);
+  for (auto _ : state) {
+    mlp.predict_into(x, y, ws);
+    benchmark::DoNotOptimize(y.data());
+  }
   gea_bench::set_counters(state, batch, gea_bench::flops_per_sample(kEncoder));
 }
 
@@ -73,8 +77,7 @@ void torch_forward(benchmark::State& state, Index batch) {
   const torch::Tensor x = gea_bench::to_torch(x_g);
   const auto& layers = torch_encoder();
   c10::InferenceMode guard;
-  gea::Mlp::Workspace ws;
-  const auto& ref = encoder().forward(x_g, ws);
+  const gea::RowMatrix<float> ref = encoder().predict(x_g);
   gea_bench::check_agreement(state, gea_bench::torch_mlp(layers, x), ref.data(), ref.size(), 1e-4);
   for (auto _ : state) benchmark::DoNotOptimize(gea_bench::torch_mlp(layers, x).data_ptr());
   gea_bench::set_counters(state, batch, gea_bench::flops_per_sample(kEncoder));

@@ -105,8 +105,9 @@ void preprocess_screen(benchmark::State& state, gea::Interpolation interpolation
   options.interpolation = interpolation;
   gea::ImagePreprocessor pre(options);
   gea::RowMatrix<float> out(3, 384 * 384);
+  gea::ImagePreprocessor::Workspace ws;
   for (auto _ : state) {
-    pre(screen, out);
+    pre.preprocess_into(screen, out, ws);
     benchmark::DoNotOptimize(out.data());
   }
   state.SetItemsProcessed(state.iterations());

@@ -81,7 +81,7 @@ Matrix random_matrix(Index rows, Index cols, std::uint64_t seed, double scale = 
 }
 
 gea::Mlp mlp_from_fixture(const gea::SafetensorsFile& file, const std::string& act) {
-  gea::Mlp mlp = gea::Mlp::zeros({5, 8, 3}, gea::activation_from_string(act));
+  gea::Mlp mlp = gea::Mlp::zeros({5, 8, 3}, gea::from_string<gea::Activation>(act));
   for (Index l = 0; l < mlp.num_layers(); ++l) {
     const std::string p = act + ".layers." + std::to_string(l);
     mlp.weight(l) = file.matrix<float>(p + ".weight", mlp.widths()[l + 1], mlp.widths()[l]);
@@ -147,8 +147,7 @@ TEST_CASE("MlpBf16 matches PyTorch with bf16 weights", "[bf16][golden]") {
     const Matrix expected = file.matrix<float>(std::string(act) + ".y");
     CHECK(gea_test::rel_err(y, expected) < 1e-6);
     // The float32 MLP is off by the weight rounding: far more than the above.
-    gea::Mlp::Workspace wsf;
-    CHECK(gea_test::rel_err(mlp.forward(x, wsf), expected) > 1e-4);
+    CHECK(gea_test::rel_err(mlp.predict(x), expected) > 1e-4);
   }
 }
 
@@ -159,9 +158,8 @@ TEST_CASE("MlpBf16 stays within the derived bound of the float32 MLP", "[bf16]")
     const gea::Mlp mlp({300, 517, 260, 21}, act, 7);
     const gea::MlpBf16 bf(mlp);
     const Matrix x = random_matrix(6, 300, 3);
-    gea::Mlp::Workspace wsf;
     gea::MlpBf16::Workspace wsb;
-    const Matrix yf = mlp.forward(x, wsf);
+    const Matrix yf = mlp.predict(x);
     const Matrix& yb = bf.forward(x, wsb);
     const MatrixD bound = error_bound(mlp, bf, x);
     const MatrixD err = (yb.cast<double>() - yf.cast<double>()).cwiseAbs();
@@ -186,9 +184,8 @@ TEST_CASE("MlpBf16 on GEA's action decoder: each layer within its bound, the who
     layer.weight(0) = mlp.weight(l);
     layer.bias(0) = mlp.bias(l);
     const gea::MlpBf16 layer_bf(layer);
-    gea::Mlp::Workspace wsf;
     gea::MlpBf16::Workspace wsb;
-    const Matrix yf = layer.forward(a, wsf);
+    const Matrix yf = layer.predict(a);
     const MatrixD bound = error_bound(layer, layer_bf, a);
     const MatrixD err = (layer_bf.forward(a, wsb).cast<double>() - yf.cast<double>()).cwiseAbs();
     CHECK((err.array() <= bound.array()).all());
@@ -201,9 +198,8 @@ TEST_CASE("MlpBf16 on GEA's action decoder: each layer within its bound, the who
   // that much relative rms error and L layers sqrt(L) times it: 4.5e-3 here.
   // Measured with seeds 1 and 2 and 8 inputs: rms 3.0e-3 to 3.3e-3 of the
   // output rms, max 2.9e-3 to 3.9e-3 of max |y|.
-  gea::Mlp::Workspace wsf;
   gea::MlpBf16::Workspace wsb;
-  const Matrix yf = mlp.forward(x, wsf);
+  const Matrix yf = mlp.predict(x);
   const Matrix& yb = bf.forward(x, wsb);
   const double spread = std::sqrt(double(mlp.num_layers())) * u_bf16 / std::sqrt(3.0);
   CHECK((yb - yf).norm() < 2 * spread * yf.norm());

@@ -12,7 +12,7 @@ void check_against_fixture(const std::string& act_name, double fwd_tol, double g
   const auto file = gea::SafetensorsFile::load(gea_test::data("mlp_" + act_name + ".safetensors"));
   const std::string tag = std::is_same_v<Scalar, float> ? "f32." : "f64.";
   const std::vector<gea::Index> widths = {5, 16, 12, 3};
-  gea::MlpT<Scalar> mlp(widths, gea::activation_from_string(act_name), 0);
+  gea::MlpT<Scalar> mlp(widths, gea::from_string<gea::Activation>(act_name), 0);
   for (gea::Index l = 0; l < mlp.num_layers(); ++l) {
     mlp.weight(l) = file.matrix<Scalar>(tag + "layers." + std::to_string(l) + ".weight", widths[l + 1], widths[l]);
     mlp.bias(l) = file.vector<Scalar>(tag + "layers." + std::to_string(l) + ".bias", widths[l + 1]);
@@ -46,7 +46,7 @@ TEST_CASE("MLP forward and backward match PyTorch", "[mlp][golden]") {
 TEST_CASE("MLP gradients equal finite differences in double", "[mlp][gradcheck]") {
   for (const char* act : kActivations) {
     INFO("activation " << act);
-    gea::MlpD mlp({4, 7, 6, 3}, gea::activation_from_string(act), 11);
+    gea::MlpD mlp({4, 7, 6, 3}, gea::from_string<gea::Activation>(act), 11);
     gea::Rng rng(5);
     gea::RowMatrix<double> x(5, 4), w(5, 3);
     for (gea::Index i = 0; i < x.size(); ++i) x.data()[i] = rng.normal();
@@ -141,7 +141,7 @@ TEST_CASE("MLP forward is independent of the batch around a sample", "[mlp]") {
 TEST_CASE("MLP rejects bad shapes and misuse", "[mlp][errors]") {
   REQUIRE_THROWS_AS(gea::Mlp({4}, gea::Activation::relu), gea::shape_error);
   REQUIRE_THROWS_AS(gea::Mlp({4, 0, 2}, gea::Activation::relu), gea::shape_error);
-  REQUIRE_THROWS_AS(gea::activation_from_string("swish"), gea::value_error);
+  REQUIRE_THROWS_AS(gea::from_string<gea::Activation>("swish"), gea::value_error);
   gea::Mlp mlp({4, 8, 2}, gea::Activation::relu, 1);
   REQUIRE_THROWS_WITH(mlp.forward(gea::RowMatrix<float>::Zero(3, 5)),
                       Catch::Contains("gea::Mlp::forward()") && Catch::Contains("4 columns"));
@@ -178,7 +178,7 @@ TEST_CASE("GEA encoder shape runs forward and backward", "[mlp][large]") {
   REQUIRE(enc.bias_grad(3).isApproxToConstant(8.0f));
 }
 
-TEST_CASE("the const forward with a workspace equals the training forward", "[mlp]") {
+TEST_CASE("the const predict and predict_into equal the training forward", "[mlp]") {
   gea::Mlp mlp({21, 40, 30, 7}, gea::Activation::gelu, 3);
   const gea::Mlp& shared = mlp;
   gea::Mlp::Workspace ws;
@@ -186,14 +186,23 @@ TEST_CASE("the const forward with a workspace equals the training forward", "[ml
     INFO(rows << " rows");
     const gea::RowMatrix<float> x = gea::RowMatrix<float>::Random(rows, 21);
     const gea::RowMatrix<float> y = mlp.forward(x);
-    REQUIRE(shared.forward(x, ws) == y);
-    // A block of a wider buffer (row stride 30) gives the same rows.
+    REQUIRE(shared.predict(x) == y);
+    gea::RowMatrix<float> out(rows, 7);
+    shared.predict_into(x, out, ws);
+    REQUIRE(out == y);
+    // A block of a wider buffer (row stride 30) gives the same rows, in and out.
     gea::RowMatrix<float> wide = gea::RowMatrix<float>::Random(rows, 30);
     wide.leftCols(21) = x;
-    REQUIRE(shared.forward(wide.leftCols(21), ws) == y);
+    gea::RowMatrix<float> wide_out = gea::RowMatrix<float>::Constant(rows, 10, 9.0f);
+    shared.predict_into(wide.leftCols(21), wide_out.rightCols(7), ws);
+    REQUIRE(wide_out.rightCols(7) == y);
+    REQUIRE((wide_out.leftCols(3).array() == 9.0f).all());
   }
-  GEA_REQUIRE_THROWS(shared.forward(gea::RowMatrix<float>::Zero(2, 20), ws), gea::shape_error,
-                     Catch::Contains("gea::Mlp::forward()") && Catch::Contains("21 columns"));
+  gea::RowMatrix<float> out(2, 7);
+  GEA_REQUIRE_THROWS(shared.predict_into(gea::RowMatrix<float>::Zero(2, 20), out, ws), gea::shape_error,
+                     Catch::Contains("gea::Mlp::predict_into()") && Catch::Contains("21 columns"));
+  GEA_REQUIRE_THROWS(shared.predict_into(gea::RowMatrix<float>::Zero(3, 21), out, ws), gea::shape_error,
+                     Catch::Contains("gea::Mlp::predict_into(): output must be 3 x 7, got 2 x 7"));
 }
 
 TEST_CASE("gradients are allocated when training first needs them", "[mlp]") {

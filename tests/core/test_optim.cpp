@@ -59,6 +59,8 @@ TEST_CASE("AdamW rejects bad options and inputs", "[optim][errors]") {
   REQUIRE_THROWS_AS(gea::AdamW(3, {-1.0}), gea::value_error);
   REQUIRE_THROWS_AS(gea::AdamW(3, {1e-3, 1.0}), gea::value_error);
   REQUIRE_THROWS_AS(gea::AdamW(3, {1e-3, 0.9, 0.999, 1e-8, std::nan("")}), gea::value_error);
+  GEA_REQUIRE_THROWS(gea::AdamW(3, {1e-3, 1.0}), gea::value_error,
+                     Catch::Equals("gea::AdamWOptions::validate(): beta1 must be in [0, 1), got 1"));
   gea::AdamW opt(3);
   gea::Vector<float> p = gea::Vector<float>::Zero(3);
   REQUIRE_THROWS_AS(opt.step(p, gea::Vector<float>::Zero(4)), gea::shape_error);
@@ -146,4 +148,37 @@ TEST_CASE("AdamW's dry run predicts the step exactly and changes nothing", "[opt
   }
   g(2) = std::numeric_limits<float>::infinity();
   REQUIRE(std::isinf(opt.max_abs_after_step(p, g, 0.1)));
+}
+
+using Catch::Contains;
+
+TEST_CASE("AdamW and clip_grad_norm take lists: a matrix is a shape_error, a one-row matrix a list", "[optim][errors]") {
+  // 2 x 3, row-major: bound to an Eigen::Ref of a vector it would be read
+  // column by column (or as its first column).
+  gea::RowMatrix<float> m(2, 3);
+  m << 1, 2, 3, 4, 5, 6;
+  gea::AdamW opt(6);
+  gea::Vector<float> p = gea::Vector<float>::Ones(6), g = gea::Vector<float>::Constant(6, 0.5f);
+  GEA_REQUIRE_THROWS(opt.step(m, g), gea::shape_error,
+                     Catch::Equals("gea::AdamW::step(): params must be a vector (one row or one column), got 2 x 3"));
+  GEA_REQUIRE_THROWS(opt.step(p, m, 0.1), gea::shape_error, Contains("gea::AdamW::step(): grads must be a vector"));
+  GEA_REQUIRE_THROWS(opt.max_abs_after_step(m, g, 0.1), gea::shape_error,
+                     Contains("gea::AdamW::max_abs_after_step(): params must be a vector"));
+  GEA_REQUIRE_THROWS(opt.restore(m, g, 1), gea::shape_error,
+                     Contains("gea::AdamW::restore(): the first moment must be a vector (one row or one column), "
+                              "got 2 x 3"));
+  GEA_REQUIRE_THROWS(gea::clip_grad_norm<float>(m, 1.0), gea::shape_error,
+                     Contains("gea::clip_grad_norm(): grads must be a vector"));
+  REQUIRE(opt.steps() == 0);
+  REQUIRE(m(1, 2) == 6.0f);
+
+  // A one-row matrix is a list in its own order.
+  gea::RowMatrix<float> row = p.transpose();
+  gea::AdamW a(6), b(6);
+  a.step(p, g, 0.1);
+  b.step(row, g.transpose(), 0.1);
+  REQUIRE(row.transpose() == p);
+  gea::RowMatrix<float> grow(1, 2);
+  grow << 3.0f, 4.0f;
+  REQUIRE(gea::clip_grad_norm<float>(grow, 1.0) == Approx(5.0));
 }

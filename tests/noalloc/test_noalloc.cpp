@@ -32,15 +32,16 @@ TEST_CASE("Mlp forward and backward allocate nothing after the first call", "[no
   }
 }
 
-TEST_CASE("Mlp's const forward with a workspace allocates nothing after the first call", "[noalloc]") {
+TEST_CASE("Mlp::predict_into allocates nothing after the first call", "[noalloc]") {
   const gea::Mlp mlp({21, 96, 80, 16}, gea::Activation::relu, 2);
   gea::Mlp::Workspace ws;
   for (gea::Index batch : {1, 7, 64}) {
     INFO("batch " << batch);
     const gea::RowMatrix<float> x = gea::RowMatrix<float>::Random(batch, 21);
-    mlp.forward(x, ws);
+    gea::RowMatrix<float> y(batch, 16);
+    mlp.predict_into(x, y, ws);
     REQUIRE_NOTHROW(without_malloc([&] {
-      for (int i = 0; i < 3; ++i) mlp.forward(x, ws);
+      for (int i = 0; i < 3; ++i) mlp.predict_into(x, y, ws);
     }));
   }
 }

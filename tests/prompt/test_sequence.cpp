@@ -289,19 +289,28 @@ TEST_CASE("SequenceBuilder rejects bad options and bad steps", "[sequence][error
     gea::SequenceOptions opt;
     opt.tokens_per_image = 0;
     GEA_REQUIRE_THROWS(gea::SequenceBuilder(domain("calvin"), tok, opt), value_error,
-                       Contains("tokens_per_image must be positive"));
+                       Contains("gea::SequenceOptions::validate(): tokens_per_image must be positive, got 0"));
     opt = {};
     opt.image_token_id = 30001;
     GEA_REQUIRE_THROWS(gea::SequenceBuilder(domain("calvin"), tok, opt), value_error,
-                       Contains("image_token_id 30001 is inside"));
+                       Contains("gea::SequenceOptions::validate(): image_token_id must be outside the action-token "
+                                "range [30000, 30512), got 30001"));
     opt = {};
     opt.end_of_action_id = 30511;
     GEA_REQUIRE_THROWS(gea::SequenceBuilder(domain("calvin"), tok, opt), value_error,
-                       Contains("end_of_action_id 30511"));
+                       Contains("end_of_action_id must be a non-negative id outside") && Contains("got 30511"));
     opt = {};
     opt.action_tokens.codebook_size = 0;
     GEA_REQUIRE_THROWS(gea::SequenceBuilder(domain("calvin"), tok, opt), value_error,
                        Contains("codebook_size"));
+    opt = {};
+    opt.loss = static_cast<gea::LossOn>(7);
+    GEA_REQUIRE_THROWS(gea::SequenceBuilder(domain("calvin"), tok, opt), value_error,
+                       Contains("gea::SequenceOptions::validate(): loss must be one of all_steps, last_step, got 7"));
+    opt = {};
+    opt.end_of_action_id = opt.image_token_id;
+    GEA_REQUIRE_THROWS(opt.validate(), value_error, Contains("differ from image_token_id -200, got -200"));
+    REQUIRE_NOTHROW(gea::SequenceOptions{}.validate());
     GEA_REQUIRE_THROWS(gea::SequenceBuilder(domain("calvin"), gea::TextTokenizer()), value_error,
                        Contains("tokenizer is empty"));
     const auto same = [](const std::string&) { return ids_t{9}; };
@@ -358,16 +367,16 @@ TEST_CASE("SequenceBuilder rejects bad options and bad steps", "[sequence][error
 TEST_CASE("Sequence enums have string forms", "[sequence]") {
   for (auto v : {gea::SegmentKind::prompt, gea::SegmentKind::image, gea::SegmentKind::action,
                  gea::SegmentKind::end_of_action})
-    REQUIRE(gea::segment_kind_from_string(gea::to_string(v)) == v);
+    REQUIRE(gea::from_string<gea::SegmentKind>(gea::to_string(v)) == v);
   REQUIRE(std::string(gea::to_string(gea::SegmentKind::end_of_action)) == "end_of_action");
   for (auto v : {gea::ImageTokens::repeated, gea::ImageTokens::single})
-    REQUIRE(gea::image_tokens_from_string(gea::to_string(v)) == v);
+    REQUIRE(gea::from_string<gea::ImageTokens>(gea::to_string(v)) == v);
   for (auto v : {gea::LossOn::all_steps, gea::LossOn::last_step})
-    REQUIRE(gea::loss_on_from_string(gea::to_string(v)) == v);
+    REQUIRE(gea::from_string<gea::LossOn>(gea::to_string(v)) == v);
   for (auto v : {gea::TextIdCheck::error, gea::TextIdCheck::allow})
-    REQUIRE(gea::text_id_check_from_string(gea::to_string(v)) == v);
-  GEA_REQUIRE_THROWS(gea::loss_on_from_string("first_step"), gea::value_error,
-                     Catch::Contains("gea::loss_on_from_string(): unknown loss rule 'first_step'"));
+    REQUIRE(gea::from_string<gea::TextIdCheck>(gea::to_string(v)) == v);
+  GEA_REQUIRE_THROWS(gea::from_string<gea::LossOn>("first_step"), gea::value_error,
+                     Catch::Contains("gea::from_string<gea::LossOn>(): 'first_step' is not one of all_steps, last_step"));
 }
 
 TEST_CASE("span_draw_for: a last-step loss draws end steps so every step is trained", "[sequence][sampling]") {

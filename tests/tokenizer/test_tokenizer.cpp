@@ -202,18 +202,22 @@ TEST_CASE("the precomputed first decoder layer equals the MLP path", "[tokenizer
   REQUIRE_FALSE(t.decoder_input_compiled());
 }
 
-TEST_CASE("Mlp::forward_from runs the later layers on a given input", "[tokenizer][mlp]") {
+TEST_CASE("Mlp::predict_from_into runs the later layers on a given input", "[tokenizer][mlp]") {
   const gea::Mlp mlp({3, 5, 4, 2}, gea::Activation::gelu, 7);
   const gea::RowMatrix<float> x = gea::RowMatrix<float>::Random(6, 3);
-  gea::Mlp::Workspace ws, ws2;
-  const gea::RowMatrix<float> full = mlp.forward(x, ws);
-  REQUIRE(mlp.forward_from(0, x, ws2) == full);
+  gea::Mlp::Workspace ws2;
+  const gea::RowMatrix<float> full = mlp.predict(x);
+  gea::RowMatrix<float> out(6, 2);
+  mlp.predict_from_into(0, x, out, ws2);
+  REQUIRE(out == full);
   gea::RowMatrix<float> h = (x * mlp.weight(0).transpose()).rowwise() + mlp.bias(0).transpose();
   gea::RowMatrix<float> act(h.rows(), h.cols());
   gea::detail::activate(gea::Activation::gelu, h.data(), act.data(), h.size());
-  REQUIRE(gea_test::rel_err(mlp.forward_from(1, act, ws2), full.cast<double>()) < 1e-6);
-  REQUIRE_THROWS_WITH(mlp.forward_from(3, act, ws2), Catch::Contains("first layer 3 is outside [0, 3)"));
-  REQUIRE_THROWS_WITH(mlp.forward_from(1, x, ws2), Catch::Contains("gea::Mlp::forward_from(): input must have 5 columns"));
+  mlp.predict_from_into(1, act, out, ws2);
+  REQUIRE(gea_test::rel_err(out, full.cast<double>()) < 1e-6);
+  REQUIRE_THROWS_WITH(mlp.predict_from_into(3, act, out, ws2), Catch::Contains("first layer 3 is outside [0, 3)"));
+  REQUIRE_THROWS_WITH(mlp.predict_from_into(1, x, out, ws2),
+                      Catch::Contains("gea::Mlp::predict_from_into(): input must have 5 columns"));
 }
 
 TEST_CASE("training reduces the reconstruction error and keeps codes in use", "[tokenizer]") {

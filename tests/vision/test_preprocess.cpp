@@ -1,6 +1,7 @@
 #include <catch2/catch.hpp>
 
 #include <cstdio>
+#include <filesystem>
 #include <gea/random.hpp>
 #include <gea/vision/preprocess.hpp>
 #include <gea_test.hpp>
@@ -152,15 +153,23 @@ TEST_CASE("batches and outputs into existing storage", "[vision]") {
     REQUIRE(b.row(Index(i)) == Eigen::Map<const Eigen::RowVectorXf>(one.data(), one.size()));
   }
   RowMatrix<float> out(3, 24 * 24);
-  pre(images[0], out);
+  ImagePreprocessor::Workspace ws;
+  pre.preprocess_into(images[0], out, ws);
   REQUIRE(out == pre(images[0]));
   RowMatrix<float> wide = RowMatrix<float>::Zero(3, 24 * 24 + 5);  // a strided block
-  pre(images[0], wide.leftCols(24 * 24));
-  REQUIRE(wide.leftCols(24 * 24) == out);
+  pre.preprocess_into(images[1], wide.leftCols(24 * 24), ws);
+  REQUIRE(wide.leftCols(24 * 24) == pre(images[1]));
+  REQUIRE(wide.rightCols(5).isZero());
+  PreprocessOptions lb = with_size(24);
+  lb.resize = ResizeMode::letterbox;
+  const ImagePreprocessor boxed(lb);  // const: the scratch is the caller's
+  wide.setZero();
+  boxed.preprocess_into(images[1], wide.leftCols(24 * 24), ws);  // the padding lands in each strided plane
+  REQUIRE(wide.leftCols(24 * 24) == boxed(images[1]));
   REQUIRE(wide.rightCols(5).isZero());
   RowMatrix<float> wrong(3, 10);
-  GEA_REQUIRE_THROWS(pre(images[0], wrong), gea::shape_error,
-                     Contains("gea::ImagePreprocessor::operator(): out must be 3 x 576, got 3 x 10"));
+  GEA_REQUIRE_THROWS(pre.preprocess_into(images[0], wrong, ws), gea::shape_error,
+                     Contains("gea::ImagePreprocessor::preprocess_into(): out must be 3 x 576, got 3 x 10"));
 }
 
 TEST_CASE("preprocessing rejects images it cannot read and bad options", "[vision]") {
@@ -176,16 +185,21 @@ TEST_CASE("preprocessing rejects images it cannot read and bad options", "[visio
                      Contains("gea::ImagePreprocessor::batch(): the image is empty"));
 
   GEA_REQUIRE_THROWS(ImagePreprocessor(with_size(0)), gea::value_error,
-                     Contains("gea::ImagePreprocessor: size must be in [1, 16384], got 0"));
+                     Contains("gea::PreprocessOptions::validate(): size must be in [1, 16384], got 0"));
   PreprocessOptions o;
   o.std = {0.5f, 0.0f, 0.5f};
-  GEA_REQUIRE_THROWS(ImagePreprocessor{o}, gea::value_error, Contains("channel 1 needs a finite mean and a finite, non-zero std"));
+  GEA_REQUIRE_THROWS(ImagePreprocessor{o}, gea::value_error,
+                     Contains("gea::PreprocessOptions::validate(): std[1] must be finite and non-zero, got 0"));
   o = PreprocessOptions{};
   o.mean[2] = NAN;
-  GEA_REQUIRE_THROWS(ImagePreprocessor{o}, gea::value_error, Contains("channel 2"));
+  GEA_REQUIRE_THROWS(ImagePreprocessor{o}, gea::value_error, Contains("mean[2] must be finite, got nan"));
   o = PreprocessOptions{};
   o.pad[0] = 1.5f;
-  GEA_REQUIRE_THROWS(ImagePreprocessor{o}, gea::value_error, Contains("pad must be in [0, 1], got 1.5 for channel 0"));
+  GEA_REQUIRE_THROWS(ImagePreprocessor{o}, gea::value_error, Contains("pad[0] must be in [0, 1], got 1.5"));
+  o = PreprocessOptions{};
+  o.resize = static_cast<gea::ResizeMode>(5);
+  GEA_REQUIRE_THROWS(o.validate(), gea::value_error,
+                     Contains("gea::PreprocessOptions::validate(): resize must be one of stretch, letterbox, got 5"));
 }
 
 TEST_CASE("image files: round trip, and OpenCV failures as gea errors", "[vision]") {
@@ -212,6 +226,23 @@ TEST_CASE("image files: round trip, and OpenCV failures as gea errors", "[vision
   GEA_REQUIRE_THROWS(gea::save_image("/nonexistent/dir/screen.png", img), gea::io_error,
                      Contains("gea::save_image('/nonexistent/dir/screen.png')"));
   GEA_REQUIRE_THROWS(gea::save_image(png, cv::Mat()), gea::shape_error, Contains("the image is empty"));
+  GEA_REQUIRE_THROWS(gea::save_image(gea_test::temp_path("noextension"), img), gea::io_error,
+                     Contains("the file name has no extension"));
+}
+
+TEST_CASE("save_image writes atomically: a failed save leaves the old file", "[vision][errors]") {
+  const std::string png = gea_test::temp_path("atomic.png");
+  const cv::Mat img = random_image(20, 30, CV_8UC3, 6);
+  gea::save_image(png, img);
+  // An extension OpenCV cannot encode fails before the file is touched.
+  GEA_REQUIRE_THROWS(gea::save_image(png + ".nosuchformat", img), gea::io_error, Contains("OpenCV error in"));
+  const std::string dir = gea_test::temp_path("atomic_dir.png");
+  std::filesystem::create_directories(dir);
+  GEA_REQUIRE_THROWS(gea::save_image(dir, img), gea::io_error, Contains("cannot replace '" + dir + "'"));
+  REQUIRE(std::filesystem::is_empty(dir));
+  std::filesystem::remove(dir);
+  REQUIRE(cv::norm(gea::load_image(png), img, cv::NORM_INF) == 0);
+  std::remove(png.c_str());
 }
 
 TEST_CASE("cv::Exception is wrapped with the entry point", "[vision]") {
@@ -231,10 +262,10 @@ TEST_CASE("cv::Exception is wrapped with the entry point", "[vision]") {
 TEST_CASE("interpolation and resize mode have string forms", "[vision]") {
   for (auto v : {gea::Interpolation::nearest, gea::Interpolation::bilinear, gea::Interpolation::bicubic,
                  gea::Interpolation::area, gea::Interpolation::lanczos})
-    REQUIRE(gea::interpolation_from_string(gea::to_string(v)) == v);
+    REQUIRE(gea::from_string<gea::Interpolation>(gea::to_string(v)) == v);
   for (auto v : {gea::ResizeMode::stretch, gea::ResizeMode::letterbox})
-    REQUIRE(gea::resize_mode_from_string(gea::to_string(v)) == v);
-  GEA_REQUIRE_THROWS(gea::interpolation_from_string("cubic"), gea::value_error,
-                     Catch::Contains("gea::interpolation_from_string(): unknown interpolation 'cubic'"));
-  REQUIRE_THROWS_AS(gea::resize_mode_from_string("crop"), gea::value_error);
+    REQUIRE(gea::from_string<gea::ResizeMode>(gea::to_string(v)) == v);
+  GEA_REQUIRE_THROWS(gea::from_string<gea::Interpolation>("cubic"), gea::value_error,
+                     Catch::Contains("gea::from_string<gea::Interpolation>(): 'cubic' is not one of nearest, bilinear, bicubic, area, lanczos"));
+  REQUIRE_THROWS_AS(gea::from_string<gea::ResizeMode>("crop"), gea::value_error);
 }

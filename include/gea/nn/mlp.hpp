@@ -11,9 +11,10 @@
 // after layer); gradients live in a second buffer of the same layout, made
 // when training first needs it. A batch is N x features, one sample per row.
 //
-// forward(x) keeps its activations for backward(); forward(x, workspace) is
-// const and keeps them in the caller's workspace, so one MLP can serve
-// several threads for inference, each with its own workspace.
+// forward(x) is the training pass: it keeps its activations for backward().
+// Inference is const: predict(x) returns Y, predict_into(x, y, workspace)
+// writes it into the caller's buffer with the scratch in the caller's
+// workspace, so one MLP can serve several threads, each with its own.
 #pragma once
 
 #include <Eigen/Core>
@@ -34,18 +35,14 @@ namespace gea {
 /// The activation between layers (none after the last).
 enum class Activation { identity, relu, gelu, gelu_tanh, silu, tanh };
 
-namespace detail {
-inline constexpr EnumName<Activation> activation_names[] = {
-    {Activation::identity, "identity"}, {Activation::relu, "relu"}, {Activation::gelu, "gelu"},
-    {Activation::gelu_tanh, "gelu_tanh"}, {Activation::silu, "silu"}, {Activation::tanh, "tanh"}
+template <>
+struct enum_names<Activation> {
+  static constexpr const char* type = "gea::Activation";
+  static constexpr detail::EnumName<Activation> table[] = {
+      {Activation::identity, "identity"}, {Activation::relu, "relu"}, {Activation::gelu, "gelu"},
+      {Activation::gelu_tanh, "gelu_tanh"}, {Activation::silu, "silu"}, {Activation::tanh, "tanh"}
+  };
 };
-}  // namespace detail
-
-inline const char* to_string(Activation v) { return detail::enum_to_string(v, detail::activation_names); }
-
-inline Activation activation_from_string(std::string_view s) {
-  return detail::enum_from_string(s, detail::activation_names, "gea::activation_from_string()", "activation");
-}
 
 namespace detail {
 
@@ -241,30 +238,42 @@ class MlpT {
     check_input(x, where);
     input_.resize(x.rows(), in_features());
     input_ = x;
-    const Matrix& y = run(input_.data(), in_features(), input_.rows(), own_);
+    run(input_.data(), in_features(), input_.rows(), own_);
     has_cache_ = training_;
+    return own_.pre.back();
+  }
+
+  /// Y = MLP(X), the same numbers as forward(), for inference: const, so
+  /// threads can share one MLP.
+  Matrix predict(const Eigen::Ref<const Matrix>& x) const {
+    Workspace ws;
+    Matrix y(x.rows(), out_features());
+    predict_into(x, y, ws);
     return y;
   }
 
-  /// Y = MLP(X) with the scratch in `ws`, the same numbers as forward(); const,
-  /// so threads that each own a workspace can share one MLP. The returned
-  /// reference lives in `ws` until its next use. Allocation-free after the
-  /// first call at a batch size.
-  const Matrix& forward(const Eigen::Ref<const Matrix>& x, Workspace& ws) const {
-    check_input(x, "gea::Mlp::forward()");
-    return run(x.data(), x.outerStride(), x.rows(), ws);
+  /// predict() into `y` (N x out_features()) with the scratch in `ws`:
+  /// threads that each own a workspace can share one MLP. Allocation-free
+  /// after the first call at a batch size.
+  void predict_into(const Eigen::Ref<const Matrix>& x, Eigen::Ref<Matrix> y, Workspace& ws) const {
+    static constexpr const char* where = "gea::Mlp::predict_into()";
+    check_input(x, where);
+    detail::require_shape(y, x.rows(), out_features(), where, "output");
+    run(x.data(), x.outerStride(), x.rows(), ws, 0, &y);
   }
 
   /// Layers [first, num_layers()) on X, the activated input of layer `first`
-  /// (N x widths()[first]), with the scratch in `ws`: for a caller that ran
-  /// the earlier layers its own way. forward_from(0, x, ws) is forward(x, ws).
-  const Matrix& forward_from(Index first, const Eigen::Ref<const Matrix>& x, Workspace& ws) const {
-    static constexpr const char* where = "gea::Mlp::forward_from()";
+  /// (N x widths()[first]), into `y`: for a caller that ran the earlier layers
+  /// its own way. predict_from_into(0, x, y, ws) is predict_into(x, y, ws).
+  void predict_from_into(Index first, const Eigen::Ref<const Matrix>& x, Eigen::Ref<Matrix> y,
+                         Workspace& ws) const {
+    static constexpr const char* where = "gea::Mlp::predict_from_into()";
     if (num_layers() == 0) detail::fail<logic_error>(where, ": the MLP has no layers");
     if (first < 0 || first >= num_layers())
       detail::fail<value_error>(where, ": first layer ", first, " is outside [0, ", num_layers(), ")");
     detail::require_cols(x, widths_[std::size_t(first)], where, "input");
-    return run(x.data(), x.outerStride(), x.rows(), ws, first);
+    detail::require_shape(y, x.rows(), out_features(), where, "output");
+    run(x.data(), x.outerStride(), x.rows(), ws, first, &y);
   }
 
   /// Given dL/dY for the last training-mode forward(), accumulates parameter
@@ -314,8 +323,10 @@ class MlpT {
     detail::require_cols(x, in_features(), where, "input");
   }
 
-  // Layers [first, L) on n rows at x (row stride ldx), into ws; returns the output.
-  const Matrix& run(const Scalar* x, Index ldx, Index n, Workspace& ws, Index first = 0) const {
+  // Layers [first, L) on n rows at x (row stride ldx), into ws; returns the
+  // output, which is `out` when given (the last layer's product lands there).
+  const Scalar* run(const Scalar* x, Index ldx, Index n, Workspace& ws, Index first = 0,
+                    Eigen::Ref<Matrix>* out = nullptr) const {
     const Index L = num_layers();
     if (Index(ws.pre.size()) != L) {
       ws.pre.resize(std::size_t(L));
@@ -325,21 +336,24 @@ class MlpT {
     const Scalar* in = x;
     Index ld = ldx;
     for (Index l = first; l < L; ++l) {
+      const bool last = l + 1 == L;
       Matrix& pre = ws.pre[std::size_t(l)];
-      pre.resize(n, widths_[l + 1]);
-      // pre = in * W^T + b: one GEMM on contiguous row-major buffers.
-      pre.rowwise() = bias(l).transpose();
+      if (!(last && out)) pre.resize(n, widths_[l + 1]);
+      Scalar* dst = last && out ? out->data() : pre.data();
+      const Index ldd = last && out ? out->outerStride() : widths_[l + 1];
+      // pre = in * W^T + b: one GEMM on row-major buffers.
+      for (Index r = 0; r < n; ++r)
+        Eigen::Map<Vector<Scalar>>(dst + r * ldd, widths_[l + 1]) = bias(l);
       ws.plans[std::size_t(l)].template run<false, true>(n, widths_[l + 1], widths_[l], Scalar(1), in,
-                                                         ld, weight(l).data(), widths_[l], Scalar(1),
-                                                         pre.data(), widths_[l + 1]);
-      if (l + 1 == L) break;
+                                                         ld, weight(l).data(), widths_[l], Scalar(1), dst, ldd);
+      if (last) return dst;
       Matrix& act = ws.act[std::size_t(l)];
       act.resize(n, widths_[l + 1]);
       detail::activate(activation_, pre.data(), act.data(), pre.size());
       in = act.data();
       ld = widths_[l + 1];
     }
-    return ws.pre[std::size_t(L - 1)];
+    return nullptr;
   }
 
   Index check_layer(Index l) const {

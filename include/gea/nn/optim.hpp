@@ -14,6 +14,7 @@
 #include <cstdint>
 #include <initializer_list>
 #include <limits>
+#include <type_traits>
 #include <vector>
 
 #include "gea/detail/thread_pool.hpp"
@@ -29,9 +30,9 @@ struct AdamWOptions {
   double eps = 1e-8;
   double weight_decay = 1e-2;
 
-  void validate(const char* where) const {
+  void validate() const {
     auto bad = [&](const char* name, double v, const char* range) {
-      detail::fail<value_error>(where, ": ", name, " must be ", range, ", got ", v);
+      detail::fail<value_error>("gea::AdamWOptions::validate(): ", name, " must be ", range, ", got ", v);
     };
     if (!(lr >= 0.0) || !std::isfinite(lr)) bad("lr", lr, "finite and >= 0");
     if (!(beta1 >= 0.0 && beta1 < 1.0)) bad("beta1", beta1, "in [0, 1)");
@@ -51,7 +52,7 @@ class AdamWT {
 
   AdamWT() = default;
   explicit AdamWT(Index n, AdamWOptions options = {}) : options_(options) {
-    options_.validate("gea::AdamW::AdamW()");
+    options_.validate();
     if (n < 0) detail::fail<value_error>("gea::AdamW::AdamW(): size must be >= 0, got ", n);
     m_ = VectorType::Zero(n);
     v_ = VectorType::Zero(n);
@@ -93,24 +94,38 @@ class AdamWT {
     detail::fail<value_error>("gea::AdamW::weight_decay(): parameter ", i, " is outside [0, ", size(), ")");
   }
 
+  // The parameters and gradients are lists: each argument is an Eigen vector
+  // (or a one-row or one-column block or map); a matrix is a shape_error.
+
   /// One update at the options' learning rate.
-  void step(Eigen::Ref<VectorType> params, const Eigen::Ref<const VectorType>& grads) {
+  template <class P, class G>
+  void step(const Eigen::MatrixBase<P>& params, const Eigen::MatrixBase<G>& grads) {
     step(params, grads, options_.lr);
   }
 
   /// One update at learning rate `lr` (from a schedule), as torch.optim.AdamW
   /// (single-tensor path): p *= 1 - lr*wd; m = lerp(m, g, 1 - b1);
   /// v = b2*v + (1 - b2)*g*g; p -= lr/(1 - b1^t) * m / (sqrt(v)/sqrt(1 - b2^t) + eps).
-  void step(Eigen::Ref<VectorType> params, const Eigen::Ref<const VectorType>& grads, double lr) {
-    update<true>(params, grads, lr, "gea::AdamW::step()");
+  template <class P, class G>
+  void step(const Eigen::MatrixBase<P>& params, const Eigen::MatrixBase<G>& grads, double lr) {
+    static constexpr const char* where = "gea::AdamW::step()";
+    detail::require_vector(params, where, "params");
+    detail::require_vector(grads, where, "grads");
+    // Eigen's idiom for a writable expression argument (a Map or a Block).
+    Eigen::Ref<VectorType> p(const_cast<P&>(params.derived()));
+    update<true>(p, Eigen::Ref<const VectorType>(grads), lr, where);
   }
 
   /// The largest |p| step(params, grads, lr) would leave, with the same
   /// arithmetic, changing nothing (infinity if any value would be non-finite):
   /// a caller can refuse an update before it happens.
-  double max_abs_after_step(const Eigen::Ref<const VectorType>& params, const Eigen::Ref<const VectorType>& grads,
-                            double lr) const {
-    return const_cast<AdamWT*>(this)->template update<false>(params, grads, lr, "gea::AdamW::max_abs_after_step()");
+  template <class P, class G>
+  double max_abs_after_step(const Eigen::MatrixBase<P>& params, const Eigen::MatrixBase<G>& grads, double lr) const {
+    static constexpr const char* where = "gea::AdamW::max_abs_after_step()";
+    detail::require_vector(params, where, "params");
+    detail::require_vector(grads, where, "grads");
+    const Eigen::Ref<const VectorType> p(params);
+    return const_cast<AdamWT*>(this)->template update<false>(p, Eigen::Ref<const VectorType>(grads), lr, where);
   }
 
   /// The moments and step count, for checkpoints.
@@ -118,9 +133,12 @@ class AdamWT {
   const VectorType& second_moment() const { return v_; }
 
   /// Restores state saved from first_moment(), second_moment() and steps().
-  void restore(const Eigen::Ref<const VectorType>& m, const Eigen::Ref<const VectorType>& v,
-               std::int64_t steps) {
+  template <class M, class V>
+  void restore(const Eigen::MatrixBase<M>& first, const Eigen::MatrixBase<V>& second, std::int64_t steps) {
     static constexpr const char* where = "gea::AdamW::restore()";
+    detail::require_vector(first, where, "the first moment");
+    detail::require_vector(second, where, "the second moment");
+    const Eigen::Ref<const VectorType> m(first), v(second);
     if (m.size() != size() || v.size() != size())
       detail::fail<shape_error>(where, ": expected moments of ", size(), " values, got ", m.size(),
                                 " and ", v.size());
@@ -165,13 +183,13 @@ class AdamWT {
     for (const Group& grp : groups_) {
       k.shrink = Scalar(1.0 - lr * grp.decay);
       k.decay = grp.decay != 0.0;
-      const int parts = int(std::min<Index>(max_parts, (grp.count + run_length - 1) / run_length));
+      const detail::Slices slices = detail::slice_work(grp.count, 1, double(grp.count), double(run_length), max_parts);
       Scalar part_max[max_parts];
       bool part_finite[max_parts];
       Scalar* p = const_cast<Scalar*>(params.data());  // written only when Write
       const Scalar* g = grads.data();
-      detail::ThreadPool::instance().parallel_for(parts, [&](int part) {
-        const Index begin = grp.offset + grp.count * part / parts, end = grp.offset + grp.count * (part + 1) / parts;
+      detail::ThreadPool::instance().parallel_for(slices.parts, [&](int part) {
+        const Index begin = grp.offset + slices.begin(part), end = grp.offset + slices.end(part);
         part_max[part] = Scalar(0);
         part_finite[part] = true;
         for (Index b = begin; b < end; b += block) {
@@ -179,7 +197,7 @@ class AdamWT {
           run_block<Write>(k, p + b, g + b, m_.data() + b, v_.data() + b, n, part_max[part], part_finite[part]);
         }
       });
-      for (int i = 0; i < parts; ++i) {
+      for (int i = 0; i < slices.parts; ++i) {
         max_abs = std::max(max_abs, part_max[i]);
         finite = finite && part_finite[i];
       }
@@ -321,12 +339,14 @@ double clip_grad_norm(std::initializer_list<Vector<Scalar>*> buffers, double max
       max_norm, error_if_nonfinite);
 }
 
-/// clip_grad_norm() over one flat buffer (or a segment of one).
-template <class Scalar>
-double clip_grad_norm(Eigen::Ref<Vector<Scalar>> grads, double max_norm,
-                      bool error_if_nonfinite = false) {
-  return detail::clip_grad_norm_over<Scalar>([&](auto f) { f(grads); }, max_norm,
-                                             error_if_nonfinite);
+/// clip_grad_norm() over one flat buffer (or a segment of one): a vector, or
+/// a one-row or one-column block or map of one; a matrix is a shape_error.
+template <class Scalar, class Derived>
+double clip_grad_norm(const Eigen::MatrixBase<Derived>& grads, double max_norm, bool error_if_nonfinite = false) {
+  static_assert(std::is_same_v<Scalar, typename Derived::Scalar>, "gea::clip_grad_norm(): one scalar type");
+  detail::require_vector(grads, "gea::clip_grad_norm()", "grads");
+  Eigen::Ref<Vector<Scalar>> g(const_cast<Derived&>(grads.derived()));
+  return detail::clip_grad_norm_over<Scalar>([&](auto f) { f(g); }, max_norm, error_if_nonfinite);
 }
 
 }  // namespace gea

@@ -46,29 +46,25 @@ using TextTokenizer = std::function<std::vector<std::int32_t>(const std::string&
 /// placeholder the runtime expands, as LLaVA does.
 enum class ImageTokens { repeated, single };
 
-namespace detail {
-inline constexpr EnumName<ImageTokens> image_tokens_names[] = {{ImageTokens::repeated, "repeated"}, {ImageTokens::single, "single"}};
-}  // namespace detail
-
-inline const char* to_string(ImageTokens v) { return detail::enum_to_string(v, detail::image_tokens_names); }
-
-inline ImageTokens image_tokens_from_string(std::string_view s) {
-  return detail::enum_from_string(s, detail::image_tokens_names, "gea::image_tokens_from_string()", "image token layout");
-}
+template <>
+struct enum_names<ImageTokens> {
+  static constexpr const char* type = "gea::ImageTokens";
+  static constexpr detail::EnumName<ImageTokens> table[] = {
+      {ImageTokens::repeated, "repeated"}, {ImageTokens::single, "single"}
+  };
+};
 
 /// Which actions are trained: every step of the span (GEA's description) or
 /// the last step only.
 enum class LossOn { all_steps, last_step };
 
-namespace detail {
-inline constexpr EnumName<LossOn> loss_on_names[] = {{LossOn::all_steps, "all_steps"}, {LossOn::last_step, "last_step"}};
-}  // namespace detail
-
-inline const char* to_string(LossOn v) { return detail::enum_to_string(v, detail::loss_on_names); }
-
-inline LossOn loss_on_from_string(std::string_view s) {
-  return detail::enum_from_string(s, detail::loss_on_names, "gea::loss_on_from_string()", "loss rule");
-}
+template <>
+struct enum_names<LossOn> {
+  static constexpr const char* type = "gea::LossOn";
+  static constexpr detail::EnumName<LossOn> table[] = {
+      {LossOn::all_steps, "all_steps"}, {LossOn::last_step, "last_step"}
+  };
+};
 
 /// The span draw that trains every step under a loss rule: full windows when
 /// every step of a span is trained, end steps (the window clipped at the
@@ -82,15 +78,13 @@ inline SpanDraw span_draw_for(LossOn loss) {
 /// What to do when a text token id falls in the action-token range.
 enum class TextIdCheck { error, allow };
 
-namespace detail {
-inline constexpr EnumName<TextIdCheck> text_id_check_names[] = {{TextIdCheck::error, "error"}, {TextIdCheck::allow, "allow"}};
-}  // namespace detail
-
-inline const char* to_string(TextIdCheck v) { return detail::enum_to_string(v, detail::text_id_check_names); }
-
-inline TextIdCheck text_id_check_from_string(std::string_view s) {
-  return detail::enum_from_string(s, detail::text_id_check_names, "gea::text_id_check_from_string()", "text id check");
-}
+template <>
+struct enum_names<TextIdCheck> {
+  static constexpr const char* type = "gea::TextIdCheck";
+  static constexpr detail::EnumName<TextIdCheck> table[] = {
+      {TextIdCheck::error, "error"}, {TextIdCheck::allow, "allow"}
+  };
+};
 
 struct SequenceOptions {
   TokenMap action_tokens;  ///< the id range of continuous actions
@@ -109,6 +103,28 @@ struct SequenceOptions {
   /// Prepended to a text action before tokenizing, e.g. " " for BPE
   /// vocabularies whose words carry their leading space.
   std::string text_action_prefix;
+
+  void validate() const {
+    static constexpr const char* where = "gea::SequenceOptions::validate()";
+    action_tokens.validate(where);
+    const TokenMap& map = action_tokens;
+    if (tokens_per_image <= 0)
+      detail::fail<value_error>(where, ": tokens_per_image must be positive, got ", tokens_per_image);
+    detail::require_named(image_tokens, where, "image_tokens");
+    detail::require_named(loss, where, "loss");
+    detail::require_named(text_ids, where, "text_ids");
+    // Negative: LLaVA's placeholder, which the model swaps for the image's features.
+    if (map.contains(image_token_id))
+      detail::fail<value_error>(where, ": image_token_id must be outside the action-token range [", map.first_id(),
+                                ", ", map.end_id(), "), got ", image_token_id);
+    if (end_of_action_id) {
+      const std::int32_t eoa = *end_of_action_id;
+      if (map.contains(eoa) || eoa < 0 || eoa == image_token_id)
+        detail::fail<value_error>(where, ": end_of_action_id must be a non-negative id outside the action-token "
+                                  "range [", map.first_id(), ", ", map.end_id(), ") and differ from image_token_id ",
+                                  image_token_id, ", got ", eoa);
+    }
+  }
 };
 
 /// One step of a trajectory: an observation (one image) and the action taken.
@@ -128,15 +144,14 @@ struct SequenceStep {
 
 enum class SegmentKind { prompt, image, action, end_of_action };
 
-namespace detail {
-inline constexpr EnumName<SegmentKind> segment_kind_names[] = {{SegmentKind::prompt, "prompt"}, {SegmentKind::image, "image"}, {SegmentKind::action, "action"}, {SegmentKind::end_of_action, "end_of_action"}};
-}  // namespace detail
-
-inline const char* to_string(SegmentKind v) { return detail::enum_to_string(v, detail::segment_kind_names); }
-
-inline SegmentKind segment_kind_from_string(std::string_view s) {
-  return detail::enum_from_string(s, detail::segment_kind_names, "gea::segment_kind_from_string()", "segment kind");
-}
+template <>
+struct enum_names<SegmentKind> {
+  static constexpr const char* type = "gea::SegmentKind";
+  static constexpr detail::EnumName<SegmentKind> table[] = {
+      {SegmentKind::prompt, "prompt"}, {SegmentKind::image, "image"}, {SegmentKind::action, "action"},
+      {SegmentKind::end_of_action, "end_of_action"}
+  };
+};
 
 /// A run of positions [begin, begin + length) of one kind; `step` is the
 /// step's index in the span, -1 for the prompt.
@@ -256,27 +271,13 @@ struct InferenceExample : SequenceLayout {
 class SequenceBuilder {
  public:
   SequenceBuilder(Domain domain, TextTokenizer tokenizer, SequenceOptions options = {})
-      : domain_(std::move(domain)), tokenize_(std::move(tokenizer)), opt_(std::move(options)) {
+      : domain_(std::move(domain)),
+        tokenize_(std::move(tokenizer)),
+        opt_(detail::validated(std::move(options))) {
     static constexpr const char* where = "gea::SequenceBuilder";
     domain_.validate(where);
     if (!tokenize_) detail::fail<value_error>(where, ": the tokenizer is empty");
-    opt_.action_tokens.validate(where);
     const TokenMap& map = opt_.action_tokens;
-    if (opt_.tokens_per_image <= 0)
-      detail::fail<value_error>(where, ": tokens_per_image must be positive, got ",
-                                opt_.tokens_per_image);
-    if (map.contains(opt_.image_token_id))
-      detail::fail<value_error>(where, ": image_token_id ", opt_.image_token_id,
-                                " is inside the action-token range [", map.first_id(), ", ",
-                                map.end_id(), ")");
-    if (opt_.end_of_action_id) {
-      const std::int32_t eoa = *opt_.end_of_action_id;
-      if (map.contains(eoa) || eoa < 0 || eoa == opt_.image_token_id)
-        detail::fail<value_error>(where, ": end_of_action_id ", eoa,
-                                  " must be a non-negative id outside the action-token range [",
-                                  map.first_id(), ", ", map.end_id(),
-                                  ") and differ from image_token_id");
-    }
 
     std::vector<std::vector<std::int32_t>> allowed;
     if (domain_.action_kind == ActionKind::continuous) {

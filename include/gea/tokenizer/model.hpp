@@ -56,7 +56,7 @@ class TokenizerModelT {
     friend class TokenizerModelT;
     typename MlpType::Workspace encoder, decoder;
     typename Quantizer::Workspace rvq;
-    Matrix padded_input, code_sum, padded_output, first_layer;
+    Matrix padded_input, latent, code_sum, padded_output, first_layer;
     IndexMatrix codes;
   };
 
@@ -95,7 +95,9 @@ class TokenizerModelT {
     detail::require_shape(codes, actions.rows(), config_.rvq.levels, where, "codes");
     ws.padded_input.setZero(actions.rows(), config_.padded_dim);
     e.normalizer.normalize_into(actions, ws.padded_input.leftCols(e.dim));
-    rvq_.encode_into(encoder_.forward(ws.padded_input, ws.encoder), codes, ws.rvq);
+    ws.latent.resize(actions.rows(), config_.latent);
+    encoder_.predict_into(ws.padded_input, ws.latent, ws.encoder);
+    rvq_.encode_into(ws.latent, codes, ws.rvq);
   }
   /// N x d actions of `embodiment` -> N x Q codes.
   IndexMatrix encode_codes(const Eigen::Ref<const Matrix>& actions, const std::string& embodiment) const {
@@ -136,7 +138,7 @@ class TokenizerModelT {
     }
     ws.code_sum.resize(codes.rows(), config_.latent);
     rvq_.decode_into(codes, ws.code_sum);
-    out = decoder_.forward(ws.code_sum, ws.decoder);
+    decoder_.predict_into(ws.code_sum, out, ws.decoder);
   }
   /// Codes -> the decoder's padded output in normalised units (N x padded_dim).
   Matrix decode_padded(const Eigen::Ref<const IndexMatrix>& codes) const {
@@ -215,7 +217,7 @@ class TokenizerModelT {
           t /= k;
         }
       }
-      table.middleRows(start, n) = decoder_.forward(rvq_.decode(codes), ws);
+      decoder_.predict_into(rvq_.decode(codes), table.middleRows(start, n), ws);
     }
     table_ = std::move(table);
   }
@@ -335,7 +337,7 @@ class TokenizerModelT {
       return;
     }
     detail::activate(decoder_.activation(), first.data(), first.data(), first.size());
-    out = decoder_.forward_from(1, first, ws.decoder);
+    decoder_.predict_from_into(1, first, out, ws.decoder);
   }
 
   TokenizerConfig config_;

@@ -155,7 +155,7 @@ class ActionTokenizerT : public TokenizerModelT<Scalar> {
     if (!(options.max_grad_norm >= 0))
       detail::fail<value_error>(where, ": max_grad_norm must be >= 0, got ", options.max_grad_norm);
     options.adamw.lr = options.peak_lr;
-    options.adamw.validate(where);
+    options.adamw.validate();
     train_ = options;
     schedule_ = CosineWarmupSchedule{options.peak_lr,
                                      std::int64_t(std::floor(options.warmup_fraction * double(options.total_steps))),

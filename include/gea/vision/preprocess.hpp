@@ -13,6 +13,7 @@
 #include <algorithm>
 #include <array>
 #include <cmath>
+#include <filesystem>
 #include <fstream>
 #include <opencv2/core.hpp>
 #include <opencv2/imgcodecs.hpp>
@@ -23,6 +24,7 @@
 #include <vector>
 
 #include "gea/detail/enum_names.hpp"
+#include "gea/detail/file.hpp"
 #include "gea/error.hpp"
 #include "gea/matrix.hpp"
 
@@ -31,33 +33,26 @@ namespace gea {
 /// How the image is resampled to S x S (OpenCV's INTER_* of the same names).
 enum class Interpolation { nearest, bilinear, bicubic, area, lanczos };
 
-namespace detail {
-inline constexpr EnumName<Interpolation> interpolation_names[] = {
-    {Interpolation::nearest, "nearest"}, {Interpolation::bilinear, "bilinear"}, {Interpolation::bicubic, "bicubic"},
-    {Interpolation::area, "area"}, {Interpolation::lanczos, "lanczos"}
+template <>
+struct enum_names<Interpolation> {
+  static constexpr const char* type = "gea::Interpolation";
+  static constexpr detail::EnumName<Interpolation> table[] = {
+      {Interpolation::nearest, "nearest"}, {Interpolation::bilinear, "bilinear"},
+      {Interpolation::bicubic, "bicubic"}, {Interpolation::area, "area"}, {Interpolation::lanczos, "lanczos"}
+  };
 };
-}  // namespace detail
-
-inline const char* to_string(Interpolation v) { return detail::enum_to_string(v, detail::interpolation_names); }
-
-inline Interpolation interpolation_from_string(std::string_view s) {
-  return detail::enum_from_string(s, detail::interpolation_names, "gea::interpolation_from_string()",
-                                  "interpolation");
-}
 
 /// stretch: resize to S x S whatever the aspect ratio. letterbox: resize the
 /// longer side to S keeping the aspect ratio, and pad the rest (centred).
 enum class ResizeMode { stretch, letterbox };
 
-namespace detail {
-inline constexpr EnumName<ResizeMode> resize_mode_names[] = {{ResizeMode::stretch, "stretch"}, {ResizeMode::letterbox, "letterbox"}};
-}  // namespace detail
-
-inline const char* to_string(ResizeMode v) { return detail::enum_to_string(v, detail::resize_mode_names); }
-
-inline ResizeMode resize_mode_from_string(std::string_view s) {
-  return detail::enum_from_string(s, detail::resize_mode_names, "gea::resize_mode_from_string()", "resize mode");
-}
+template <>
+struct enum_names<ResizeMode> {
+  static constexpr const char* type = "gea::ResizeMode";
+  static constexpr detail::EnumName<ResizeMode> table[] = {
+      {ResizeMode::stretch, "stretch"}, {ResizeMode::letterbox, "letterbox"}
+  };
+};
 
 struct PreprocessOptions {
   int size = 384;  ///< S, SigLIP's input side
@@ -70,6 +65,20 @@ struct PreprocessOptions {
   std::array<float, 3> pad{0.5f, 0.5f, 0.5f};
   /// OpenCV's images are BGR(A); false for an image that is already RGB(A).
   bool input_is_bgr = true;
+
+  void validate() const {
+    static constexpr const char* where = "gea::PreprocessOptions::validate()";
+    if (size <= 0 || size > 16384) detail::fail<value_error>(where, ": size must be in [1, 16384], got ", size);
+    detail::require_named(interpolation, where, "interpolation");
+    detail::require_named(resize, where, "resize");
+    for (std::size_t c = 0; c < 3; ++c) {
+      if (!std::isfinite(mean[c])) detail::fail<value_error>(where, ": mean[", c, "] must be finite, got ", mean[c]);
+      if (!std::isfinite(std[c]) || std[c] == 0)
+        detail::fail<value_error>(where, ": std[", c, "] must be finite and non-zero, got ", std[c]);
+      if (!(pad[c] >= 0 && pad[c] <= 1))
+        detail::fail<value_error>(where, ": pad[", c, "] must be in [0, 1], got ", pad[c]);
+    }
+  }
 };
 
 namespace detail {
@@ -99,21 +108,19 @@ inline int cv_interpolation(Interpolation i) {
 }  // namespace detail
 
 /// Turns 8-bit images (1, 3 or 4 channels) into normalised CHW float tensors.
-/// Keeps its scratch images between calls, so one preprocessor per thread.
+/// Const once built: threads can share one, each with its own Workspace for
+/// preprocess_into().
 class ImagePreprocessor {
  public:
-  explicit ImagePreprocessor(PreprocessOptions options = {}) : options_(options) {
-    static constexpr const char* where = "gea::ImagePreprocessor";
-    if (options_.size <= 0 || options_.size > 16384)
-      detail::fail<value_error>(where, ": size must be in [1, 16384], got ", options_.size);
+  /// The resized image between calls, so that repeated sizes allocate nothing.
+  struct Workspace {
+    cv::Mat resized;
+  };
+
+  explicit ImagePreprocessor(PreprocessOptions options = {}) : options_(detail::validated(options)) {
     for (int c = 0; c < 3; ++c) {
       const double m = options_.mean[std::size_t(c)], s = options_.std[std::size_t(c)],
                    p = options_.pad[std::size_t(c)];
-      if (!std::isfinite(m) || !std::isfinite(s) || s == 0)
-        detail::fail<value_error>(where, ": channel ", c, " needs a finite mean and a finite, "
-                                  "non-zero std, got mean ", m, ", std ", s);
-      if (!(p >= 0 && p <= 1))
-        detail::fail<value_error>(where, ": pad must be in [0, 1], got ", p, " for channel ", c);
       // (v / 255 - mean) / std for every 8-bit value, computed once in double.
       for (int v = 0; v < 256; ++v) lut_[std::size_t(c)][std::size_t(v)] = float((v / 255.0 - m) / s);
       pad_value_[std::size_t(c)] = float((p - m) / s);
@@ -124,36 +131,34 @@ class ImagePreprocessor {
   Index size() const { return options_.size; }
 
   /// image -> 3 x (S*S): channel-major (R, G, B), each channel row-major.
-  RowMatrix<float> operator()(const cv::Mat& image) {
+  RowMatrix<float> operator()(const cv::Mat& image) const {
     RowMatrix<float> out(3, size() * size());
-    run(image, out.data(), "gea::ImagePreprocessor::operator()");
+    Workspace ws;
+    run(image, out.data(), out.outerStride(), ws, "gea::ImagePreprocessor::operator()");
     return out;
   }
 
-  /// The same into `out`, which must be 3 x (S*S).
-  void operator()(const cv::Mat& image, Eigen::Ref<RowMatrix<float>> out) {
-    static constexpr const char* where = "gea::ImagePreprocessor::operator()";
+  /// The same into `out`, which must be 3 x (S*S) (a block of a wider buffer
+  /// too), with the scratch in `ws`.
+  void preprocess_into(const cv::Mat& image, Eigen::Ref<RowMatrix<float>> out, Workspace& ws) const {
+    static constexpr const char* where = "gea::ImagePreprocessor::preprocess_into()";
     detail::require_shape(out, 3, size() * size(), where, "out");
-    if (out.outerStride() == out.cols()) {
-      run(image, out.data(), where);
-    } else {
-      RowMatrix<float> dense(3, size() * size());
-      run(image, dense.data(), where);
-      out = dense;
-    }
+    run(image, out.data(), out.outerStride(), ws, where);
   }
 
   /// N images -> N x (3*S*S), one CHW image per row.
-  RowMatrix<float> batch(const std::vector<cv::Mat>& images) {
+  RowMatrix<float> batch(const std::vector<cv::Mat>& images) const {
     const Index per = 3 * size() * size();
     RowMatrix<float> out(Index(images.size()), per);
+    Workspace ws;
     for (std::size_t i = 0; i < images.size(); ++i)
-      run(images[i], out.row(Index(i)).data(), "gea::ImagePreprocessor::batch()");
+      run(images[i], out.row(Index(i)).data(), size() * size(), ws, "gea::ImagePreprocessor::batch()");
     return out;
   }
 
  private:
-  void run(const cv::Mat& image, float* chw, const char* where) {
+  // The R, G and B planes of S*S values start at chw, chw + stride, chw + 2 stride.
+  void run(const cv::Mat& image, float* chw, Index stride, Workspace& ws, const char* where) const {
     if (image.empty()) detail::fail<shape_error>(where, ": the image is empty");
     if (image.depth() != CV_8U)
       detail::fail<value_error>(where, ": expected an 8-bit image (CV_8U), got depth ",
@@ -171,24 +176,22 @@ class ImagePreprocessor {
     const cv::Mat* src = &image;
     if (image.cols != w || image.rows != h) {
       detail::with_opencv(where, [&] {
-        cv::resize(image, resized_, cv::Size(w, h), 0, 0,
-                   detail::cv_interpolation(options_.interpolation));
+        cv::resize(image, ws.resized, cv::Size(w, h), 0, 0, detail::cv_interpolation(options_.interpolation));
       });
-      src = &resized_;
+      src = &ws.resized;
     }
     // Which source channel feeds R, G and B.
     std::array<int, 3> from{0, 0, 0};
     if (ch >= 3) from = options_.input_is_bgr ? std::array<int, 3>{2, 1, 0} : std::array<int, 3>{0, 1, 2};
     const Index plane = Index(S) * S;
     if (w != S || h != S)
-      for (int c = 0; c < 3; ++c)
-        std::fill(chw + c * plane, chw + (c + 1) * plane, pad_value_[std::size_t(c)]);
+      for (int c = 0; c < 3; ++c) std::fill(chw + c * stride, chw + c * stride + plane, pad_value_[std::size_t(c)]);
     const int x0 = (S - w) / 2, y0 = (S - h) / 2;
     for (int y = 0; y < h; ++y) {
       const unsigned char* row = src->ptr<unsigned char>(y);
       for (int c = 0; c < 3; ++c) {
         const std::array<float, 256>& lut = lut_[std::size_t(c)];
-        float* dst = chw + c * plane + Index(y + y0) * S + x0;
+        float* dst = chw + c * stride + Index(y + y0) * S + x0;
         const int k = from[std::size_t(c)];
         for (int x = 0; x < w; ++x) dst[x] = lut[row[x * ch + k]];
       }
@@ -198,7 +201,6 @@ class ImagePreprocessor {
   PreprocessOptions options_;
   std::array<std::array<float, 256>, 3> lut_{};
   std::array<float, 3> pad_value_{};
-  cv::Mat resized_;
 };
 
 /// One-off preprocessing; keep an ImagePreprocessor for many images.
@@ -216,13 +218,17 @@ inline cv::Mat load_image(const std::string& path) {
   return m;
 }
 
-/// Writes `image` in the format its extension names (.png, .jpg, ...);
-/// io_error if OpenCV cannot.
+/// Writes `image` in the format its extension names (.png, .jpg, ...),
+/// atomically; io_error if OpenCV cannot encode it or the file cannot be written.
 inline void save_image(const std::string& path, const cv::Mat& image) {
   const std::string where = "gea::save_image('" + path + "')";
   if (image.empty()) detail::fail<shape_error>(where, ": the image is empty");
-  const bool ok = detail::with_opencv<io_error>(where, [&] { return cv::imwrite(path, image); });
-  if (!ok) detail::fail<io_error>(where, ": OpenCV could not write the file");
+  const std::string ext = std::filesystem::path(path).extension().string();
+  if (ext.empty()) detail::fail<io_error>(where, ": the file name has no extension to name a format");
+  std::vector<unsigned char> bytes;
+  const bool ok = detail::with_opencv<io_error>(where, [&] { return cv::imencode(ext, image, bytes); });
+  if (!ok) detail::fail<io_error>(where, ": OpenCV could not encode the image as ", ext);
+  detail::write_file_atomic(path, bytes.data(), bytes.size(), where.c_str());
 }
 
 }  // namespace gea
