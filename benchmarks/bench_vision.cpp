@@ -41,7 +41,7 @@ void pool_gea(benchmark::State& state, gea::Index frames) {
   const gea::BilinearTokenPool pool(kGrid, kGrid, kPooled, kPooled);
   gea::RowMatrix<float> out(frames * kPooled * kPooled, kWidth);
   for (auto _ : state) {
-    pool.apply(x, out);
+    pool.pool_into(x, out);
     benchmark::DoNotOptimize(out.data());
     benchmark::ClobberMemory();
   }
@@ -64,7 +64,7 @@ void pool_torch(benchmark::State& state, gea::Index frames) {
   {
     const torch::Tensor out = run();
     gea::RowMatrix<float> ours(frames * kPooled * kPooled, kWidth);
-    gea::BilinearTokenPool(kGrid, kGrid, kPooled, kPooled).apply(x, ours);
+    gea::BilinearTokenPool(kGrid, kGrid, kPooled, kPooled).pool_into(x, ours);
     const Eigen::Map<const gea::RowMatrix<float>> theirs(out.data_ptr<float>(), ours.rows(), ours.cols());
     const float gap = (theirs - ours).cwiseAbs().maxCoeff() / ours.cwiseAbs().maxCoeff();
     if (!(gap <= 1e-5f)) {

@@ -83,14 +83,14 @@ TEST_CASE("bilinear pooling into existing storage, and from a strided block", "[
   const BilinearTokenPool pool(27, 27, 4, 8);
   const RowMatrix<float> big = random_tokens(729, 20, 3);
   RowMatrix<float> out(32, 12);
-  pool.apply(big.leftCols(12), out);  // rows of the block are not contiguous with each other
+  pool.pool_into(big.leftCols(12), out);  // rows of the block are not contiguous with each other
   const RowMatrix<float> dense = big.leftCols(12);
   REQUIRE(out == pool(dense));
   REQUIRE(gea::resize_token_grid(dense, 27, 27, 4, 8) == out);
 
   RowMatrix<float> wrong(31, 12);
-  GEA_REQUIRE_THROWS(pool.apply(dense, wrong), gea::shape_error,
-                     Contains("gea::BilinearTokenPool::apply(): out must be 32 x 12, got 31 x 12"));
+  GEA_REQUIRE_THROWS(pool.pool_into(dense, wrong), gea::shape_error,
+                     Contains("gea::BilinearTokenPool::pool_into(): out must be 32 x 12, got 31 x 12"));
 }
 
 TEST_CASE("bilinear pooling rejects bad sizes", "[gui][vision]") {

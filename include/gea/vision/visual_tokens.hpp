@@ -65,8 +65,8 @@ class BilinearTokenPoolT {
   }
 
   /// The same into `out`, which must be (F*h*w) x C (no allocation).
-  void apply(const Eigen::Ref<const Matrix>& tokens, Eigen::Ref<Matrix> out) const {
-    static constexpr const char* where = "gea::BilinearTokenPool::apply()";
+  void pool_into(const Eigen::Ref<const Matrix>& tokens, Eigen::Ref<Matrix> out) const {
+    static constexpr const char* where = "gea::BilinearTokenPool::pool_into()";
     detail::require_shape(out, frames(tokens, where) * out_tokens(), tokens.cols(), where, "out");
     run(tokens, out);
   }
