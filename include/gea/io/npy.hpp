@@ -11,7 +11,6 @@
 #include <cctype>
 #include <cstdint>
 #include <cstring>
-#include <fstream>
 #include <string>
 #include <vector>
 
@@ -130,31 +129,15 @@ RowMatrix<S> parse_npy(const std::vector<unsigned char>& bytes, const std::strin
     bad("data has " + std::to_string(bytes.size() - data_at) + " bytes, shape needs " + std::to_string(need));
   const bool host_little = detail::host_is_little_endian();
   const bool swap = (h.byte_order == '<' && !host_little) || (h.byte_order == '>' && host_little);
+  const detail::ElementType type = h.kind == 'f' ? (h.item == 4 ? detail::ElementType::f32 : detail::ElementType::f64)
+                                                 : (h.item == 4 ? detail::ElementType::i32 : detail::ElementType::i64);
   RowMatrix<S> out(rows, cols);
-  for (Index i = 0; i < rows * cols; ++i) {
-    unsigned char buf[8];
-    std::memcpy(buf, bytes.data() + data_at + std::size_t(i) * h.item, h.item);
-    if (swap) detail::reverse_bytes(buf, h.item);
-    double v = 0;
-    if (h.kind == 'f' && h.item == 4) {
-      float f;
-      std::memcpy(&f, buf, 4);
-      v = f;
-    } else if (h.kind == 'f') {
-      std::memcpy(&v, buf, 8);
-    } else if (h.item == 4) {
-      std::int32_t x;
-      std::memcpy(&x, buf, 4);
-      v = double(x);
-    } else {
-      std::int64_t x;
-      std::memcpy(&x, buf, 8);
-      v = double(x);
-    }
-    // Fortran order stores column after column.
-    const Index r = h.fortran ? i % rows : i / cols;
-    const Index c = h.fortran ? i / rows : i % cols;
-    out(r, c) = S(v);
+  if (!h.fortran) {
+    detail::decode_elements(type, bytes.data() + data_at, std::size_t(rows * cols), swap, out.data());
+  } else {  // column after column
+    Eigen::Matrix<S, Eigen::Dynamic, Eigen::Dynamic, Eigen::ColMajor> by_column(rows, cols);
+    detail::decode_elements(type, bytes.data() + data_at, std::size_t(rows * cols), swap, by_column.data());
+    out = by_column;
   }
   return out;
 }
@@ -176,16 +159,14 @@ void save_npy(const std::string& path, const Eigen::MatrixBase<Derived>& m) {
   const std::size_t total = 10 + header.size() + 1;
   header.append((64 - total % 64) % 64, ' ');
   header.push_back('\n');
-  std::ofstream out(path, std::ios::binary | std::ios::trunc);
-  if (!out) detail::fail<io_error>("gea::save_npy(): cannot open '", path, "'");
-  out.write("\x93NUMPY\x01\x00", 8);
   const auto len = std::uint16_t(header.size());
-  const unsigned char le[2] = {static_cast<unsigned char>(len & 0xff), static_cast<unsigned char>(len >> 8)};
-  out.write(reinterpret_cast<const char*>(le), 2);
-  out.write(header.data(), std::streamsize(header.size()));
+  const char le[2] = {static_cast<char>(len & 0xff), static_cast<char>(len >> 8)};
   const RowMatrix<S> rm = m;
-  out.write(reinterpret_cast<const char*>(rm.data()), std::streamsize(sizeof(S) * std::size_t(rm.size())));
-  if (!out) detail::fail<io_error>("gea::save_npy(): cannot write '", path, "'");
+  std::string bytes("\x93NUMPY\x01\x00", 8);
+  bytes.append(le, 2);
+  bytes += header;
+  bytes.append(reinterpret_cast<const char*>(rm.data()), sizeof(S) * std::size_t(rm.size()));
+  detail::write_file_atomic(path, bytes, "gea::save_npy()");
 }
 
 }  // namespace gea
