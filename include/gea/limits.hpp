@@ -31,6 +31,10 @@ inline constexpr std::size_t max_safetensors_tensors = 1'000'000;
 /// The largest screen side, in pixels, an Android Control record may state.
 inline constexpr std::int64_t max_screen_side = std::int64_t(1) << 16;
 
+// ---- Images -----------------------------------------------------------------
+/// The largest side, in pixels, an image is resized to (SigLIP's is 384).
+inline constexpr int max_image_side = 16384;
+
 // ---- Residual VQ (checked by RvqOptions::validate()) ----------------------
 /// Levels Q (GEA: 2).
 inline constexpr std::ptrdiff_t max_codebook_levels = 64;

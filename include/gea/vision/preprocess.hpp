@@ -26,6 +26,7 @@
 #include "gea/detail/enum_names.hpp"
 #include "gea/detail/file.hpp"
 #include "gea/error.hpp"
+#include "gea/limits.hpp"
 #include "gea/matrix.hpp"
 
 namespace gea {
@@ -68,7 +69,8 @@ struct PreprocessOptions {
 
   void validate() const {
     static constexpr const char* where = "gea::PreprocessOptions::validate()";
-    if (size <= 0 || size > 16384) detail::fail<value_error>(where, ": size must be in [1, 16384], got ", size);
+    if (size <= 0 || size > max_image_side)
+      detail::fail<value_error>(where, ": size must be in [1, ", max_image_side, "], got ", size, " (gea::max_image_side)");
     detail::require_named(interpolation, where, "interpolation");
     detail::require_named(resize, where, "resize");
     for (std::size_t c = 0; c < 3; ++c) {
