@@ -43,7 +43,8 @@ struct Fixture {
       for (Index i = 0; i < n; ++i) z.row(i) += a.row(Index(rng.below(256))) + b.row(Index(rng.below(256)));
       return z;
     };
-    rvq.init_kmeans(sample(2048, 4), 5);
+    gea::Rng init_rng(5);
+    rvq.init_kmeans(sample(2048, 4), init_rng);
     pool = sample(kPool, 6);
   }
 
@@ -121,7 +122,7 @@ void encode_gea(benchmark::State& state, Index n, Index beam) {
   gea::ResidualVQ::Workspace ws;
   gea::IndexMatrix codes(n, kLevels);
   for (auto _ : state) {
-    f.rvq.encode_into(f.pool.topRows(n), codes, ws, beam);
+    f.rvq.encode_into(f.pool.topRows(n), beam, codes, ws);
     benchmark::DoNotOptimize(codes.data());
     benchmark::ClobberMemory();
   }
@@ -149,11 +150,11 @@ void train_step_gea(benchmark::State& state, Index n) {
   const Fixture& f = Fixture::get();
   gea::ResidualVQ rvq = f.rvq;
   const Matrix dq = Matrix::Ones(n, kDim);
-  std::uint64_t step = 0;
+  gea::Rng restart_rng(0);
   for (auto _ : state) {
     rvq.forward_train(f.pool.topRows(n));
     benchmark::DoNotOptimize(rvq.backward(dq).data());
-    rvq.update_codebooks(step++);
+    rvq.update_codebooks(restart_rng);
     benchmark::ClobberMemory();
   }
   state.SetItemsProcessed(state.iterations() * n);

@@ -154,10 +154,10 @@ template <class Decoder>
 double time_decode(benchmark::State& state, const Decoder& m, const gea::IndexMatrix& ids) {
   Matrix actions(ids.rows(), kArmDim);
   typename Decoder::Workspace ws;
-  m.decode(ids, kArm, actions, ws);
+  m.decode_into(ids, kArm, actions, ws);
   const auto start = std::chrono::steady_clock::now();
   for (auto _ : state) {
-    m.decode(ids, kArm, actions, ws);
+    m.decode_into(ids, kArm, actions, ws);
     benchmark::DoNotOptimize(actions.data());
     benchmark::ClobberMemory();
   }
@@ -178,7 +178,7 @@ void latency_of(benchmark::State& state, const Decoder& d) {
   Matrix action(1, kArmDim);
   typename Decoder::Workspace ws;
   time_calls(state, decode_flops(m), [&](int i) {
-    d.decode(ids.middleRows(i, 1), kArm, action, ws);
+    d.decode_into(ids.middleRows(i, 1), kArm, action, ws);
     benchmark::DoNotOptimize(action.data());
     benchmark::ClobberMemory();
   });
@@ -259,9 +259,9 @@ void gea_tokenize(benchmark::State& state, Index batch) {
   const Matrix actions = arm_actions(batch, 31);
   gea::IndexMatrix ids(batch, m.config().rvq.levels);
   gea::TokenizerModel::Workspace ws;
-  m.encode(actions, kArm, ids, ws);
+  m.encode_into(actions, kArm, ids, ws);
   for (auto _ : state) {
-    m.encode(actions, kArm, ids, ws);
+    m.encode_into(actions, kArm, ids, ws);
     benchmark::DoNotOptimize(ids.data());
     benchmark::ClobberMemory();
   }

@@ -7,12 +7,22 @@
 // gives the same numbers on every compiler and machine.
 #pragma once
 
+#include <array>
 #include <cmath>
 #include <cstdint>
 
 #include "gea/error.hpp"
 
 namespace gea {
+
+/// Everything an Rng draws from next: its four xoshiro words and the spare
+/// normal of the last Box-Muller pair. Checkpoints save it so that training
+/// resumes with the numbers it would have drawn.
+struct RngState {
+  std::array<std::uint64_t, 4> words{};
+  bool has_spare = false;
+  double spare = 0.0;
+};
 
 class Rng {
  public:
@@ -22,6 +32,20 @@ class Rng {
     std::uint64_t x = seed;
     for (auto& s : s_) s = splitmix64(x);
     has_spare_ = false;
+  }
+
+  RngState state() const { return {{s_[0], s_[1], s_[2], s_[3]}, has_spare_, spare_}; }
+
+  /// Continues from a state() taken earlier. All-zero words are xoshiro's one
+  /// fixed point (it would draw zeros forever) and a value_error.
+  void set_state(const RngState& st) {
+    if (st.words[0] == 0 && st.words[1] == 0 && st.words[2] == 0 && st.words[3] == 0)
+      detail::fail<value_error>("gea::Rng::set_state(): the state words must not all be 0");
+    if (st.has_spare && !std::isfinite(st.spare))
+      detail::fail<value_error>("gea::Rng::set_state(): the spare normal must be finite, got ", st.spare);
+    for (int i = 0; i < 4; ++i) s_[i] = st.words[std::size_t(i)];
+    has_spare_ = st.has_spare;
+    spare_ = st.has_spare ? st.spare : 0.0;
   }
 
   /// 64 uniformly random bits.

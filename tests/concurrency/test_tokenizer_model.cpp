@@ -65,8 +65,8 @@ std::vector<Result> run(const gea::TokenizerModel& model, const std::vector<Job>
       Result& res = out[j];
       res.ids.resize(job.actions.rows(), 2);
       res.decoded.resize(job.actions.rows(), job.actions.cols());
-      model.encode(job.actions, job.embodiment, res.ids, ws);
-      model.decode(res.ids, job.embodiment, res.decoded, ws);
+      model.encode_into(job.actions, job.embodiment, res.ids, ws);
+      model.decode_into(res.ids, job.embodiment, res.decoded, ws);
     }
   return out;
 }
@@ -121,7 +121,7 @@ TEST_CASE("threads share one const quantiser for greedy and beam encoding", "[co
     for (int t = 0; t < kThreads; ++t)
       threads.emplace_back([&, t] {
         gea::ResidualVQ::Workspace ws;
-        for (int r = 0; r < 3; ++r) rvq.encode_into(z, got[std::size_t(t)], ws, beam);
+        for (int r = 0; r < 3; ++r) rvq.encode_into(z, beam, got[std::size_t(t)], ws);
       });
     for (auto& th : threads) th.join();
     for (const auto& g : got) REQUIRE(g == serial);

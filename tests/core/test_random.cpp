@@ -1,5 +1,6 @@
 #include <catch2/catch.hpp>
 
+#include <cmath>
 #include <gea/random.hpp>
 #include <vector>
 
@@ -59,4 +60,24 @@ TEST_CASE("Rng::shuffle is a permutation", "[random]") {
   std::sort(sorted.begin(), sorted.end());
   for (int i = 0; i < 50; ++i) REQUIRE(sorted[i] == i);
   REQUIRE(v != sorted);
+}
+
+TEST_CASE("Rng::set_state continues the stream from a saved state", "[random]") {
+  gea::Rng a(7);
+  for (int i = 0; i < 5; ++i) a.next_u64();
+  (void)a.normal();  // leaves the pair's second value spare
+  const gea::RngState saved = a.state();
+  REQUIRE(saved.has_spare);
+  std::vector<double> expected;
+  for (int i = 0; i < 9; ++i) expected.push_back(i % 3 ? a.normal() : double(a.below(1000)));
+  gea::Rng b(123);
+  b.set_state(saved);
+  for (int i = 0; i < 9; ++i) REQUIRE((i % 3 ? b.normal() : double(b.below(1000))) == expected[std::size_t(i)]);
+
+  gea::RngState zero;
+  REQUIRE_THROWS_AS(b.set_state(zero), gea::value_error);
+  REQUIRE_THROWS_WITH(b.set_state(zero), Catch::Contains("gea::Rng::set_state()"));
+  gea::RngState nan_spare = saved;
+  nan_spare.spare = std::nan("");
+  REQUIRE_THROWS_AS(b.set_state(nan_spare), gea::value_error);
 }

@@ -73,12 +73,13 @@ TEST_CASE("ResidualVQ::update_codebooks from its own batch statistics is update_
   b.batch_statistics(stats);
   REQUIRE(stats.size() == b.statistics_size());
   REQUIRE(stats.head(4).sum() == 20.0f);  // level 0 assigns every row once
-  REQUIRE(a.update_codebooks(11) == b.update_codebooks(stats, 11, true));
+  gea::Rng rng_a(11), rng_b(11);
+  REQUIRE(a.update_codebooks(rng_a) == b.update_codebooks(stats, rng_b, gea::DeadCodes::restart));
   REQUIRE(a.codebooks() == b.codebooks());
   REQUIRE(a.ema_counts() == b.ema_counts());
   REQUIRE(a.ema_sums() == b.ema_sums());
-  REQUIRE_THROWS_WITH(b.update_codebooks(stats, 11, true), Catch::Contains("already applied"));
+  REQUIRE_THROWS_WITH(b.update_codebooks(stats, rng_b, gea::DeadCodes::restart), Catch::Contains("already applied"));
   b.forward_train(z);
-  REQUIRE_THROWS_WITH(b.update_codebooks(gea::Vector<float>::Zero(3), 0, true),
+  REQUIRE_THROWS_WITH(b.update_codebooks(gea::Vector<float>::Zero(3), rng_b, gea::DeadCodes::restart),
                       Catch::Contains("statistics must have " + std::to_string(b.statistics_size()) + " entries, got 3"));
 }

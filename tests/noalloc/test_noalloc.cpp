@@ -69,12 +69,12 @@ TEST_CASE("TokenizerModel encode and decode with a workspace allocate nothing af
       gea::IndexMatrix ids(batch, 2);
       gea::RowMatrix<float> back(batch, 7);
       gea::TokenizerWorkspace ws;
-      model.encode(a, arm7, ids, ws);
-      model.decode(ids, arm7, back, ws);
+      model.encode_into(a, arm7, ids, ws);
+      model.decode_into(ids, arm7, back, ws);
       REQUIRE_NOTHROW(without_malloc([&] {
         for (int i = 0; i < 3; ++i) {
-          model.encode(a, arm7, ids, ws);
-          model.decode(ids, arm7, back, ws);
+          model.encode_into(a, arm7, ids, ws);
+          model.decode_into(ids, arm7, back, ws);
         }
       }));
     }

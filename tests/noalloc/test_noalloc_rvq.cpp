@@ -32,16 +32,17 @@ Matrix normal(Index rows, Index cols, gea::Rng& rng) {
 TEST_CASE("ResidualVQ encode_into and decode_into allocate nothing after the first call", "[noalloc][rvq]") {
   gea::ResidualVQ rvq(small_options(), 9);
   gea::Rng rng(10);
-  rvq.init_kmeans(normal(200, 16, rng), 1);
+  rvq.init_kmeans(normal(200, 16, rng), rng);
+  gea::ResidualVQ::Workspace ws;
   for (Index n : {3, 40}) {
     for (Index beam : {1, 4}) {
       INFO("batch " << n << ", beam " << beam);
       const Matrix z = normal(n, 16, rng);
       gea::IndexMatrix codes(n, 2), again(n, 2);
       Matrix out(n, 16);
-      rvq.encode_into(z, codes, beam);
+      rvq.encode_into(z, beam, codes, ws);
       REQUIRE_NOTHROW(without_malloc([&] {
-        rvq.encode_into(z, again, beam);
+        rvq.encode_into(z, beam, again, ws);
         rvq.decode_into(again, out);
       }));
       REQUIRE(again == codes);
@@ -53,7 +54,7 @@ TEST_CASE("ResidualVQ's const encode_into with a workspace allocates nothing aft
           "[noalloc][rvq]") {
   gea::ResidualVQ rvq(small_options(), 9);
   gea::Rng rng(11);
-  rvq.init_kmeans(normal(200, 16, rng), 1);
+  rvq.init_kmeans(normal(200, 16, rng), rng);
   const gea::ResidualVQ& shared = rvq;
   gea::ResidualVQ::Workspace ws;
   for (Index n : {3, 40}) {
@@ -61,8 +62,8 @@ TEST_CASE("ResidualVQ's const encode_into with a workspace allocates nothing aft
       INFO("batch " << n << ", beam " << beam);
       const Matrix z = normal(n, 16, rng);
       gea::IndexMatrix codes(n, 2);
-      shared.encode_into(z, codes, ws, beam);
-      REQUIRE_NOTHROW(without_malloc([&] { shared.encode_into(z, codes, ws, beam); }));
+      shared.encode_into(z, beam, codes, ws);
+      REQUIRE_NOTHROW(without_malloc([&] { shared.encode_into(z, beam, codes, ws); }));
       REQUIRE(codes == shared.encode(z, beam));
     }
   }
@@ -77,13 +78,13 @@ TEST_CASE("ResidualVQ training calls allocate nothing after the first batch", "[
       const Matrix z = normal(n, 16, rng), dq = normal(n, 16, rng);
       rvq.forward_train(z);
       rvq.backward(dq);
-      rvq.update_codebooks(1);
+      rvq.update_codebooks(rng);
       REQUIRE_NOTHROW(without_malloc([&] {
-        for (std::uint64_t step = 2; step < 5; ++step) {
+        for (int i = 0; i < 3; ++i) {
           rvq.zero_grad();
           rvq.forward_train(z);
           rvq.backward(dq);
-          rvq.update_codebooks(step);
+          rvq.update_codebooks(rng);
         }
       }));
     }

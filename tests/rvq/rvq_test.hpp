@@ -10,6 +10,14 @@
 
 namespace rvq_test {
 
+// The draws a call made from `seed` before the quantiser took an Rng&: one
+// fresh generator per call, so that the tests' expected codes stay as they were.
+struct Seeded {
+  gea::Rng rng;
+  explicit Seeded(std::uint64_t seed) : rng(seed) {}
+  operator gea::Rng&() { return rng; }
+};
+
 template <class S>
 using Mat = gea::RowMatrix<S>;
 

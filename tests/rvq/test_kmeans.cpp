@@ -17,7 +17,7 @@ TEST_CASE("k-means init finds clusters level by level", "[rvq][init]") {
   SECTION("one level: a code per cluster, EMA state consistent") {
     gea::RvqOptions o = rvq_test::options(1, 4, 3);
     gea::ResidualVQD rvq(o);
-    rvq.init_kmeans(z, 1);
+    rvq.init_kmeans(z, rvq_test::Seeded(1));
     REQUIRE(rvq.initialized());
     for (Index i = 0; i < 4; ++i) {  // each cluster mean (coarse + mean of fine) has one code
       const Eigen::RowVector3d mean = coarse.row(i);
@@ -34,7 +34,7 @@ TEST_CASE("k-means init finds clusters level by level", "[rvq][init]") {
   }
   SECTION("two levels: the second clusters the first's residuals") {
     gea::ResidualVQD rvq(rvq_test::options(2, 4, 3));
-    rvq.init_kmeans(z, 2);
+    rvq.init_kmeans(z, rvq_test::Seeded(2));
     const IndexMatrix codes = rvq.encode(z);
     const double one = (z - rvq.decode(codes, 1)).squaredNorm(), two = (z - rvq.decode(codes)).squaredNorm();
     REQUIRE(two < 0.02 * one);
@@ -45,7 +45,7 @@ TEST_CASE("k-means init finds clusters level by level", "[rvq][init]") {
     gea::RvqOptions o = rvq_test::options(1, 4, 3);
     o.kmeans_iters = 0;
     gea::ResidualVQD rvq(o);
-    rvq.init_kmeans(z, 3);
+    rvq.init_kmeans(z, rvq_test::Seeded(3));
     for (Index k = 0; k < 4; ++k) {
       bool found = false;
       for (Index n = 0; n < N && !found; ++n) found = rvq.codebook(0).row(k) == z.row(n);
@@ -55,14 +55,14 @@ TEST_CASE("k-means init finds clusters level by level", "[rvq][init]") {
   SECTION("fewer points than codes: the rest are jittered copies, all distinct") {
     gea::ResidualVQD rvq(rvq_test::options(1, 16, 3));
     const Mat<double> few = z.topRows(5);
-    rvq.init_kmeans(few, 4);
+    rvq.init_kmeans(few, rvq_test::Seeded(4));
     REQUIRE(rvq.codebooks().allFinite());
     for (Index a = 0; a < 16; ++a)
       for (Index b = a + 1; b < 16; ++b) REQUIRE(rvq.codebook(0).row(a) != rvq.codebook(0).row(b));
     REQUIRE((few - rvq.decode(rvq.encode(few))).squaredNorm() == 0.0);  // every point is a code
     gea::ResidualVQD again(rvq_test::options(1, 16, 3)), other(rvq_test::options(1, 16, 3));
-    again.init_kmeans(few, 4);
-    other.init_kmeans(few, 5);
+    again.init_kmeans(few, rvq_test::Seeded(4));
+    other.init_kmeans(few, rvq_test::Seeded(5));
     REQUIRE(again.codebooks() == rvq.codebooks());
     REQUIRE(other.codebooks() != rvq.codebooks());
   }
@@ -84,7 +84,7 @@ TEST_CASE("kmeans_plus_plus is init_kmeans' seeding and picks each distinct poin
   gea::RvqOptions o = rvq_test::options(1, 6, 3);
   o.kmeans_iters = 0;
   gea::ResidualVQD rvq(o);
-  rvq.init_kmeans(x, 4);
+  rvq.init_kmeans(x, rvq_test::Seeded(4));
   REQUIRE(Mat<double>(rvq.codebook(0)) == centres);
 }
 

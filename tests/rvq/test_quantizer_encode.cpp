@@ -162,7 +162,8 @@ TEST_CASE("encode and decode reject bad input", "[rvq][errors]") {
   z(1, 2) = 0;
   GEA_REQUIRE_THROWS(rvq.encode(z, 0), gea::value_error, Catch::Contains("beam must be >= 1, got 0"));
   IndexMatrix codes(2, 2);
-  GEA_REQUIRE_THROWS(rvq.encode_into(z, codes), gea::shape_error,
+  gea::ResidualVQ::Workspace ws;
+  GEA_REQUIRE_THROWS(rvq.encode_into(z, codes, ws), gea::shape_error,
                      Catch::Contains("gea::ResidualVQ::encode_into()") && Catch::Contains("codes must be 3 x 2"));
   REQUIRE(rvq.encode(Mat<float>(0, 4)).rows() == 0);
 

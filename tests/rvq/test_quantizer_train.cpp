@@ -48,7 +48,7 @@ void check_fixture(const std::string& name, gea::CodebookUpdate update, double f
   else
     CHECK(rvq.codebook_gradients().isZero(0));
 
-  REQUIRE(rvq.update_codebooks(0) == 0);
+  REQUIRE(rvq.update_codebooks(rvq_test::Seeded(0)) == 0);
   CHECK(gea_test::rel_err(rvq.ema_counts(), flat<double>(f, "ema_counts_after")) < fwd_tol);
   if (update == gea::CodebookUpdate::ema) {
     CHECK(gea_test::rel_err(rvq.ema_sums(), flat<double>(f, "ema_sums_after")) < fwd_tol);
@@ -158,7 +158,7 @@ TEST_CASE("EMA update equals a hand computation", "[rvq][ema]") {
   Mat<double> z(3, 1);
   z << 1, 3, 9;  // codes 0, 0, 1: n = (2, 1), residual sums s = (4, 9)
   rvq.forward_train(z);
-  REQUIRE(rvq.update_codebooks(0) == 0);
+  REQUIRE(rvq.update_codebooks(rvq_test::Seeded(0)) == 0);
   // N = 0.5 * 1 + 0.5 * n = (1.5, 1.0), total 2.5; m = 0.5 * (0, 10) + 0.5 * s = (2, 9.5)
   REQUIRE(rvq.ema_counts()(0) == 1.5);
   REQUIRE(rvq.ema_counts()(1) == 1.0);
@@ -170,7 +170,7 @@ TEST_CASE("EMA update equals a hand computation", "[rvq][ema]") {
   REQUIRE(rvq.codebooks()(1) == Approx(9.5 / ((1.0 + eps) / (2.5 + 2 * eps) * 2.5)).epsilon(1e-15));
   REQUIRE(rvq.codebooks()(0) == Approx(4.0 / 3.0).epsilon(1e-5));  // smoothing barely moves it
   // The assignments are applied once per forward_train().
-  GEA_REQUIRE_THROWS(rvq.update_codebooks(0), gea::logic_error,
+  GEA_REQUIRE_THROWS(rvq.update_codebooks(rvq_test::Seeded(0)), gea::logic_error,
                      Catch::Contains("gea::ResidualVQ::update_codebooks()") && Catch::Contains("already applied"));
 }
 
@@ -188,7 +188,7 @@ TEST_CASE("dead codes restart at residuals of the current batch", "[rvq][ema][re
   Mat<double> z(6, 2);
   z << 0.1, 0, 10, 0.6, 0.1, 10.4, 0.6, 0.1, 9.9, 0, 0, 10.1;
   rvq.forward_train(z);
-  REQUIRE(rvq.update_codebooks(1) == 0);  // the unused codes' counts fell to 0.5 >= 0.3
+  REQUIRE(rvq.update_codebooks(rvq_test::Seeded(1)) == 0);  // the unused codes' counts fell to 0.5 >= 0.3
   REQUIRE(rvq.ema_counts()(3) == 0.5);
   REQUIRE(rvq.ema_counts()(4 + 3) == 0.5);
 
@@ -196,7 +196,7 @@ TEST_CASE("dead codes restart at residuals of the current batch", "[rvq][ema][re
   for (Index q = 0; q < 2; ++q) REQUIRE((rvq.last_codes().col(q).array() != 3).all());
   const Mat<double> r0 = z, r1 = z - rvq.decode(rvq.last_codes(), 1);
   const gea::ResidualVQD before = rvq;
-  REQUIRE(rvq.update_codebooks(7) == 2);  // 0.25 < 0.3: one code per level restarts
+  REQUIRE(rvq.update_codebooks(rvq_test::Seeded(7)) == 2);  // 0.25 < 0.3: one code per level restarts
   const Mat<double>* residuals[] = {&r0, &r1};
   for (Index q = 0; q < 2; ++q) {
     INFO("level " << q);
@@ -212,7 +212,7 @@ TEST_CASE("dead codes restart at residuals of the current batch", "[rvq][ema][re
   std::set<double> picks;
   for (std::uint64_t seed = 0; seed < 10; ++seed) {
     gea::ResidualVQD other = before;
-    REQUIRE(other.update_codebooks(seed) == 2);
+    REQUIRE(other.update_codebooks(rvq_test::Seeded(seed)) == 2);
     if (seed == 7) REQUIRE(other.codebooks() == rvq.codebooks());
     picks.insert(other.codebook(0)(3, 0));
   }
@@ -225,7 +225,7 @@ TEST_CASE("dead codes restart at residuals of the current batch", "[rvq][ema][re
     never.codebooks() = initial;
     never.set_initialized(true);
     never.forward_train(z);
-    REQUIRE(never.update_codebooks(0) == 0);  // counts start at 0 and stay there
+    REQUIRE(never.update_codebooks(rvq_test::Seeded(0)) == 0);  // counts start at 0 and stay there
     REQUIRE(never.ema_counts()(3) == 0.0);
   }
   SECTION("more dead codes than rows: each restarts at a different row") {
@@ -235,7 +235,7 @@ TEST_CASE("dead codes restart at residuals of the current batch", "[rvq][ema][re
     rvq8.set_initialized(true);  // all codes zero, counts zero: every code but 0 is dead
     const Mat<double> z3 = (Mat<double>(3, 2) << 1, 2, 3, 4, 5, 6).finished();
     rvq8.forward_train(z3);
-    REQUIRE(rvq8.update_codebooks(3) == 6);  // 3 rows per level
+    REQUIRE(rvq8.update_codebooks(rvq_test::Seeded(3)) == 6);  // 3 rows per level
     for (Index q = 0; q < 2; ++q) {
       std::set<std::pair<double, double>> rows;
       for (Index k = 0; k < 8; ++k)
@@ -252,7 +252,7 @@ TEST_CASE("dead codes restart at residuals of the current batch", "[rvq][ema][re
     g.set_initialized(true);
     g.forward_train(z);
     const gea::Vector<double> before = g.codebooks();
-    REQUIRE(g.update_codebooks(0) == 2);  // code 3 of each level: 0.25 < 0.3
+    REQUIRE(g.update_codebooks(rvq_test::Seeded(0)) == 2);  // code 3 of each level: 0.25 < 0.3
     for (Index i = 0; i < before.size(); ++i)
       if (i % 8 < 6) REQUIRE(g.codebooks()(i) == before(i));
     REQUIRE(g.ema_counts()(0) == Approx(0.25 + 0.5 * 2));
@@ -292,7 +292,7 @@ TEST_CASE("random init and forward_train's automatic init", "[rvq][init]") {
   gea::ResidualVQ rvq(o, 9);
   REQUIRE(!rvq.initialized());
   REQUIRE(rvq.codebooks().isZero(0));
-  rvq.init_random(9);
+  rvq.init_random(rvq_test::Seeded(9));
   REQUIRE(rvq.initialized());
   REQUIRE(rvq.codebooks().maxCoeff() < 1.0f / 8);
   REQUIRE(rvq.codebooks().minCoeff() >= -1.0f / 8);
@@ -311,7 +311,7 @@ TEST_CASE("random init and forward_train's automatic init", "[rvq][init]") {
   km.init = gea::CodebookInit::kmeans;
   gea::ResidualVQ auto_km(km, 11), manual(km);
   auto_km.forward_train(z);
-  manual.init_kmeans(z, 11);
+  manual.init_kmeans(z, rvq_test::Seeded(11));
   REQUIRE(auto_km.codebooks() == manual.codebooks());
   REQUIRE(auto_km.ema_counts() == manual.ema_counts());
   gea::ResidualVQ later(km, 11);  // loaded codebooks are not overwritten
@@ -325,7 +325,7 @@ TEST_CASE("training calls reject bad input and misuse", "[rvq][errors]") {
   auto rvq = rvq_test::random_rvq<float>(rvq_test::options(2, 8, 4), 1);
   GEA_REQUIRE_THROWS(rvq.backward(Mat<float>::Zero(2, 4)), gea::logic_error,
                      Catch::Contains("gea::ResidualVQ::backward()") && Catch::Contains("forward_train() first"));
-  REQUIRE_THROWS_AS(rvq.update_codebooks(0), gea::logic_error);
+  REQUIRE_THROWS_AS(rvq.update_codebooks(rvq_test::Seeded(0)), gea::logic_error);
   REQUIRE_THROWS_AS(rvq.last_codes(), gea::logic_error);
   REQUIRE_THROWS_AS(rvq.commitment_loss(), gea::logic_error);
   REQUIRE_THROWS_AS(rvq.codebook_loss(), gea::logic_error);
@@ -347,15 +347,15 @@ TEST_CASE("training calls reject bad input and misuse", "[rvq][errors]") {
   auto resized = rvq;
   resized.codebook_gradients().resize(1);
   GEA_REQUIRE_THROWS(resized.backward(dq), gea::shape_error, Catch::Contains("codebook gradients"));
-  GEA_REQUIRE_THROWS(rvq.init_kmeans(Mat<float>(0, 4), 0), gea::value_error,
+  GEA_REQUIRE_THROWS(rvq.init_kmeans(Mat<float>(0, 4), rvq_test::Seeded(0)), gea::value_error,
                      Catch::Contains("gea::ResidualVQ::init_kmeans()"));
-  GEA_REQUIRE_THROWS(rvq.init_kmeans(Mat<float>::Constant(3, 4, NAN), 0), gea::value_error,
+  GEA_REQUIRE_THROWS(rvq.init_kmeans(Mat<float>::Constant(3, 4, NAN), rvq_test::Seeded(0)), gea::value_error,
                      Catch::Contains("non-finite"));
   // Counts that cannot be smoothed (negative, from a bad checkpoint).
   rvq.ema_counts().setConstant(-10);
-  GEA_REQUIRE_THROWS(rvq.update_codebooks(0), gea::value_error, Catch::Contains("EMA counts would sum to"));
+  GEA_REQUIRE_THROWS(rvq.update_codebooks(rvq_test::Seeded(0)), gea::value_error, Catch::Contains("EMA counts would sum to"));
   rvq.ema_counts().setOnes();  // nothing was applied: the update can still run
-  REQUIRE(rvq.update_codebooks(0) == 0);
+  REQUIRE(rvq.update_codebooks(rvq_test::Seeded(0)) == 0);
 }
 
 TEST_CASE("GEA-size quantiser: 2 x 512 x 1024 at batch 256", "[rvq][large]") {
@@ -376,7 +376,7 @@ TEST_CASE("GEA-size quantiser: 2 x 512 x 1024 at batch 256", "[rvq][large]") {
                    rvq_test::normal<float>(1, 1024, rng, 0.1);
     return out;
   };
-  rvq.init_kmeans(sample(1024), 1);  // the first few batches
+  rvq.init_kmeans(sample(1024), rvq_test::Seeded(1));  // the first few batches
   const Mat<float> z = sample(256);
   const IndexMatrix codes = rvq.encode(z);
   const rvq_test::GreedyCheck check = rvq_test::check_greedy(rvq, Mat<float>(z.topRows(16)), codes.topRows(16), 1e-5);
@@ -388,8 +388,60 @@ TEST_CASE("GEA-size quantiser: 2 x 512 x 1024 at batch 256", "[rvq][large]") {
           Approx(((z - rvq.decode(codes, 1)).squaredNorm() + (z - zq).squaredNorm()) / (256.0 * 1024)).epsilon(1e-3));
   const Mat<float> dz = rvq.backward(Mat<float>::Ones(256, 1024));
   REQUIRE(dz.allFinite());
-  rvq.update_codebooks(2);
+  rvq.update_codebooks(rvq_test::Seeded(2));
   REQUIRE(rvq.codebooks().allFinite());
   REQUIRE(rvq.level_stats()[0].usage > 0.05);
   REQUIRE(rvq.distinct_tuples() > 32);
+}
+
+TEST_CASE("set_codebooks validates, initialises and keeps what forward_train would draw", "[rvq][init]") {
+  gea::RvqOptions o = rvq_test::options(2, 4, 3);
+  gea::ResidualVQ rvq(o, 5);
+  GEA_REQUIRE_THROWS(rvq.set_codebooks(gea::Vector<float>::Zero(23)), gea::shape_error,
+                     Catch::Contains("gea::ResidualVQ::set_codebooks()") && Catch::Contains("24 values, got 23"));
+  gea::Vector<float> books = gea::Vector<float>::LinSpaced(24, -1, 1);
+  books(7) = NAN;
+  GEA_REQUIRE_THROWS(rvq.set_codebooks(books), gea::value_error, Catch::Contains("codebooks"));
+  REQUIRE_FALSE(rvq.initialized());
+  books(7) = 0;
+  rvq.set_codebooks(books);
+  REQUIRE(rvq.initialized());
+  REQUIRE(rvq.codebooks() == books);
+  GEA_REQUIRE_THROWS(rvq.set_ema_state(gea::Vector<float>::Ones(7), gea::Vector<float>::Zero(24)), gea::shape_error,
+                     Catch::Contains("gea::ResidualVQ::set_ema_state()"));
+  REQUIRE_THROWS_AS(rvq.set_ema_state(-gea::Vector<float>::Ones(8), gea::Vector<float>::Zero(24)), gea::value_error);
+  rvq.set_ema_state(gea::Vector<float>::Constant(8, 2), books);
+  REQUIRE(rvq.ema_counts() == gea::Vector<float>::Constant(8, 2));
+
+  // The owned Rng: its state, set on another quantiser, makes the same automatic init.
+  o.init = gea::CodebookInit::random;
+  gea::ResidualVQ a(o, 5), b(o, 6);
+  b.set_rng_state(a.rng_state());
+  gea::Rng rng(1);
+  const Mat<float> z = rvq_test::normal<float>(10, 3, rng);
+  a.forward_train(z);
+  b.forward_train(z);
+  REQUIRE(a.codebooks() == b.codebooks());
+}
+
+TEST_CASE("DeadCodes::keep applies the EMA update without restarting", "[rvq][ema][restart]") {
+  gea::RvqOptions o = rvq_test::options(1, 8, 2);
+  o.dead_code_threshold = 0.3;
+  gea::ResidualVQ a(o, 1), b(o, 1);
+  gea::Rng rng(3);
+  const Mat<float> z = rvq_test::normal<float>(6, 2, rng);
+  a.init_random(rvq_test::Seeded(2));
+  b.init_random(rvq_test::Seeded(2));
+  a.ema_counts().setZero();  // every code the batch leaves unused is dead
+  b.ema_counts().setZero();
+  a.forward_train(z);
+  b.forward_train(z);
+  gea::Vector<float> stats;
+  a.batch_statistics(stats);
+  gea::Rng ra(4), rb(4);
+  REQUIRE(a.update_codebooks(stats, ra, gea::DeadCodes::keep) == 0);
+  REQUIRE(b.update_codebooks(stats, rb, gea::DeadCodes::restart) > 0);
+  REQUIRE(ra.next_u64() != rb.next_u64());  // only the restart drew
+  REQUIRE(gea::to_string(gea::DeadCodes::keep) == std::string("keep"));
+  REQUIRE(gea::dead_codes_from_string("restart") == gea::DeadCodes::restart);
 }

@@ -33,7 +33,9 @@ TEST_CASE("TokenizerDecoderBf16 decodes as the model with bfloat16-rounded weigh
   const gea::ActionTokenizer t = bf16_tokenizer();
   const gea::TokenizerDecoderBf16 d(t);
   gea::ActionTokenizer rounded = t;
-  for (gea::Index l = 0; l < rounded.decoder().num_layers(); ++l) rounded.decoder().weight(l) = d.decoder().weight(l);
+  gea::Mlp decoder = rounded.decoder();
+  for (gea::Index l = 0; l < decoder.num_layers(); ++l) decoder.weight(l) = d.decoder().weight(l);
+  rounded.set_decoder(decoder);
   const gea::RowMatrix<float> a = gea::RowMatrix<float>::Random(9, 7);
   const gea::IndexMatrix ids = t.encode(a, "arm7");
   const gea::RowMatrix<float> got = d.decode(ids, "arm7");
@@ -44,9 +46,9 @@ TEST_CASE("TokenizerDecoderBf16 decodes as the model with bfloat16-rounded weigh
   // The workspace overload, the flat run and another embodiment.
   gea::TokenizerDecoderBf16::Workspace ws;
   gea::RowMatrix<float> out(9, 7);
-  d.decode(ids, "arm7", out, ws);
+  d.decode_into(ids, "arm7", out, ws);
   REQUIRE(out == got);
-  d.decode(ids, "arm7", out, ws);
+  d.decode_into(ids, "arm7", out, ws);
   REQUIRE(out == got);
   const std::vector<std::int32_t> run(ids.data(), ids.data() + ids.size());
   REQUIRE(d.decode(run, "arm7") == got);
@@ -63,7 +65,7 @@ TEST_CASE("TokenizerDecoderBf16 rejects bad ids, embodiments and shapes", "[toke
   REQUIRE_THROWS_WITH(d.decode(ids, "arm9"), Catch::Contains("arm9"));
   gea::TokenizerDecoderBf16::Workspace ws;
   gea::RowMatrix<float> wrong(1, 6);
-  REQUIRE_THROWS_AS(d.decode(ids, "arm7", wrong, ws), gea::shape_error);
+  REQUIRE_THROWS_AS(d.decode_into(ids, "arm7", wrong, ws), gea::shape_error);
   REQUIRE_THROWS_AS(d.decode(std::vector<std::int32_t>{30000, 30001, 30002}, "arm7"), gea::value_error);
   gea::TokenizerConfig c;
   c.hidden = 8;

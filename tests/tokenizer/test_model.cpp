@@ -38,25 +38,25 @@ TEST_CASE("encode and decode with a workspace equal the per-call overloads", "[t
       INFO(name << ", " << rows << " rows");
       const gea::RowMatrix<float> a = gea::RowMatrix<float>::Random(rows, dim);
       gea::IndexMatrix ids(rows, 2), codes(rows, 2);
-      model.encode(a, name, ids, ws);
-      model.encode_codes(a, name, codes, ws);
+      model.encode_into(a, name, ids, ws);
+      model.encode_codes_into(a, name, codes, ws);
       REQUIRE(ids == model.encode(a, name));
       REQUIRE(codes == model.encode_codes(a, name));
       REQUIRE(ids == model.token_map().to_ids(codes));
       gea::RowMatrix<float> back(rows, dim), back_codes(rows, dim), padded(rows, 21);
-      model.decode(ids, name, back, ws);
-      model.decode_codes(codes, name, back_codes, ws);
-      model.decode_padded(codes, padded, ws);
+      model.decode_into(ids, name, back, ws);
+      model.decode_codes_into(codes, name, back_codes, ws);
+      model.decode_padded_into(codes, padded, ws);
       REQUIRE(back == model.decode(ids, name));
       REQUIRE(back_codes == back);
       REQUIRE(padded == model.decode_padded(codes));
     }
   }
   gea::IndexMatrix wrong(2, 2);
-  GEA_REQUIRE_THROWS(model.encode(gea::RowMatrix<float>::Zero(3, 4), "arm4", wrong, ws), gea::shape_error,
+  GEA_REQUIRE_THROWS(model.encode_into(gea::RowMatrix<float>::Zero(3, 4), "arm4", wrong, ws), gea::shape_error,
                      Catch::Contains("3 x 2"));
   gea::RowMatrix<float> out(1, 3);
-  GEA_REQUIRE_THROWS(model.decode(gea::IndexMatrix::Constant(1, 2, 30000), "arm4", out, ws), gea::shape_error,
+  GEA_REQUIRE_THROWS(model.decode_into(gea::IndexMatrix::Constant(1, 2, 30000), "arm4", out, ws), gea::shape_error,
                      Catch::Contains("1 x 4"));
 }
 

@@ -24,11 +24,12 @@ gea::TokenizerConfig golden_config() {
   return c;
 }
 
-void load_mlp(gea::Mlp& mlp, const gea::SafetensorsFile& f, const std::string& prefix) {
+gea::Mlp load_mlp(gea::Mlp mlp, const gea::SafetensorsFile& f, const std::string& prefix) {
   for (gea::Index l = 0; l < mlp.num_layers(); ++l) {
     mlp.weight(l) = f.matrix<float>(prefix + ".layers." + std::to_string(l) + ".weight");
     mlp.bias(l) = f.vector<float>(prefix + ".layers." + std::to_string(l) + ".bias");
   }
+  return mlp;
 }
 
 double mlp_err(const gea::Mlp& mlp, const gea::SafetensorsFile& f, const std::string& prefix) {
@@ -71,12 +72,10 @@ gea::IndexMatrix all_code_pairs() {
 TEST_CASE("three training steps match PyTorch parameter by parameter", "[tokenizer][golden]") {
   const auto f = gea::SafetensorsFile::load(gea_test::data("tokenizer_train.safetensors"));
   gea::ActionTokenizer t(golden_config());
-  load_mlp(t.encoder(), f, "init.encoder");
-  load_mlp(t.decoder(), f, "init.decoder");
-  t.rvq().codebooks() = flat(f, "init.rvq.codebooks");
-  t.rvq().ema_counts() = flat(f, "init.rvq.ema_counts");
-  t.rvq().ema_sums() = flat(f, "init.rvq.ema_sums");
-  t.rvq().set_initialized(true);
+  t.set_encoder(load_mlp(t.encoder(), f, "init.encoder"));
+  t.set_decoder(load_mlp(t.decoder(), f, "init.decoder"));
+  t.set_codebooks(flat(f, "init.rvq.codebooks"));
+  t.set_ema_state(flat(f, "init.rvq.ema_counts"), flat(f, "init.rvq.ema_sums"));
   gea::TokenizerTrainOptions opt;
   opt.peak_lr = 1e-2;
   opt.total_steps = 10;
@@ -112,7 +111,8 @@ TEST_CASE("a checkpoint saved from a PyTorch module loads and reproduces its for
     const auto actions = f.matrix<float>(std::string(name) + ".actions");
     const gea::Embodiment& e = t.embodiments().get(name);
     const auto x = gea::pad_actions(e.normalizer.normalize(actions), 21);
-    REQUIRE(gea_test::rel_err(t.encoder().forward(x), f.matrix<float>(std::string(name) + ".latent")) < 1e-5);
+    gea::Mlp::Workspace ws;
+    REQUIRE(gea_test::rel_err(t.encoder().forward(x, ws), f.matrix<float>(std::string(name) + ".latent")) < 1e-5);
     const gea::IndexMatrix ids = t.encode(actions, name);
     REQUIRE(ids == f.matrix<std::int32_t>(std::string(name) + ".ids"));
     REQUIRE(gea_test::rel_err(t.decode(ids, name), f.matrix<float>(std::string(name) + ".decoded")) < 1e-5);
@@ -144,7 +144,8 @@ TEST_CASE("ids decode through codes, sums of codes and the decoder", "[tokenizer
   REQUIRE((ids.array() >= 30000).all());
   REQUIRE((ids.array() < 30008).all());
   // decode == decoder(sum of codes), truncated to 4 dims and denormalised
-  const gea::RowMatrix<float> padded = t.decoder().forward(t.rvq().decode(codes));
+  gea::Mlp::Workspace ws;
+  const gea::RowMatrix<float> padded = t.decoder().forward(t.rvq().decode(codes), ws);
   const gea::RowMatrix<float> expected =
       t.embodiments().get("arm4").normalizer.denormalize(gea::truncate_actions(padded, 4));
   REQUIRE(t.decode(ids, "arm4") == expected);
@@ -185,7 +186,7 @@ TEST_CASE("the precomputed first decoder layer equals the MLP path", "[tokenizer
   REQUIRE(gea_test::rel_err(t.decode_codes(all.row(9), "arm7"), fast.row(9).cast<double>()) < 1e-6);
   gea::TokenizerWorkspace ws;
   gea::RowMatrix<float> one(1, 7);
-  t.decode_codes(all.row(63), "arm7", one, ws);
+  t.decode_codes_into(all.row(63), "arm7", one, ws);
   REQUIRE(gea_test::rel_err(one, fast.row(63).cast<double>()) < 1e-6);
   for (int bad_code : {-1, 8}) {
     gea::IndexMatrix bad(2, 2);
@@ -258,7 +259,9 @@ TEST_CASE("reconstruction MSE ignores padding unless asked", "[tokenizer]") {
     gea::ActionBatch init;
     init.add("arm4", gea::RowMatrix<float>::Random(8, 4));
     t.init_codebooks(init);
-    t.decoder().parameters().setZero();
+    gea::Mlp zero = t.decoder();
+    zero.parameters().setZero();
+    t.set_decoder(zero);
     gea::RowMatrix<float> a(2, 4);
     a << 0.5f, -0.5f, 1.0f, 0.0f, 1.0f, 1.0f, 1.0f, 1.0f;
     gea::ActionBatch b;
@@ -490,7 +493,7 @@ TEST_CASE("a checkpoint loads from bytes in memory", "[tokenizer]") {
   REQUIRE(m.rvq().codebooks() == t.rvq().codebooks());
   REQUIRE(m.decoder().parameters() == t.decoder().parameters());
   const gea::TokenizerConfig c = t.config();
-  REQUIRE(gea::ActionTokenizer::load(f, &c).encoder().parameters() == t.encoder().parameters());
+  REQUIRE(gea::ActionTokenizer::load(f, c).encoder().parameters() == t.encoder().parameters());
   bytes.resize(bytes.size() / 2);
   GEA_REQUIRE_THROWS(gea::TokenizerModel::load(gea::SafetensorsFile::parse(bytes, "half")), gea::format_error,
                      Catch::Contains("half"));

@@ -85,6 +85,10 @@ class MlpBf16 {
   /// Y = MLP(X) for X of N x in_features(), with the scratch in `ws`. The
   /// returned reference lives in `ws` until its next use. Allocation-free
   /// after the first call at a batch size.
+  ///
+  /// The one exception to the foo_into(inputs, out, ws) rule, as Mlp::forward(x, ws):
+  /// each layer's output is the next layer's input inside the workspace, so
+  /// returning the last of them saves the caller a copy and an output buffer.
   const Matrix& forward(const Eigen::Ref<const Matrix>& x, Workspace& ws) const {
     static constexpr const char* where = "gea::MlpBf16::forward()";
     if (num_layers() == 0) detail::fail<logic_error>(where, ": the MLP has no layers");

@@ -35,6 +35,19 @@ inline CodebookUpdate codebook_update_from_string(std::string_view s) {
   return detail::enum_from_string(s, detail::codebook_update_names, "gea::codebook_update_from_string()", "update");
 }
 
+/// Whether ResidualVQ::update_codebooks() restarts dead codes after the EMA update.
+enum class DeadCodes { restart, keep };
+
+namespace detail {
+inline constexpr EnumName<DeadCodes> dead_codes_names[] = {{DeadCodes::restart, "restart"}, {DeadCodes::keep, "keep"}};
+}  // namespace detail
+
+inline const char* to_string(DeadCodes v) { return detail::enum_to_string(v, detail::dead_codes_names); }
+
+inline DeadCodes dead_codes_from_string(std::string_view s) {
+  return detail::enum_from_string(s, detail::dead_codes_names, "gea::dead_codes_from_string()", "dead_codes");
+}
+
 /// How codebooks start: k-means on the first batch's residuals, or random.
 enum class CodebookInit { kmeans, random };
 
@@ -103,6 +116,15 @@ struct RvqLevelStats {
 };
 
 namespace detail {
+
+/// The one code-range check: a value_error naming `where`, the row and the
+/// level of the first code of `codes` (N x levels) outside [0, k).
+inline void check_code_range(const Eigen::Ref<const IndexMatrix>& codes, Index k, const char* where) {
+  for (Index n = 0; n < codes.rows(); ++n)
+    for (Index q = 0; q < codes.cols(); ++q)
+      if (codes(n, q) < 0 || codes(n, q) >= k)
+        fail<value_error>(where, ": code ", codes(n, q), " at row ", n, ", level ", q, " is outside [0, ", k, ")");
+}
 
 /// The Laplace-smoothed EMA count of one code (VQ-VAE-2, Sonnet's
 /// VectorQuantizerEMA): (N_k + eps) / (sum N + K eps) * sum N, so that no code

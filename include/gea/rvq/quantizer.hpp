@@ -33,9 +33,14 @@ namespace gea {
 
 /// Q levels of K codes of dimension D; level q quantises what levels < q left.
 ///
-/// Threads: encode() with a caller's Workspace, and decode(), are const and
-/// may run on one quantiser from several threads at once. The training calls
-/// and encode_into() without a workspace use scratch kept in the object.
+/// Threads: encode(), encode_into() with a caller's Workspace, and decode(),
+/// are const and may run on one quantiser from several threads at once. The
+/// training calls use scratch kept in the object.
+///
+/// Randomness: the quantiser owns an Rng seeded by its constructor, drawn only
+/// by the initialisation forward_train() makes on its own; init_kmeans(),
+/// init_random() and the dead-code restarts of update_codebooks() draw from
+/// the caller's Rng.
 template <class Scalar>
 class ResidualVQT {
  public:
@@ -57,10 +62,11 @@ class ResidualVQT {
   };
 
   /// Codebooks start at zero and initialized() is false: forward_train()
-  /// initialises them from its first batch (options.init, drawing from `seed`),
-  /// or call init_kmeans() / init_random(), or load them and set_initialized(true).
+  /// initialises them from its first batch (options.init, drawing from the
+  /// Rng seeded by `seed`), or call init_kmeans() / init_random() or
+  /// set_codebooks().
   explicit ResidualVQT(RvqOptions options = {}, std::uint64_t seed = 0)
-      : options_(options), seed_(seed) {
+      : options_(options), rng_(seed) {
     options_.validate("gea::ResidualVQ::ResidualVQ()");
     const Index Q = options_.levels, K = options_.codebook_size, D = options_.dim;
     codebooks_ = VectorType::Zero(Q * K * D);
@@ -105,18 +111,50 @@ class ResidualVQT {
   bool initialized() const { return initialized_; }
   void set_initialized(bool on) { initialized_ = on; }
 
+  /// Codebooks from elsewhere (a checkpoint, another framework): Q*K*D values,
+  /// flat [Q, K, D] row-major, all finite; the quantiser is then initialised.
+  /// The EMA state is left as it is (set_ema_state() sets it).
+  void set_codebooks(const Eigen::Ref<const VectorType>& codebooks) {
+    static constexpr const char* where = "gea::ResidualVQ::set_codebooks()";
+    check_buffers(where);
+    if (codebooks.size() != codebooks_.size())
+      detail::fail<shape_error>(where, ": expected Q*K*D = ", Q(), "*", K(), "*", D(), " = ", codebooks_.size(),
+                                " values, got ", codebooks.size());
+    detail::require_finite(codebooks, where, "codebooks");
+    codebooks_ = codebooks;
+    initialized_ = true;
+    has_forward_ = update_pending_ = false;
+  }
+
+  /// EMA counts (Q*K values, finite and >= 0) and sums (Q*K*D, finite).
+  void set_ema_state(const Eigen::Ref<const VectorType>& counts, const Eigen::Ref<const VectorType>& sums) {
+    static constexpr const char* where = "gea::ResidualVQ::set_ema_state()";
+    check_buffers(where);
+    if (counts.size() != ema_counts_.size() || sums.size() != ema_sums_.size())
+      detail::fail<shape_error>(where, ": expected ", ema_counts_.size(), " counts (Q*K) and ", ema_sums_.size(),
+                                " sums (Q*K*D), got ", counts.size(), " and ", sums.size());
+    detail::require_finite(counts, where, "EMA counts");
+    detail::require_finite(sums, where, "EMA sums");
+    if ((counts.array() < Scalar(0)).any()) detail::fail<value_error>(where, ": an EMA count is negative");
+    ema_counts_ = counts;
+    ema_sums_ = sums;
+  }
+
+  /// The Rng of forward_train()'s own initialisation, for checkpoints.
+  RngState rng_state() const { return rng_.state(); }
+  void set_rng_state(const RngState& state) { rng_.set_state(state); }
+
   /// Level by level on the residuals of z: k-means++ seeding, then
   /// options.kmeans_iters Lloyd iterations (an empty cluster keeps its centre;
-  /// gea/rvq/kmeans.hpp), drawing from `seed`. The EMA state is set so that
+  /// gea/rvq/kmeans.hpp), drawing from `rng`. The EMA state is set so that
   /// e_k = m_k / N'_k: N_k = the codes' counts in the final assignment,
   /// m_k = N'_k e_k.
-  void init_kmeans(const Eigen::Ref<const Matrix>& z, std::uint64_t seed) {
+  void init_kmeans(const Eigen::Ref<const Matrix>& z, Rng& rng) {
     static constexpr const char* where = "gea::ResidualVQ::init_kmeans()";
     check_buffers(where);
     check_input(z, where, "z");
     if (z.rows() < 1) detail::fail<value_error>(where, ": need at least one row, got 0");
     const Index N = z.rows();
-    Rng rng(seed);
     Matrix x = z;  // the residual each level clusters
     Matrix sums_scratch;
     detail::RvqSearchScratch<Scalar> search;
@@ -147,10 +185,9 @@ class ResidualVQT {
 
   /// Codes uniform in [-1/K, 1/K) (the VQ-VAE reference init of its
   /// nn.Embedding), EMA counts 1 and sums equal to the codes, so that the
-  /// smoothed counts are 1 and e_k = m_k / N'_k holds.
-  void init_random(std::uint64_t seed) {
+  /// smoothed counts are 1 and e_k = m_k / N'_k holds. Draws from `rng`.
+  void init_random(Rng& rng) {
     check_buffers("gea::ResidualVQ::init_random()");
-    Rng rng(seed);
     const double bound = 1.0 / double(K());
     for (Index i = 0; i < codebooks_.size(); ++i) codebooks_(i) = Scalar(rng.uniform(-bound, bound));
     ema_counts_.setOnes();
@@ -173,16 +210,15 @@ class ResidualVQT {
     return codes;
   }
 
-  /// encode() into `codes` (N x Q) with the caller's scratch `ws`; const, and
-  /// allocation-free after the first call at a batch size (and beam width).
-  void encode_into(const Eigen::Ref<const Matrix>& z, Eigen::Ref<IndexMatrix> codes, Workspace& ws,
-                   Index beam = 1) const {
+  /// encode(z, beam) into `codes` (N x Q) with the caller's scratch `ws`;
+  /// allocation-free after the first call at a batch size and beam width.
+  void encode_into(const Eigen::Ref<const Matrix>& z, Index beam, Eigen::Ref<IndexMatrix> codes,
+                   Workspace& ws) const {
     encode_impl(z, codes, beam, ws, "gea::ResidualVQ::encode_into()");
   }
-
-  /// encode_into() with the quantiser's own workspace (not for shared use).
-  void encode_into(const Eigen::Ref<const Matrix>& z, Eigen::Ref<IndexMatrix> codes, Index beam = 1) {
-    encode_impl(z, codes, beam, own_, "gea::ResidualVQ::encode_into()");
+  /// Greedy encode_into().
+  void encode_into(const Eigen::Ref<const Matrix>& z, Eigen::Ref<IndexMatrix> codes, Workspace& ws) const {
+    encode_impl(z, codes, 1, ws, "gea::ResidualVQ::encode_into()");
   }
 
   /// Sum over the first `levels` levels (-1: all) of the chosen codes. `codes`
@@ -213,9 +249,9 @@ class ResidualVQT {
     if (z.rows() < 1) detail::fail<value_error>(where, ": need at least one row, got 0");
     if (!initialized_) {
       if (options_.init == CodebookInit::kmeans)
-        init_kmeans(z, seed_);
+        init_kmeans(z, rng_);
       else
-        init_random(seed_);
+        init_random(rng_);
     }
     has_forward_ = update_pending_ = false;  // until this forward completes
     const Index N = z.rows();
@@ -307,14 +343,14 @@ class ResidualVQT {
   ///   m_k <- g m_k + (1 - g) s_k,  e_k = m_k / N'_k,
   ///   N'_k = (N_k + eps) / (sum N + K eps) * sum N      (ema mode only)
   /// A code whose N_k is then below dead_code_threshold becomes a residual of
-  /// the current batch at its level, drawn without replacement from `seed`,
+  /// the current batch at its level, drawn without replacement from `rng`,
   /// with N_k = threshold and m_k = threshold * e_k (as if it had `threshold`
   /// assignments there); if a level has more dead codes than rows, the
   /// lowest-indexed ones restart and the rest wait for the next update.
-  Index update_codebooks(std::uint64_t seed) {
+  Index update_codebooks(Rng& rng) {
     require_forward("gea::ResidualVQ::update_codebooks()");
     batch_statistics(stats_);
-    return update_codebooks(stats_, seed, true);
+    return update_codebooks(stats_, rng, DeadCodes::restart);
   }
 
   /// The last forward_train()'s n_k and s_k as one flat buffer: [Q, K] counts,
@@ -339,8 +375,10 @@ class ResidualVQT {
 
   /// update_codebooks() from `stats` (batch_statistics()' layout, this
   /// forward's or summed over ranks, n = the counts' total per level) in
-  /// place of this forward's own; restarts dead codes only if `restart_dead`.
-  Index update_codebooks(const VectorType& stats, std::uint64_t seed, bool restart_dead) {
+  /// place of this forward's own; restarts dead codes (drawing from `rng`)
+  /// unless `dead` is DeadCodes::keep (the ranks of data-parallel training
+  /// but rank 0, which restarts for all of them).
+  Index update_codebooks(const VectorType& stats, Rng& rng, DeadCodes dead) {
     static constexpr const char* where = "gea::ResidualVQ::update_codebooks()";
     require_forward(where);
     check_buffers(where);
@@ -376,7 +414,7 @@ class ResidualVQT {
         c.row(k) = sums.row(k) / Scalar(smoothed);
       }
     }
-    return restart_dead ? restart_dead_codes(seed) : 0;
+    return dead == DeadCodes::restart ? restart_dead_codes(rng) : 0;
   }
 
   // ---- Metrics of the last forward_train() ---------------------------------
@@ -419,11 +457,7 @@ class ResidualVQT {
   /// A value_error naming `where`, the row and the level of the first code
   /// outside [0, K) in the first codes.cols() levels.
   void check_codes(const Eigen::Ref<const IndexMatrix>& codes, const char* where) const {
-    for (Index n = 0; n < codes.rows(); ++n)
-      for (Index q = 0; q < codes.cols(); ++q)
-        if (codes(n, q) < 0 || codes(n, q) >= K())
-          detail::fail<value_error>(where, ": code ", codes(n, q), " at row ", n, ", level ", q,
-                                    " is outside [0, ", K(), ")");
+    detail::check_code_range(codes, K(), where);
   }
 
  private:
@@ -526,11 +560,10 @@ class ResidualVQT {
     }
   }
 
-  Index restart_dead_codes(std::uint64_t seed) {
+  Index restart_dead_codes(Rng& rng) {
     const double threshold = options_.dead_code_threshold;
     if (threshold <= 0.0) return 0;
     const Index N = codes_.rows();
-    Rng rng(seed);
     pool_.resize(std::size_t(N));
     Index restarted = 0;
     for (Index q = 0; q < Q(); ++q) {
@@ -556,12 +589,11 @@ class ResidualVQT {
   }
 
   RvqOptions options_;
-  std::uint64_t seed_ = 0;
+  Rng rng_;
   VectorType codebooks_, grads_, ema_counts_, ema_sums_;
   bool initialized_ = false;
 
-  // Scratch reused across calls: encode_into() without a workspace, training.
-  Workspace own_;
+  // Scratch reused across training calls.
   detail::RvqSearchScratch<Scalar> train_search_;
   std::vector<Index> pool_;
   VectorType stats_;

@@ -93,6 +93,9 @@ struct TokenizerLoadReport {
   bool config_from_file = true;        ///< false: the caller's config (a plain state_dict)
   std::vector<std::string> defaulted;  ///< gea.config fields (JSON pointers) missing from the file, given GEA's defaults
   bool fresh_ema_state = false;        ///< no EMA tensors: counts 1, sums = codes
+  /// The file is a training checkpoint (ActionTokenizer::save_checkpoint()),
+  /// and ActionTokenizer::load() resumed its step, optimisers and random state.
+  bool training_state = false;
 
   /// One line for a log, e.g. "config from the file; GEA's defaults for /rvq/beta; fresh EMA state (...)".
   std::string summary() const {
@@ -102,6 +105,7 @@ struct TokenizerLoadReport {
       for (std::size_t i = 0; i < defaulted.size(); ++i) out += (i ? ", " : " ") + defaulted[i];
     }
     if (fresh_ema_state) out += "; fresh EMA state (counts 1, sums = codes)";
+    if (training_state) out += "; training resumed from the checkpoint's step";
     return out;
   }
 };

@@ -36,7 +36,7 @@ class TokenizerDecoderBf16 {
   class Workspace {
     friend class TokenizerDecoderBf16;
     IndexMatrix codes;
-    Matrix code_sum, padded;
+    Matrix code_sum;
     MlpBf16::Workspace decoder;
   };
 
@@ -53,38 +53,35 @@ class TokenizerDecoderBf16 {
 
   /// N x Q codes -> N x d actions of `embodiment` (decoded, truncated,
   /// denormalised) into `actions`, with `ws`.
-  void decode_codes(const Eigen::Ref<const IndexMatrix>& codes, const std::string& embodiment,
-                    Eigen::Ref<Matrix> actions, Workspace& ws) const {
+  void decode_codes_into(const Eigen::Ref<const IndexMatrix>& codes, const std::string& embodiment,
+                         Eigen::Ref<Matrix> actions, Workspace& ws) const {
     static constexpr const char* where = "gea::TokenizerDecoderBf16::decode()";
-    const Embodiment& e = embodiments_.get(embodiment);
-    detail::require_shape(actions, codes.rows(), e.dim, where, "actions");
+    const Embodiment& e = detail::action_embodiment(embodiments_, embodiment, codes.rows(), actions, where);
     ws.code_sum.resize(codes.rows(), rvq_.options().dim);
     rvq_.decode_into(codes, ws.code_sum);
-    const Matrix& padded = decoder_.forward(ws.code_sum, ws.decoder);
-    e.normalizer.denormalize_into(padded.leftCols(e.dim), actions);
+    detail::padded_to_actions<float>(e, decoder_.forward(ws.code_sum, ws.decoder), actions);
+  }
+  /// N x Q codes -> N x d actions of `embodiment`.
+  Matrix decode_codes(const Eigen::Ref<const IndexMatrix>& codes, const std::string& embodiment) const {
+    Matrix actions(codes.rows(), embodiments_.get(embodiment).dim);
+    Workspace ws;
+    decode_codes_into(codes, embodiment, actions, ws);
+    return actions;
   }
 
   /// N x Q token ids -> N x d actions of `embodiment` into `actions`, with `ws`.
-  void decode(const Eigen::Ref<const IndexMatrix>& ids, const std::string& embodiment, Eigen::Ref<Matrix> actions,
-              Workspace& ws) const {
-    ws.codes.resize(ids.rows(), tokens_.levels);
-    tokens_.to_codes(ids, ws.codes);
-    decode_codes(ws.codes, embodiment, actions, ws);
+  void decode_into(const Eigen::Ref<const IndexMatrix>& ids, const std::string& embodiment,
+                   Eigen::Ref<Matrix> actions, Workspace& ws) const {
+    detail::ids_to_codes(tokens_, ids, ws.codes);
+    decode_codes_into(ws.codes, embodiment, actions, ws);
   }
   /// N x Q token ids -> N x d actions of `embodiment`.
   Matrix decode(const Eigen::Ref<const IndexMatrix>& ids, const std::string& embodiment) const {
-    Matrix actions(ids.rows(), embodiments_.get(embodiment).dim);
-    Workspace ws;
-    decode(ids, embodiment, actions, ws);
-    return actions;
+    return decode_codes(tokens_.to_codes(ids), embodiment);
   }
   /// A flat run of ids, Q per action (as an LLM emits them) -> N x d actions.
   Matrix decode(const std::vector<std::int32_t>& ids, const std::string& embodiment) const {
-    const IndexMatrix codes = tokens_.to_codes(ids);
-    Matrix actions(codes.rows(), embodiments_.get(embodiment).dim);
-    Workspace ws;
-    decode_codes(codes, embodiment, actions, ws);
-    return actions;
+    return decode_codes(tokens_.to_codes(ids), embodiment);
   }
 
  private:

@@ -9,6 +9,14 @@
 // module whose state_dict has these names loads with load(path, config); with
 // gea.config in its metadata (tools/torch/gea_tokenizer.py's save_gea()) it
 // loads with load(path), fields missing from gea.config taking GEA's defaults.
+// The metadata key "format" is gea.action_tokenizer.v1 for weights (save()).
+//
+// A training checkpoint (ActionTokenizer::save_checkpoint(), format
+// gea.action_tokenizer.train.v1) adds the EMA state in both codebook modes,
+// the AdamW moments train.{encoder,decoder,codebooks}.{exp_avg,exp_avg_sq}
+// (flat, in the order of the parameter buffers; codebooks in gradient mode
+// only, none before the first step) and the metadata key "gea.train": the
+// step, the train options, the AdamW step counts and the Rng state.
 #pragma once
 
 #include <cmath>
@@ -27,6 +35,7 @@
 #include "gea/io/safetensors.hpp"
 #include "gea/tokenizer/config.hpp"
 #include "gea/tokenizer/model.hpp"
+#include "gea/tokenizer/training.hpp"
 
 namespace gea {
 
@@ -73,6 +82,120 @@ inline nlohmann::json to_json(const TokenizerConfig& c) {
           {"embodiments", emb}};
 }
 
+namespace detail {
+
+// Reads the fields of a tokenizer config: each taken from the JSON, or, when
+// missing and defaults are allowed, GEA's default with its JSON pointer
+// recorded in *defaulted.
+class TokenizerConfigReader {
+ public:
+  TokenizerConfigReader(const JsonReader& r, std::vector<std::string>* defaulted) : r_(r), defaulted_(defaulted) {}
+
+  // Whether obj lacks `key` and may take its default (recorded).
+  bool defaults(const nlohmann::json& obj, const std::string& path, const char* key) const {
+    if (!defaulted_ || !obj.is_object() || obj.contains(key)) return false;
+    defaulted_->push_back(json_child(path, key));
+    return true;
+  }
+  // A section (rvq, tokens), or no fields when it is missing: each field is
+  // then defaulted, and recorded, one by one.
+  const nlohmann::json& section(const nlohmann::json& obj, const std::string& path, const char* key) const {
+    static const nlohmann::json no_fields = nlohmann::json::object();
+    if (defaulted_ && obj.is_object() && !obj.contains(key)) return no_fields;
+    return r_.member(obj, path, key);
+  }
+  // A member, or `fallback` (recorded) when it is missing.
+  const nlohmann::json& member_or(const nlohmann::json& obj, const std::string& path, const char* key,
+                                  const nlohmann::json& fallback) const {
+    return defaults(obj, path, key) ? fallback : r_.member(obj, path, key);
+  }
+  // An integer in [lo, hi]; the sizes are bounded by gea's limits here, so
+  // that nothing is sized by a hostile value before validate() runs.
+  Index count(const nlohmann::json& obj, const std::string& path, const char* key, Index fallback, std::int64_t lo,
+              std::int64_t hi) const {
+    return defaults(obj, path, key) ? fallback : Index(r_.integer(obj, path, key, lo, hi));
+  }
+  double real(const nlohmann::json& obj, const std::string& path, const char* key, double fallback) const {
+    return defaults(obj, path, key) ? fallback : r_.number(obj, path, key);
+  }
+  // An enum through its from_string(), or `fallback`.
+  template <class E, class FromString>
+  E name(const nlohmann::json& obj, const std::string& path, const char* key, E fallback, FromString from) const {
+    if (defaults(obj, path, key)) return fallback;
+    return r_.convert(json_child(path, key), [&] { return from(r_.string(obj, path, key)); });
+  }
+
+  void read_rvq(const nlohmann::json& q, RvqOptions& o) const {
+    r_.only_keys(q, "/rvq", {"levels", "codebook_size", "beta", "update", "ema_decay", "ema_eps",
+                             "dead_code_threshold", "init", "kmeans_iters"});
+    const RvqOptions d;
+    o.levels = count(q, "/rvq", "levels", d.levels, 1, max_codebook_levels);
+    o.codebook_size = count(q, "/rvq", "codebook_size", d.codebook_size, 1, max_codebook_size);
+    o.beta = real(q, "/rvq", "beta", d.beta);
+    o.update = name(q, "/rvq", "update", d.update, codebook_update_from_string);
+    o.ema_decay = real(q, "/rvq", "ema_decay", d.ema_decay);
+    o.ema_eps = real(q, "/rvq", "ema_eps", d.ema_eps);
+    o.dead_code_threshold = real(q, "/rvq", "dead_code_threshold", d.dead_code_threshold);
+    o.init = name(q, "/rvq", "init", d.init, codebook_init_from_string);
+    o.kmeans_iters = count(q, "/rvq", "kmeans_iters", d.kmeans_iters, 0, std::numeric_limits<std::int32_t>::max());
+  }
+
+  void read_tokens(const nlohmann::json& t, TokenizerConfig& c) const {
+    r_.only_keys(t, "/tokens", {"offset", "layout"});
+    const TokenizerConfig d;
+    c.token_offset =
+        std::int32_t(count(t, "/tokens", "offset", d.token_offset, 0, std::numeric_limits<std::int32_t>::max()));
+    c.token_layout = name(t, "/tokens", "layout", d.token_layout, token_layout_from_string);
+  }
+
+  // Embodiment `p` (a JSON pointer) into c.embodiments.
+  void read_embodiment(const nlohmann::json& e, const std::string& p, TokenizerConfig& c) const {
+    r_.only_keys(e, p, {"name", "dim", "normalizer"});
+    const std::string emb_name = r_.string(e, p, "name");
+    const Index dim = Index(r_.integer(e, p, "dim", 1, c.padded_dim));  // before a normaliser is sized by it
+    static const nlohmann::json no_normalizer = {{"kind", "none"}, {"passthrough", nlohmann::json::array()}};
+    Normalizer norm = read_normalizer(member_or(e, p, "normalizer", no_normalizer), json_child(p, "normalizer"), dim);
+    if (c.embodiments.contains(emb_name)) r_.fail(json_child(p, "name"), "'", emb_name, "' appears twice");
+    r_.convert(p, [&] {
+      c.embodiments.add(Embodiment{emb_name, dim, norm}, c.padded_dim);
+      return 0;
+    });
+  }
+
+ private:
+  Normalizer read_normalizer(const nlohmann::json& nj, const std::string& np, Index dim) const {
+    const NormKind kind = r_.convert(json_child(np, "kind"), [&] { return norm_kind_from_string(r_.string(nj, np, "kind")); });
+    if (kind == NormKind::min_max)
+      r_.only_keys(nj, np, {"kind", "low", "high", "out_of_range", "passthrough"});
+    else if (kind == NormKind::mean_std)
+      r_.only_keys(nj, np, {"kind", "mean", "std", "passthrough"});
+    else
+      r_.only_keys(nj, np, {"kind", "passthrough"});
+    Normalizer norm = r_.convert(np, [&] {
+      if (kind == NormKind::min_max)
+        return Normalizer::min_max(r_.numbers(nj, np, "low"), r_.numbers(nj, np, "high"),
+                                   defaults(nj, np, "out_of_range")
+                                       ? OutOfRange::clip
+                                       : out_of_range_from_string(r_.string(nj, np, "out_of_range")));
+      if (kind == NormKind::mean_std) return Normalizer::mean_std(r_.numbers(nj, np, "mean"), r_.numbers(nj, np, "std"));
+      return Normalizer::none(dim);
+    });
+    if (norm.dim() != dim) r_.fail(np, "has ", norm.dim(), " dims, expected ", dim);
+    static const nlohmann::json no_passthrough = nlohmann::json::array();
+    const auto& pass = member_or(nj, np, "passthrough", no_passthrough);
+    const std::string pp = json_child(np, "passthrough");
+    if (!pass.is_array()) r_.fail(pp, "expected an array of dims, got ", describe_json(pass));
+    for (std::size_t k = 0; k < pass.size(); ++k)
+      norm.set_passthrough(Index(r_.integer_value(pass[k], json_child(pp, k), 0, std::int64_t(dim) - 1)));
+    return norm;
+  }
+
+  const JsonReader& r_;
+  std::vector<std::string>* defaulted_;
+};
+
+}  // namespace detail
+
 /// Parses and validates a config strictly (an unknown key is an error, as
 /// for every JSON gea reads): errors are format_errors naming `where`, the
 /// document `source` and the JSON pointer of the value. With `defaulted`, a
@@ -84,102 +207,24 @@ inline TokenizerConfig tokenizer_config_from_json(const nlohmann::json& j, const
                                                   const std::string& source = "",
                                                   std::vector<std::string>* defaulted = nullptr) {
   const detail::JsonReader r(where, source);
-  using detail::json_child;
+  const detail::TokenizerConfigReader f(r, defaulted);
   r.only_keys(j, "", {"padded_dim", "hidden", "layers", "latent", "activation", "rvq", "tokens",
                       "mse_includes_padding", "embodiments"});
-  constexpr std::int64_t index_max = std::numeric_limits<std::int32_t>::max();
-  const TokenizerConfig gea_default;
-  static const nlohmann::json no_fields = nlohmann::json::object();
-  // Whether obj lacks `key` and may take its default (recorded).
-  const auto defaults = [&](const nlohmann::json& obj, const std::string& path, const char* key) {
-    if (!defaulted || !obj.is_object() || obj.contains(key)) return false;
-    defaulted->push_back(json_child(path, key));
-    return true;
-  };
-  // A sub-object, or no fields (each then defaulted one by one) when it is missing.
-  const auto section = [&](const nlohmann::json& obj, const std::string& path, const char* key) -> const nlohmann::json& {
-    if (defaulted && obj.is_object() && !obj.contains(key)) return no_fields;
-    return r.member(obj, path, key);
-  };
-  // An integer in [lo, hi]; the sizes are bounded by gea's limits here, so that
-  // nothing below is sized by a hostile value before validate() runs.
-  const auto count = [&](const nlohmann::json& obj, const std::string& path, const char* key, Index fallback,
-                         std::int64_t lo, std::int64_t hi) {
-    return defaults(obj, path, key) ? fallback : Index(r.integer(obj, path, key, lo, hi));
-  };
-  const auto real = [&](const nlohmann::json& obj, const std::string& path, const char* key, double fallback) {
-    return defaults(obj, path, key) ? fallback : r.number(obj, path, key);
-  };
+  const TokenizerConfig d;
   TokenizerConfig c;
-  c.padded_dim = count(j, "", "padded_dim", gea_default.padded_dim, 1, max_tokenizer_width);
-  c.hidden = count(j, "", "hidden", gea_default.hidden, 1, max_tokenizer_width);
-  c.layers = count(j, "", "layers", gea_default.layers, 1, max_tokenizer_layers);
-  c.latent = count(j, "", "latent", gea_default.latent, 1, max_tokenizer_width);
-  if (!defaults(j, "", "activation"))
-    c.activation = r.convert("/activation", [&] { return activation_from_string(r.string(j, "", "activation")); });
-  const auto& q = section(j, "", "rvq");
-  r.only_keys(q, "/rvq", {"levels", "codebook_size", "beta", "update", "ema_decay", "ema_eps",
-                          "dead_code_threshold", "init", "kmeans_iters"});
-  const RvqOptions& dq = gea_default.rvq;
-  c.rvq.levels = count(q, "/rvq", "levels", dq.levels, 1, max_codebook_levels);
-  c.rvq.codebook_size = count(q, "/rvq", "codebook_size", dq.codebook_size, 1, max_codebook_size);
+  c.padded_dim = f.count(j, "", "padded_dim", d.padded_dim, 1, max_tokenizer_width);
+  c.hidden = f.count(j, "", "hidden", d.hidden, 1, max_tokenizer_width);
+  c.layers = f.count(j, "", "layers", d.layers, 1, max_tokenizer_layers);
+  c.latent = f.count(j, "", "latent", d.latent, 1, max_tokenizer_width);
+  c.activation = f.name(j, "", "activation", d.activation, activation_from_string);
+  f.read_rvq(f.section(j, "", "rvq"), c.rvq);
   c.rvq.dim = c.latent;
-  c.rvq.beta = real(q, "/rvq", "beta", dq.beta);
-  if (!defaults(q, "/rvq", "update"))
-    c.rvq.update = r.convert("/rvq/update", [&] { return codebook_update_from_string(r.string(q, "/rvq", "update")); });
-  c.rvq.ema_decay = real(q, "/rvq", "ema_decay", dq.ema_decay);
-  c.rvq.ema_eps = real(q, "/rvq", "ema_eps", dq.ema_eps);
-  c.rvq.dead_code_threshold = real(q, "/rvq", "dead_code_threshold", dq.dead_code_threshold);
-  if (!defaults(q, "/rvq", "init"))
-    c.rvq.init = r.convert("/rvq/init", [&] { return codebook_init_from_string(r.string(q, "/rvq", "init")); });
-  c.rvq.kmeans_iters = count(q, "/rvq", "kmeans_iters", dq.kmeans_iters, 0, index_max);
-  const auto& t = section(j, "", "tokens");
-  r.only_keys(t, "/tokens", {"offset", "layout"});
-  c.token_offset = std::int32_t(count(t, "/tokens", "offset", gea_default.token_offset, 0, index_max));
-  if (!defaults(t, "/tokens", "layout"))
-    c.token_layout = r.convert("/tokens/layout", [&] { return token_layout_from_string(r.string(t, "/tokens", "layout")); });
-  if (!defaults(j, "", "mse_includes_padding")) c.mse_includes_padding = r.boolean(j, "", "mse_includes_padding");
+  f.read_tokens(f.section(j, "", "tokens"), c);
+  if (!f.defaults(j, "", "mse_includes_padding")) c.mse_includes_padding = r.boolean(j, "", "mse_includes_padding");
   static const nlohmann::json no_embodiments = nlohmann::json::array();
-  const auto& emb = defaults(j, "", "embodiments") ? no_embodiments : r.member(j, "", "embodiments");
+  const auto& emb = f.member_or(j, "", "embodiments", no_embodiments);
   if (!emb.is_array()) r.fail("/embodiments", "expected an array, got ", detail::describe_json(emb));
-  for (std::size_t i = 0; i < emb.size(); ++i) {
-    const std::string p = json_child("/embodiments", i);
-    const auto& e = emb[i];
-    r.only_keys(e, p, {"name", "dim", "normalizer"});
-    const std::string name = r.string(e, p, "name");
-    const Index dim = Index(r.integer(e, p, "dim", 1, c.padded_dim));  // before a normaliser is sized by it
-    static const nlohmann::json no_normalizer = {{"kind", "none"}, {"passthrough", nlohmann::json::array()}};
-    const auto& nj = defaults(e, p, "normalizer") ? no_normalizer : r.member(e, p, "normalizer");
-    const std::string np = json_child(p, "normalizer");
-    const NormKind kind = r.convert(json_child(np, "kind"), [&] { return norm_kind_from_string(r.string(nj, np, "kind")); });
-    if (kind == NormKind::min_max)
-      r.only_keys(nj, np, {"kind", "low", "high", "out_of_range", "passthrough"});
-    else if (kind == NormKind::mean_std)
-      r.only_keys(nj, np, {"kind", "mean", "std", "passthrough"});
-    else
-      r.only_keys(nj, np, {"kind", "passthrough"});
-    Normalizer norm = r.convert(np, [&] {
-      if (kind == NormKind::min_max)
-        return Normalizer::min_max(r.numbers(nj, np, "low"), r.numbers(nj, np, "high"),
-                                   defaults(nj, np, "out_of_range")
-                                       ? OutOfRange::clip
-                                       : out_of_range_from_string(r.string(nj, np, "out_of_range")));
-      if (kind == NormKind::mean_std) return Normalizer::mean_std(r.numbers(nj, np, "mean"), r.numbers(nj, np, "std"));
-      return Normalizer::none(dim);
-    });
-    if (norm.dim() != dim) r.fail(np, "has ", norm.dim(), " dims, expected ", dim);
-    static const nlohmann::json no_passthrough = nlohmann::json::array();
-    const auto& pass = defaults(nj, np, "passthrough") ? no_passthrough : r.member(nj, np, "passthrough");
-    const std::string pp = json_child(np, "passthrough");
-    if (!pass.is_array()) r.fail(pp, "expected an array of dims, got ", detail::describe_json(pass));
-    for (std::size_t k = 0; k < pass.size(); ++k)
-      norm.set_passthrough(Index(r.integer_value(pass[k], json_child(pp, k), 0, std::int64_t(dim) - 1)));
-    if (c.embodiments.contains(name)) r.fail(json_child(p, "name"), "'", name, "' appears twice");
-    r.convert(p, [&] {
-      c.embodiments.add(Embodiment{name, dim, norm}, c.padded_dim);
-      return 0;
-    });
-  }
+  for (std::size_t i = 0; i < emb.size(); ++i) f.read_embodiment(emb[i], detail::json_child("/embodiments", i), c);
   r.convert("", [&] {
     c.validate(where.c_str());
     return 0;
@@ -187,24 +232,66 @@ inline TokenizerConfig tokenizer_config_from_json(const nlohmann::json& j, const
   return c;
 }
 
+inline nlohmann::json to_json(const TokenizerTrainOptions& o) {
+  return {{"peak_lr", o.peak_lr},
+          {"total_steps", o.total_steps},
+          {"warmup_fraction", o.warmup_fraction},
+          {"adamw",
+           {{"beta1", o.adamw.beta1}, {"beta2", o.adamw.beta2}, {"eps", o.adamw.eps},
+            {"weight_decay", o.adamw.weight_decay}}},
+          {"decay_biases", o.decay_biases},
+          {"max_grad_norm", o.max_grad_norm},
+          {"skip_bad_steps", o.skip_bad_steps},
+          {"max_value", o.max_value}};
+}
+
 namespace detail {
+
+inline constexpr const char* tokenizer_weights_format = "gea.action_tokenizer.v1";
+inline constexpr const char* tokenizer_checkpoint_format = "gea.action_tokenizer.train.v1";
+
+/// A training checkpoint's state beyond the weights, read and checked before
+/// a tokenizer is built from it.
+template <class S>
+struct TokenizerTrainState {
+  TokenizerTrainOptions options;
+  std::int64_t step = 0;
+  RngState rng;
+  bool optimizers_ready = false;
+  std::int64_t adamw_steps[3] = {0, 0, 0};  // encoder, decoder, codebooks
+  Vector<S> exp_avg[3], exp_avg_sq[3];
+};
 
 struct TokenizerIo {
   template <class Model>
-  static void save(const Model& m, const std::string& path, bool with_ema_state) {
-    using S = typename Model::Matrix::Scalar;
-    const TokenizerConfig& config = m.config();
-    SafetensorsWriter w;
-    add_mlp(w, "encoder", m.encoder());
-    add_mlp(w, "decoder", m.decoder());
-    const Index q = config.rvq.levels, k = config.rvq.codebook_size, d = config.rvq.dim;
-    w.add_tensor<S>("rvq.codebooks", {q, k, d}, m.rvq().codebooks().data());
-    if (with_ema_state && config.rvq.update == CodebookUpdate::ema) {
-      w.add_tensor<S>("rvq.ema_counts", {q, k}, m.rvq().ema_counts().data());
-      w.add_tensor<S>("rvq.ema_sums", {q, k, d}, m.rvq().ema_sums().data());
+  static void save(const Model& m, const std::string& path) {
+    SafetensorsWriter w = weights(m, m.config().rvq.update == CodebookUpdate::ema);
+    w.set_metadata("format", tokenizer_weights_format);
+    w.save(path);
+  }
+
+  template <class S>
+  static void save_checkpoint(const ActionTokenizerT<S>& t, const std::string& path) {
+    SafetensorsWriter w = weights(t, true);
+    const AdamWT<S>* opts[3] = {&t.opt_encoder_, &t.opt_decoder_, &t.opt_codebooks_};
+    nlohmann::json adamw = {{"ready", t.optimizers_ready_}};
+    for (int i = 0; i < 3; ++i) {
+      if (!t.optimizers_ready_) break;
+      adamw[std::string(optimizer_names[i]) + "_steps"] = opts[i]->steps();
+      if (opts[i]->size() == 0) continue;
+      const std::string p = std::string("train.") + optimizer_names[i];
+      w.add_vector(p + ".exp_avg", opts[i]->first_moment());
+      w.add_vector(p + ".exp_avg_sq", opts[i]->second_moment());
     }
-    w.set_metadata("gea.config", to_json(config).dump());
-    w.set_metadata("format", "gea.action_tokenizer.v1");
+    const RngState rng = t.rng_.state();
+    nlohmann::json words = nlohmann::json::array();
+    for (std::uint64_t x : rng.words) words.push_back(hex(x));
+    const nlohmann::json train = {{"step", t.step_},
+                                  {"options", to_json(t.train_)},
+                                  {"adamw", adamw},
+                                  {"rng", {{"words", words}, {"has_spare", rng.has_spare}, {"spare", rng.spare}}}};
+    w.set_metadata("gea.train", train.dump());
+    w.set_metadata("format", tokenizer_checkpoint_format);
     w.save(path);
   }
 
@@ -227,6 +314,11 @@ struct TokenizerIo {
     using S = typename Model::Matrix::Scalar;
     const std::string& path = f.path();
     const std::string where = std::string(entry) + ": '" + path + "'";
+    const auto format = f.metadata().find("format");
+    const bool checkpoint = format != f.metadata().end() && format->second == tokenizer_checkpoint_format;
+    if (format != f.metadata().end() && !checkpoint && format->second != tokenizer_weights_format)
+      detail::fail<format_error>(where, ": metadata format '", format->second, "' is neither ",
+                                 tokenizer_weights_format, " nor ", tokenizer_checkpoint_format);
     TokenizerLoadReport info;
     TokenizerConfig config;
     if (given) {
@@ -279,6 +371,9 @@ struct TokenizerIo {
         if (!std::isfinite(x)) detail::fail<format_error>(where, ": the rvq tensors hold a non-finite value");
     for (S c : counts)
       if (c < 0) detail::fail<format_error>(where, ": rvq.ema_counts holds a negative count");
+    constexpr bool trains = std::is_same_v<Model, ActionTokenizerT<S>>;
+    TokenizerTrainState<S> train;
+    if (trains && checkpoint) train = read_train_state<S>(f, where, entry, config);
 
     Model t(std::move(config), TokenizerZeroInit{});
     for (std::size_t l = 0; l < enc.size(); ++l) {
@@ -299,11 +394,137 @@ struct TokenizerIo {
       info.fresh_ema_state = t.config().rvq.update == CodebookUpdate::ema;
     }
     t.rvq_.set_initialized(true);
+    if constexpr (trains) {
+      if (checkpoint) {
+        t.resume(train);
+        info.training_state = true;
+      }
+    }
     if (report) *report = std::move(info);
     return t;
   }
 
  private:
+  static constexpr const char* optimizer_names[3] = {"encoder", "decoder", "codebooks"};
+
+  static std::string hex(std::uint64_t x) {
+    static constexpr char digits[] = "0123456789abcdef";
+    std::string out(16, '0');
+    for (int i = 15; i >= 0; --i, x >>= 4) out[std::size_t(i)] = digits[x & 15];
+    return out;
+  }
+
+  // The tensors and gea.config of save(); the EMA state when `ema`.
+  template <class Model>
+  static SafetensorsWriter weights(const Model& m, bool ema) {
+    using S = typename Model::Matrix::Scalar;
+    const TokenizerConfig& config = m.config();
+    SafetensorsWriter w;
+    add_mlp(w, "encoder", m.encoder());
+    add_mlp(w, "decoder", m.decoder());
+    const Index q = config.rvq.levels, k = config.rvq.codebook_size, d = config.rvq.dim;
+    w.add_tensor<S>("rvq.codebooks", {q, k, d}, m.rvq().codebooks().data());
+    if (ema) {
+      w.add_tensor<S>("rvq.ema_counts", {q, k}, m.rvq().ema_counts().data());
+      w.add_tensor<S>("rvq.ema_sums", {q, k, d}, m.rvq().ema_sums().data());
+    }
+    w.set_metadata("gea.config", to_json(config).dump());
+    return w;
+  }
+
+  // gea.train and the AdamW moments of a training checkpoint, every value
+  // checked (a missing or misshapen tensor, a bad field: format_error).
+  template <class S>
+  static TokenizerTrainState<S> read_train_state(const SafetensorsFile& f, const std::string& where,
+                                                 const char* entry, const TokenizerConfig& config) {
+    TokenizerTrainState<S> st;
+    const auto meta = f.metadata().find("gea.train");
+    if (meta == f.metadata().end())
+      detail::fail<format_error>(where, ": a ", tokenizer_checkpoint_format, " file needs the metadata 'gea.train'");
+    const std::string source = "'" + f.path() + "' gea.train";
+    const nlohmann::json j = parse_json(meta->second, entry, source);
+    const JsonReader r(entry, source);
+    r.only_keys(j, "", {"step", "options", "adamw", "rng"});
+    st.step = r.integer(j, "", "step", 0);
+    st.options = read_train_options(r, r.member(j, "", "options"));
+
+    const auto& rng = r.member(j, "", "rng");
+    r.only_keys(rng, "/rng", {"words", "has_spare", "spare"});
+    const auto& words = r.member(rng, "/rng", "words");
+    if (!words.is_array() || words.size() != 4) r.fail("/rng/words", "expected 4 hex strings, got ", describe_json(words));
+    for (std::size_t i = 0; i < 4; ++i) {
+      const std::string w = r.string_value(words[i], json_child("/rng/words", i));
+      if (w.size() != 16 || w.find_first_not_of("0123456789abcdef") != std::string::npos)
+        r.fail(json_child("/rng/words", i), "expected 16 lower-case hex digits, got '", w, "'");
+      st.rng.words[i] = std::stoull(w, nullptr, 16);
+    }
+    st.rng.has_spare = r.boolean(rng, "/rng", "has_spare");
+    st.rng.spare = r.number(rng, "/rng", "spare");
+    r.convert("/rng", [&] {
+      Rng().set_state(st.rng);
+      return 0;
+    });
+
+    const auto& adamw = r.member(j, "", "adamw");
+    st.optimizers_ready = r.boolean(adamw, "/adamw", "ready");
+    if (!st.optimizers_ready) {
+      r.only_keys(adamw, "/adamw", {"ready"});
+      return st;
+    }
+    r.only_keys(adamw, "/adamw", {"ready", "encoder_steps", "decoder_steps", "codebooks_steps"});
+    const Index sizes[3] = {mlp_parameters(config.encoder_widths()), mlp_parameters(config.decoder_widths()),
+                            config.rvq.update == CodebookUpdate::gradient
+                                ? config.rvq.levels * config.rvq.codebook_size * config.rvq.dim
+                                : 0};
+    for (int i = 0; i < 3; ++i) {
+      st.adamw_steps[i] = r.integer(adamw, "/adamw", (std::string(optimizer_names[i]) + "_steps").c_str(), 0);
+      const std::string p = std::string("train.") + optimizer_names[i];
+      if (sizes[i] == 0) {
+        if (f.contains(p + ".exp_avg") || f.contains(p + ".exp_avg_sq"))
+          detail::fail<format_error>(where, ": tensor '", p, ".exp_avg' belongs to gradient codebooks, but the "
+                                            "config's codebooks learn by EMA");
+        continue;
+      }
+      st.exp_avg[i] = f.vector<S>(p + ".exp_avg", sizes[i]);
+      st.exp_avg_sq[i] = f.vector<S>(p + ".exp_avg_sq", sizes[i]);
+      if (!st.exp_avg[i].allFinite() || !st.exp_avg_sq[i].allFinite())
+        detail::fail<format_error>(where, ": tensor '", p, ".exp_avg' or '", p, ".exp_avg_sq' holds a non-finite value");
+      if ((st.exp_avg_sq[i].array() < S(0)).any())
+        detail::fail<format_error>(where, ": tensor '", p, ".exp_avg_sq' holds a negative value");
+    }
+    return st;
+  }
+
+  static TokenizerTrainOptions read_train_options(const JsonReader& r, const nlohmann::json& o) {
+    r.only_keys(o, "/options", {"peak_lr", "total_steps", "warmup_fraction", "adamw", "decay_biases",
+                                "max_grad_norm", "skip_bad_steps", "max_value"});
+    TokenizerTrainOptions t;
+    t.peak_lr = r.number(o, "/options", "peak_lr");
+    t.total_steps = r.integer(o, "/options", "total_steps", 1);
+    t.warmup_fraction = r.number(o, "/options", "warmup_fraction");
+    const auto& a = r.member(o, "/options", "adamw");
+    r.only_keys(a, "/options/adamw", {"beta1", "beta2", "eps", "weight_decay"});
+    t.adamw.beta1 = r.number(a, "/options/adamw", "beta1");
+    t.adamw.beta2 = r.number(a, "/options/adamw", "beta2");
+    t.adamw.eps = r.number(a, "/options/adamw", "eps");
+    t.adamw.weight_decay = r.number(a, "/options/adamw", "weight_decay");
+    t.decay_biases = r.boolean(o, "/options", "decay_biases");
+    t.max_grad_norm = r.number(o, "/options", "max_grad_norm");
+    t.skip_bad_steps = r.boolean(o, "/options", "skip_bad_steps");
+    t.max_value = r.number(o, "/options", "max_value");
+    r.convert("/options", [&] {
+      t.validate();
+      return 0;
+    });
+    return t;
+  }
+
+  static Index mlp_parameters(const std::vector<Index>& widths) {
+    Index n = 0;
+    for (std::size_t l = 0; l + 1 < widths.size(); ++l) n += widths[l + 1] * widths[l] + widths[l + 1];
+    return n;
+  }
+
   template <class S>
   static void add_mlp(SafetensorsWriter& w, const std::string& prefix, const MlpT<S>& mlp) {
     for (Index l = 0; l < mlp.num_layers(); ++l) {

@@ -7,9 +7,12 @@
 //
 // The model holds the config and the weights only. Its inference calls are
 // const: threads may share one model, each passing its own Workspace (the
-// overloads without one make a workspace per call). Neither JSON nor training
-// code is included here; gea/tokenizer/training.hpp adds training,
-// gea/tokenizer/io.hpp checkpoints.
+// overloads without one make a workspace per call). The weights are read
+// through const accessors and written only through set_encoder(),
+// set_decoder() and set_codebooks(), which drop the compiled tables, so that
+// a table never outlives the weights it was computed from. Neither JSON nor
+// training code is included here; gea/tokenizer/training.hpp adds training,
+// gea/tokenizer/io.hpp checkpoints (include it to call save() or load()).
 #pragma once
 
 #include <Eigen/Core>
@@ -17,6 +20,7 @@
 #include <cmath>
 #include <cstdint>
 #include <string>
+#include <type_traits>
 #include <utility>
 #include <vector>
 
@@ -35,16 +39,80 @@ class SafetensorsFile;  // gea/io/safetensors.hpp, needed only by the load() tha
 
 namespace detail {
 /// Checkpoint save and load, defined in gea/tokenizer/io.hpp: save() and
-/// load() need that header, and without it they fail to compile.
+/// load() need that header, and without it they stop at a static_assert.
 struct TokenizerIo;
 /// Builds a model of the config's shape with zero weights, to be loaded.
 struct TokenizerZeroInit {};
+
+template <class T, class = void>
+struct is_complete : std::false_type {};
+template <class T>
+struct is_complete<T, std::void_t<decltype(sizeof(T))>> : std::true_type {};
+
+template <class Io>
+constexpr void require_tokenizer_io() {
+  static_assert(is_complete<Io>::value,
+                "gea: saving or loading a tokenizer needs #include <gea/tokenizer/io.hpp> (or <gea/tokenizer.hpp>)");
+}
+
+/// The four load() overloads of a tokenizer type, written once: from a path
+/// or a SafetensorsFile already in memory, with gea.config from the file or
+/// with the caller's config (a plain state_dict; a gea.config in the file is
+/// then ignored, and every tensor's shape is checked against it).
+template <class Model>
+struct TokenizerLoaders {
+  template <class Io = TokenizerIo>
+  static Model load(const std::string& path, TokenizerLoadReport* report = nullptr) {
+    return read<Io>(path, nullptr, report);
+  }
+  template <class Io = TokenizerIo>
+  static Model load(const std::string& path, const TokenizerConfig& config, TokenizerLoadReport* report = nullptr) {
+    return read<Io>(path, &config, report);
+  }
+  template <class Io = TokenizerIo>
+  static Model load(const SafetensorsFile& file, TokenizerLoadReport* report = nullptr) {
+    return read<Io>(file, nullptr, report);
+  }
+  template <class Io = TokenizerIo>
+  static Model load(const SafetensorsFile& file, const TokenizerConfig& config,
+                    TokenizerLoadReport* report = nullptr) {
+    return read<Io>(file, &config, report);
+  }
+
+ private:
+  template <class Io, class Source>
+  static Model read(const Source& source, const TokenizerConfig* config, TokenizerLoadReport* report) {
+    require_tokenizer_io<Io>();
+    if constexpr (is_complete<Io>::value) return Io::template load<Model>(source, Model::load_entry, config, report);
+  }
+};
+
+/// The steps every detokenizer shares around its decoder (TokenizerModel,
+/// TokenizerDecoderBf16): token ids -> codes, the embodiment and the shape of
+/// the actions asked for, and the decoder's padded output (normalised units)
+/// -> actions, truncated to the embodiment's dims and denormalised.
+inline void ids_to_codes(const TokenMap& tokens, const Eigen::Ref<const IndexMatrix>& ids, IndexMatrix& codes) {
+  codes.resize(ids.rows(), tokens.levels);
+  tokens.to_codes(ids, codes);
+}
+template <class Out>
+const Embodiment& action_embodiment(const EmbodimentRegistry& embodiments, const std::string& name, Index rows,
+                                    const Out& actions, const char* where) {
+  const Embodiment& e = embodiments.get(name);
+  require_shape(actions, rows, e.dim, where, "actions");
+  return e;
+}
+template <class Scalar>
+void padded_to_actions(const Embodiment& e, const Eigen::Ref<const RowMatrix<Scalar>>& padded,
+                       Eigen::Ref<RowMatrix<Scalar>> actions) {
+  e.normalizer.denormalize_into(padded.leftCols(e.dim), actions);
+}
 }  // namespace detail
 
 /// GEA's action tokenizer for inference: encoder, residual VQ, decoder, token
 /// map and embodiments, with an optional compiled detokenizer table.
 template <class Scalar>
-class TokenizerModelT {
+class TokenizerModelT : public detail::TokenizerLoaders<TokenizerModelT<Scalar>> {
  public:
   using Matrix = RowMatrix<Scalar>;
   using MlpType = MlpT<Scalar>;
@@ -76,18 +144,32 @@ class TokenizerModelT {
   /// Adds or replaces an embodiment (e.g. with a normaliser fitted on its data).
   void add_embodiment(Embodiment e) { config_.embodiments.add(std::move(e), config_.padded_dim); }
 
-  MlpType& encoder() { return encoder_; }
-  MlpType& decoder() { return decoder_; }
-  Quantizer& rvq() { return rvq_; }
   const MlpType& encoder() const { return encoder_; }
   const MlpType& decoder() const { return decoder_; }
   const Quantizer& rvq() const { return rvq_; }
 
+  /// Replaces the encoder's weights (an MLP of the config's widths and
+  /// activation, finite), e.g. from another framework.
+  void set_encoder(const MlpType& encoder) { set_mlp(encoder_, encoder, config_.encoder_widths(), "set_encoder()"); }
+  /// Replaces the decoder's weights; drops the compiled tables.
+  void set_decoder(const MlpType& decoder) { set_mlp(decoder_, decoder, config_.decoder_widths(), "set_decoder()"); }
+  /// Replaces the codebooks (Q*K*D finite values, flat [Q, K, D]) and marks
+  /// them initialised; drops the compiled tables. The EMA state is kept
+  /// unless set_ema_state() replaces it.
+  void set_codebooks(const Eigen::Ref<const Vector<Scalar>>& codebooks) {
+    rvq_.set_codebooks(codebooks);
+    clear_detokenizer();
+  }
+  /// Replaces the EMA counts [Q, K] and sums [Q, K, D] (ResidualVQ::set_ema_state()).
+  void set_ema_state(const Eigen::Ref<const Vector<Scalar>>& counts, const Eigen::Ref<const Vector<Scalar>>& sums) {
+    rvq_.set_ema_state(counts, sums);
+  }
+
   // ---- encode -----------------------------------------------------------------
 
   /// N x d actions of `embodiment` -> N x Q codes into `codes`, with `ws`.
-  void encode_codes(const Eigen::Ref<const Matrix>& actions, const std::string& embodiment,
-                    Eigen::Ref<IndexMatrix> codes, Workspace& ws) const {
+  void encode_codes_into(const Eigen::Ref<const Matrix>& actions, const std::string& embodiment,
+                         Eigen::Ref<IndexMatrix> codes, Workspace& ws) const {
     static constexpr const char* where = "gea::TokenizerModel::encode()";
     require_ready(where);
     const Embodiment& e = config_.embodiments.get(embodiment);
@@ -101,15 +183,15 @@ class TokenizerModelT {
   IndexMatrix encode_codes(const Eigen::Ref<const Matrix>& actions, const std::string& embodiment) const {
     IndexMatrix codes(actions.rows(), config_.rvq.levels);
     Workspace ws;
-    encode_codes(actions, embodiment, codes, ws);
+    encode_codes_into(actions, embodiment, codes, ws);
     return codes;
   }
 
   /// N x d actions of `embodiment` -> N x Q LLM token ids into `ids`, with `ws`.
-  void encode(const Eigen::Ref<const Matrix>& actions, const std::string& embodiment,
-              Eigen::Ref<IndexMatrix> ids, Workspace& ws) const {
+  void encode_into(const Eigen::Ref<const Matrix>& actions, const std::string& embodiment,
+                   Eigen::Ref<IndexMatrix> ids, Workspace& ws) const {
     ws.codes.resize(actions.rows(), config_.rvq.levels);
-    encode_codes(actions, embodiment, ws.codes, ws);
+    encode_codes_into(actions, embodiment, ws.codes, ws);
     tokens_.to_ids(ws.codes, ids);
   }
   /// N x d actions of `embodiment` -> N x Q LLM token ids.
@@ -121,13 +203,14 @@ class TokenizerModelT {
 
   /// Codes -> the decoder's padded output in normalised units (N x
   /// padded_dim) into `out`, with `ws`: the MLP path, or the compiled table.
-  void decode_padded(const Eigen::Ref<const IndexMatrix>& codes, Eigen::Ref<Matrix> out, Workspace& ws) const {
+  void decode_padded_into(const Eigen::Ref<const IndexMatrix>& codes, Eigen::Ref<Matrix> out, Workspace& ws) const {
     static constexpr const char* where = "gea::TokenizerModel::decode()";
     require_ready(where);
     detail::require_cols(codes, config_.rvq.levels, where, "codes");
     detail::require_shape(out, codes.rows(), config_.padded_dim, where, "output");
     if (table_.size()) {
-      for (Index i = 0; i < codes.rows(); ++i) out.row(i) = table_.row(table_index(codes.row(i), where));
+      rvq_.check_codes(codes, where);
+      for (Index i = 0; i < codes.rows(); ++i) out.row(i) = table_.row(table_index(codes.row(i)));
       return;
     }
     if (input_table_.size()) {
@@ -142,21 +225,20 @@ class TokenizerModelT {
   Matrix decode_padded(const Eigen::Ref<const IndexMatrix>& codes) const {
     Matrix out(codes.rows(), config_.padded_dim);
     Workspace ws;
-    decode_padded(codes, out, ws);
+    decode_padded_into(codes, out, ws);
     return out;
   }
 
   /// N x Q codes -> N x d actions of `embodiment` (decoded, truncated,
   /// denormalised) into `actions`, with `ws`.
-  void decode_codes(const Eigen::Ref<const IndexMatrix>& codes, const std::string& embodiment,
-                    Eigen::Ref<Matrix> actions, Workspace& ws) const {
+  void decode_codes_into(const Eigen::Ref<const IndexMatrix>& codes, const std::string& embodiment,
+                         Eigen::Ref<Matrix> actions, Workspace& ws) const {
     static constexpr const char* where = "gea::TokenizerModel::decode()";
     require_ready(where);
-    const Embodiment& e = config_.embodiments.get(embodiment);
-    detail::require_shape(actions, codes.rows(), e.dim, where, "actions");
+    const Embodiment& e = detail::action_embodiment(config_.embodiments, embodiment, codes.rows(), actions, where);
     ws.padded_output.resize(codes.rows(), config_.padded_dim);
-    decode_padded(codes, ws.padded_output, ws);
-    e.normalizer.denormalize_into(ws.padded_output.leftCols(e.dim), actions);
+    decode_padded_into(codes, ws.padded_output, ws);
+    detail::padded_to_actions<Scalar>(e, ws.padded_output, actions);
   }
   /// N x Q codes -> N x d actions of `embodiment`.
   Matrix decode_codes(const Eigen::Ref<const IndexMatrix>& codes, const std::string& embodiment) const {
@@ -164,16 +246,15 @@ class TokenizerModelT {
     require_ready(where);
     Matrix actions(codes.rows(), config_.embodiments.get(embodiment).dim);
     Workspace ws;
-    decode_codes(codes, embodiment, actions, ws);
+    decode_codes_into(codes, embodiment, actions, ws);
     return actions;
   }
 
   /// N x Q token ids -> N x d actions into `actions`, with `ws`.
-  void decode(const Eigen::Ref<const IndexMatrix>& ids, const std::string& embodiment,
-              Eigen::Ref<Matrix> actions, Workspace& ws) const {
-    ws.codes.resize(ids.rows(), config_.rvq.levels);
-    tokens_.to_codes(ids, ws.codes);
-    decode_codes(ws.codes, embodiment, actions, ws);
+  void decode_into(const Eigen::Ref<const IndexMatrix>& ids, const std::string& embodiment,
+                   Eigen::Ref<Matrix> actions, Workspace& ws) const {
+    detail::ids_to_codes(tokens_, ids, ws.codes);
+    decode_codes_into(ws.codes, embodiment, actions, ws);
   }
   /// N x Q token ids -> N x d actions.
   Matrix decode(const Eigen::Ref<const IndexMatrix>& ids, const std::string& embodiment) const {
@@ -191,7 +272,7 @@ class TokenizerModelT {
   /// option). Compiling costs K^Q decoder passes: about 20 TFLOP at GEA's size
   /// (262,144 x 75.7 MFLOP), minutes on a CPU; a narrower decoder makes a table
   /// of the same size far sooner. The table is dropped by any training step or
-  /// by clear_detokenizer().
+  /// by clear_detokenizer(), and by every change of the weights or codebooks.
   void compile_detokenizer(Index chunk = 4096) {
     static constexpr const char* where = "gea::TokenizerModel::compile_detokenizer()";
     require_ready(where);
@@ -228,7 +309,8 @@ class TokenizerModelT {
   /// (gea's option; the decoder's input is a sum of codes, so the two are
   /// equal up to float rounding: tests/tokenizer measures the difference).
   /// Decoding at batch 1 then reads 11% fewer bytes at GEA's size. Dropped,
-  /// with the compiled table, by any training step or clear_detokenizer().
+  /// with the compiled table, by any training step or clear_detokenizer(),
+  /// and by every change of the weights or codebooks.
   void compile_decoder_input() {
     static constexpr const char* where = "gea::TokenizerModel::compile_decoder_input()";
     require_ready(where);
@@ -252,33 +334,21 @@ class TokenizerModelT {
 
   // ---- checkpoints (gea/tokenizer/io.hpp) -----------------------------------------
 
-  /// Writes the safetensors checkpoint (names in gea/tokenizer/io.hpp).
+  /// Writes the weights (names in gea/tokenizer/io.hpp): MLPs, codebooks and,
+  /// in EMA mode, the EMA state, with format gea.action_tokenizer.v1.
+  /// ActionTokenizer::save_checkpoint() adds what resuming training needs.
   template <class Io = detail::TokenizerIo>
-  void save(const std::string& path, bool with_ema_state = true) const {
-    Io::save(*this, path, with_ema_state);
+  void save(const std::string& path) const {
+    detail::require_tokenizer_io<Io>();
+    if constexpr (detail::is_complete<Io>::value) Io::save(*this, path);
   }
-  /// Reads a checkpoint for inference: no gradient or optimiser memory, and no
-  /// random initialisation of weights that are then overwritten.
-  /// A gea.config field missing from the file takes GEA's default and
-  /// `report` lists it; a file without EMA tensors gets a fresh EMA state.
-  template <class Io = detail::TokenizerIo>
-  static TokenizerModelT load(const std::string& path, TokenizerLoadReport* report = nullptr) {
-    return Io::template load<TokenizerModelT>(path, "gea::TokenizerModel::load()", nullptr, report);
-  }
-  /// A plain state_dict (gea's tensor names, no gea.config needed) with the
-  /// caller's config; every tensor's shape is checked against it.
-  template <class Io = detail::TokenizerIo>
-  static TokenizerModelT load(const std::string& path, const TokenizerConfig& config,
-                              TokenizerLoadReport* report = nullptr) {
-    return Io::template load<TokenizerModelT>(path, "gea::TokenizerModel::load()", &config, report);
-  }
-  /// load() of a safetensors file already in memory (SafetensorsFile::parse()
-  /// of bytes from elsewhere); with `config`, as load(path, config).
-  template <class Io = detail::TokenizerIo>
-  static TokenizerModelT load(const SafetensorsFile& file, const TokenizerConfig* config = nullptr,
-                              TokenizerLoadReport* report = nullptr) {
-    return Io::template load<TokenizerModelT>(file, "gea::TokenizerModel::load()", config, report);
-  }
+  // load(path), load(path, config), load(file), load(file, config): reads
+  // weights or a training checkpoint for inference, with no gradient or
+  // optimiser memory and no random initialisation of weights that are then
+  // overwritten. A gea.config field missing from the file takes GEA's default
+  // and `report` lists it; a file without EMA tensors gets a fresh EMA state.
+  using detail::TokenizerLoaders<TokenizerModelT>::load;
+  static constexpr const char* load_entry = "gea::TokenizerModel::load()";
 
  protected:
   friend struct detail::TokenizerIo;
@@ -289,6 +359,28 @@ class TokenizerModelT {
         encoder_(MlpType::zeros(config_.encoder_widths(), config_.activation)),
         decoder_(MlpType::zeros(config_.decoder_widths(), config_.activation)),
         rvq_(config_.rvq, 3) {}
+
+  // Every write of the weights or codebooks after construction ends here.
+  void weights_changed() { clear_detokenizer(); }
+
+  void set_mlp(MlpType& mine, const MlpType& given, const std::vector<Index>& widths, const char* name) {
+    const std::string where = std::string("gea::TokenizerModel::") + name;
+    if (given.widths() != widths)
+      detail::fail<shape_error>(where, ": expected an MLP of widths ", widths_text(widths), ", got ",
+                                widths_text(given.widths()));
+    if (given.activation() != mine.activation())
+      detail::fail<value_error>(where, ": expected activation ", to_string(mine.activation()), ", got ",
+                                to_string(given.activation()));
+    detail::require_finite(given.parameters(), where.c_str(), "parameters");
+    mine.parameters() = given.parameters();
+    weights_changed();
+  }
+
+  static std::string widths_text(const std::vector<Index>& widths) {
+    std::string out = "[";
+    for (std::size_t i = 0; i < widths.size(); ++i) out += (i ? ", " : "") + std::to_string(widths[i]);
+    return out + "]";
+  }
 
   static TokenizerConfig prepare(TokenizerConfig c) {
     c.rvq.dim = c.latent;
@@ -308,15 +400,10 @@ class TokenizerModelT {
     detail::require_finite(actions, where, "actions");
   }
 
-  Index table_index(const Eigen::Ref<const IndexMatrix>& row, const char* where) const {
+  // The compiled table's row of a code tuple checked by ResidualVQ::check_codes().
+  Index table_index(const Eigen::Ref<const IndexMatrix>& row) const {
     Index t = 0;
-    const Index k = config_.rvq.codebook_size;
-    for (Index level = 0; level < row.cols(); ++level) {
-      const std::int32_t c = row(0, level);
-      if (c < 0 || c >= k)
-        detail::fail<value_error>(where, ": code ", c, " at level ", level, " is outside [0, ", k, ")");
-      t = t * k + c;
-    }
+    for (Index level = 0; level < row.cols(); ++level) t = t * config_.rvq.codebook_size + row(0, level);
     return t;
   }
 

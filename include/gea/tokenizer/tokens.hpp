@@ -15,6 +15,7 @@
 #include "gea/detail/enum_names.hpp"
 #include "gea/error.hpp"
 #include "gea/matrix.hpp"
+#include "gea/rvq/options.hpp"
 
 namespace gea {
 
@@ -88,14 +89,9 @@ struct TokenMap {
     static constexpr const char* where = "gea::TokenMap::to_ids()";
     detail::require_cols(codes, levels, where, "codes");
     detail::require_shape(ids, codes.rows(), levels, where, "ids");
+    detail::check_code_range(codes, codebook_size, where);
     for (Index r = 0; r < codes.rows(); ++r)
-      for (Index q = 0; q < levels; ++q) {
-        const std::int32_t c = codes(r, q);
-        if (c < 0 || c >= codebook_size)
-          detail::fail<value_error>(where, ": code ", c, " at row ", r, ", level ", q,
-                                    " is outside [0, ", codebook_size, ")");
-        ids(r, q) = id(std::int32_t(q), c);
-      }
+      for (Index q = 0; q < levels; ++q) ids(r, q) = id(std::int32_t(q), codes(r, q));
   }
 
   /// A flat run of ids (Q per action, level by level) -> N x Q codes. A count

@@ -7,6 +7,11 @@
 // every inference call is the model's; it adds the gradient buffers, the
 // optimiser and EMA state, and the training calls. No JSON here.
 //
+// Randomness: the tokenizer owns one Rng, seeded by its constructor, for
+// every draw training makes (random or k-means codebook init, dead-code
+// restarts); save_checkpoint() saves its state with the step, the AdamW
+// moments and the EMA state, so that a loaded checkpoint continues exactly.
+//
 // set_communicator() makes training data-parallel (gea/distributed/communicator.hpp): each
 // rank trains on its own shard of every batch, the gradients are averaged
 // before AdamW, the EMA codebook statistics are summed so the codebooks stay
@@ -15,6 +20,7 @@
 #pragma once
 
 #include <Eigen/Core>
+#include <algorithm>
 #include <cmath>
 #include <cstdint>
 #include <exception>
@@ -30,6 +36,7 @@
 #include "gea/matrix.hpp"
 #include "gea/nn/mlp.hpp"
 #include "gea/nn/optim.hpp"
+#include "gea/random.hpp"
 #include "gea/rvq/quantizer.hpp"
 #include "gea/tokenizer/model.hpp"
 
@@ -50,6 +57,24 @@ struct TokenizerTrainOptions {
   /// cannot go unnoticed; true returns TrainStats with skipped set, for a
   /// caller that counts skipped steps and goes on.
   bool skip_bad_steps = false;
+  /// A step that would leave a weight, bias or code larger in magnitude is refused.
+  double max_value = max_tokenizer_value;
+
+  /// Throws value_error `gea::TokenizerTrainOptions::validate(): <field> must be <rule>, got <value>`.
+  void validate() const {
+    static constexpr const char* where = "gea::TokenizerTrainOptions::validate()";
+    const auto bad = [&](const char* name, double v, const char* rule) {
+      detail::fail<value_error>(where, ": ", name, " must be ", rule, ", got ", v);
+    };
+    if (!(peak_lr >= 0) || !std::isfinite(peak_lr)) bad("peak_lr", peak_lr, "finite and >= 0");
+    if (total_steps < 1) bad("total_steps", double(total_steps), ">= 1");
+    if (!(warmup_fraction >= 0 && warmup_fraction <= 1)) bad("warmup_fraction", warmup_fraction, "in [0, 1]");
+    if (!(max_grad_norm >= 0) || std::isnan(max_grad_norm)) bad("max_grad_norm", max_grad_norm, ">= 0");
+    if (!(max_value > 0) || std::isnan(max_value)) bad("max_value", max_value, "> 0");
+    AdamWOptions a = adamw;
+    a.lr = peak_lr;
+    a.validate("gea::TokenizerTrainOptions::validate(): adamw");
+  }
 };
 
 /// A training or validation batch: actions of one or more embodiments.
@@ -104,58 +129,58 @@ struct EvalStats {
 };
 
 template <class Scalar>
-class ActionTokenizerT : public TokenizerModelT<Scalar> {
+class ActionTokenizerT : public TokenizerModelT<Scalar>, public detail::TokenizerLoaders<ActionTokenizerT<Scalar>> {
   using Base = TokenizerModelT<Scalar>;
 
  public:
   using Matrix = RowMatrix<Scalar>;
 
+  /// Weights drawn from `seed` as TokenizerModel draws them; training's own
+  /// draws come from an Rng seeded by `seed` too.
   explicit ActionTokenizerT(TokenizerConfig config, std::uint64_t seed = 0)
-      : Base(std::move(config), seed), seed_(seed) {
+      : Base(std::move(config), seed), rng_(seed) {
     set_train_options(TokenizerTrainOptions{});
   }
 
-  /// Reads a checkpoint to train on (or for inference; TokenizerModel::load
-  /// holds less memory). Needs gea/tokenizer/io.hpp.
-  /// A field missing from gea.config takes GEA's default and `report` lists
-  /// it. A file without EMA tensors gets a fresh EMA state: counts 1 and sums
-  /// equal to the codes, so that the first EMA update moves every code only by
-  /// its share of the batch (with counts 0, every code unused by that batch
-  /// would be set to zero).
+  // load(path), load(path, config), load(file), load(file, config) (needs
+  // gea/tokenizer/io.hpp): reads a checkpoint to train on (or for inference;
+  // TokenizerModel::load holds less memory). A field missing from gea.config
+  // takes GEA's default and `report` lists it.
+  //
+  // A training checkpoint (save_checkpoint(), format
+  // gea.action_tokenizer.train.v1) resumes exactly: the train options, the
+  // step and schedule position, the AdamW moments and step counts, the EMA
+  // state and the random state are the saved ones, so that training N steps,
+  // saving, loading and training M more gives the weights of N + M steps.
+  //
+  // A weights file (save(), a PyTorch state_dict) starts a new run from those
+  // weights: step 0, the schedule from its start, fresh AdamW moments, the
+  // default TokenizerTrainOptions (set_train_options() changes them) and the
+  // Rng of seed 0. A file without EMA tensors gets a fresh EMA state: counts
+  // 1 and sums equal to the codes, so that the first EMA update moves every
+  // code only by its share of the batch (with counts 0, every code unused by
+  // that batch would be set to zero).
+  using detail::TokenizerLoaders<ActionTokenizerT>::load;
+  static constexpr const char* load_entry = "gea::ActionTokenizer::load()";
+
+  /// Writes what resuming training needs (format gea.action_tokenizer.train.v1):
+  /// save()'s tensors and EMA state, the AdamW moments of the encoder, the
+  /// decoder (and the codebooks in gradient mode), and in the metadata key
+  /// gea.train the step, the train options, the AdamW step counts and the
+  /// Rng state. TokenizerModel::load() reads it for inference.
   template <class Io = detail::TokenizerIo>
-  static ActionTokenizerT load(const std::string& path, TokenizerLoadReport* report = nullptr) {
-    return Io::template load<ActionTokenizerT>(path, "gea::ActionTokenizer::load()", nullptr, report);
-  }
-  /// A plain state_dict (gea's tensor names, no gea.config needed) with the
-  /// caller's config; every tensor's shape is checked against it, and a
-  /// gea.config in the file is ignored.
-  template <class Io = detail::TokenizerIo>
-  static ActionTokenizerT load(const std::string& path, const TokenizerConfig& config,
-                               TokenizerLoadReport* report = nullptr) {
-    return Io::template load<ActionTokenizerT>(path, "gea::ActionTokenizer::load()", &config, report);
-  }
-  /// load() of a safetensors file already in memory; with `config`, as load(path, config).
-  template <class Io = detail::TokenizerIo>
-  static ActionTokenizerT load(const SafetensorsFile& file, const TokenizerConfig* config = nullptr,
-                               TokenizerLoadReport* report = nullptr) {
-    return Io::template load<ActionTokenizerT>(file, "gea::ActionTokenizer::load()", config, report);
+  void save_checkpoint(const std::string& path) const {
+    detail::require_tokenizer_io<Io>();
+    if constexpr (detail::is_complete<Io>::value) Io::save_checkpoint(*this, path);
   }
 
   // ---- training -------------------------------------------------------------
 
-  /// Sets the optimiser and schedule, and resets the optimiser state.
+  /// Sets the optimiser and schedule, and resets the optimiser state and the
+  /// step count (a new run from the current weights).
   void set_train_options(TokenizerTrainOptions options) {
-    static constexpr const char* where = "gea::ActionTokenizer::set_train_options()";
-    if (!(options.peak_lr >= 0) || !std::isfinite(options.peak_lr))
-      detail::fail<value_error>(where, ": peak_lr must be finite and >= 0, got ", options.peak_lr);
-    if (options.total_steps < 1)
-      detail::fail<value_error>(where, ": total_steps must be >= 1, got ", options.total_steps);
-    if (!(options.warmup_fraction >= 0 && options.warmup_fraction <= 1))
-      detail::fail<value_error>(where, ": warmup_fraction must be in [0, 1], got ", options.warmup_fraction);
-    if (!(options.max_grad_norm >= 0))
-      detail::fail<value_error>(where, ": max_grad_norm must be >= 0, got ", options.max_grad_norm);
+    options.validate();
     options.adamw.lr = options.peak_lr;
-    options.adamw.validate(where);
     train_ = options;
     schedule_ = CosineWarmupSchedule{options.peak_lr,
                                      std::int64_t(std::floor(options.warmup_fraction * double(options.total_steps))),
@@ -184,6 +209,7 @@ class ActionTokenizerT : public TokenizerModelT<Scalar> {
     if (!distributed()) return;
     broadcast_buffers<Scalar>(*comm_, {&encoder_.parameters(), &decoder_.parameters()});
     broadcast_codebooks();
+    this->weights_changed();
   }
   Communicator* communicator() const { return comm_; }
 
@@ -192,24 +218,14 @@ class ActionTokenizerT : public TokenizerModelT<Scalar> {
   /// codebooks are not initialised and the batch is large enough.
   /// Data-parallel: rank 0's batch initialises, and the others receive the codebooks.
   void init_codebooks(const ActionBatchT<Scalar>& batch) {
+    static constexpr const char* where = "gea::ActionTokenizer::init_codebooks()";
     if (!distributed()) {
       init_codebooks_here(batch);
       return;
     }
     std::exception_ptr failure;
-    if (comm_->is_root()) {
-      try {
-        init_codebooks_here(batch);
-      } catch (...) {
-        failure = std::current_exception();
-      }
-    }
-    double ok = failure ? 0.0 : 1.0;
-    comm_->broadcast(&ok, 1, 0);
-    if (failure) std::rethrow_exception(failure);
-    if (ok == 0.0)
-      detail::fail<value_error>("gea::ActionTokenizer::init_codebooks(): rank 0 could not initialise the codebooks "
-                                "(its error says why)");
+    if (comm_->is_root()) failure = on_this_rank([&] { init_codebooks_here(batch); });
+    agree_across_ranks(nullptr, 0, failure, where, " to initialise the codebooks");
     broadcast_codebooks();
   }
 
@@ -217,140 +233,36 @@ class ActionTokenizerT : public TokenizerModelT<Scalar> {
   /// the MLPs (and the codebooks in gradient mode) at the scheduled rate, then
   /// the EMA codebook update with this step's assignments.
   ///
-  /// A step is refused, changing no parameter, optimiser or EMA state (nor
-  /// the codebooks a first step initialises), when its loss or gradient norm
-  /// is not finite, or when its update would leave a weight, bias or code
-  /// non-finite or larger in magnitude than gea::max_tokenizer_value, or an
-  /// EMA count or sum non-finite. Then it throws a value_error, or with
+  /// A step is refused, changing no parameter, optimiser, EMA or random state
+  /// (nor the codebooks a first step initialises), when its loss or gradient
+  /// norm is not finite, or when its update would leave a weight, bias or code
+  /// non-finite or larger in magnitude than TokenizerTrainOptions::max_value,
+  /// or an EMA count or sum non-finite. Then it throws a value_error, or with
   /// TrainOptions::skip_bad_steps returns stats with skipped set; steps_done()
   /// does not advance.
   TokenizerTrainStats train_step(const ActionBatchT<Scalar>& batch) {
     static constexpr const char* where = "gea::ActionTokenizer::train_step()";
     // Shape errors come before anything changes; data-parallel, this rank's
-    // error waits for the loss reduction below, where the other ranks learn of
-    // it (a rank that threw here would leave them in a collective).
-    std::exception_ptr failure;
-    try {
-      assemble(batch, where);
-    } catch (...) {
-      if (!distributed()) throw;
-      failure = std::current_exception();
-    }
+    // error waits for the loss reduction, where the other ranks learn of it
+    // (a rank that threw here would leave them in a collective).
+    std::exception_ptr failure = on_this_rank([&] { assemble(batch, where); });
     if (!rvq_.initialized() && !distributed() && config_.rvq.init == CodebookInit::kmeans &&
         batch.rows() < config_.rvq.codebook_size)
       detail::fail<value_error>(where, ": the codebooks are not initialised and k-means needs at least ",
                                 config_.rvq.codebook_size, " actions; call init_codebooks() with more data first");
-    // The quantiser's state, restored if the step is refused (Q*K*D values,
-    // small next to the MLPs, whose updates are checked before they happen).
-    const typename Base::Quantizer::VectorType books = rvq_.codebooks(), counts = rvq_.ema_counts(),
-                                               sums = rvq_.ema_sums();
-    const bool was_initialized = rvq_.initialized();
+    Rollback before = rollback_point();
     TokenizerTrainStats stats;
     stats.step = step_;
     stats.lr = schedule_.lr(step_);
-    const bool grad_codebooks = config_.rvq.update == CodebookUpdate::gradient;
-    typename Base::Quantizer::VectorType book_m, book_v;
-    std::int64_t book_steps = 0;
-    const auto refuse = [&](const std::string& reason) {
-      rvq_.codebooks() = books;
-      rvq_.ema_counts() = counts;
-      rvq_.ema_sums() = sums;
-      rvq_.set_initialized(was_initialized);
-      if (book_m.size()) opt_codebooks_.restore(book_m, book_v, book_steps);
-      if (!train_.skip_bad_steps)
-        detail::fail<value_error>(where, ": step ", step_, " refused: ", reason,
-                                  "; parameters, optimiser and EMA state are unchanged");
-      stats.skipped = true;
-      stats.skip_reason = reason;
-      return stats;
-    };
     if (!rvq_.initialized()) init_codebooks(batch);  // assembles x_ again, from the same batch
 
-    // The forward and backward pass on this rank's rows; data-parallel, every
-    // rank learns in the loss reduction whether another one failed or had a
-    // non-finite loss or gradient, so that all of them refuse the same steps.
     std::string bad;
-    if (!failure) {
-      try {
-        bad = forward_backward(stats);
-      } catch (...) {
-        if (!distributed()) throw;
-        failure = std::current_exception();
-      }
-    }
-    const double rows = failure ? 0.0 : double(x_.rows());
-    if (distributed()) {
-      const bool fine = bad.empty();
-      double totals[6] = {fine ? rows * stats.reconstruction_mse : 0.0, fine ? rows * stats.commitment_loss : 0.0,
-                          fine ? rows * stats.codebook_loss : 0.0, rows, failure ? 1.0 : 0.0, fine ? 0.0 : 1.0};
-      comm_->all_reduce_sum(totals, 6);
-      if (failure) std::rethrow_exception(failure);
-      if (totals[4] > 0)
-        detail::fail<value_error>(where, ": ", totals[4], " other rank(s) failed at step ", step_,
-                                  " (their errors say why)");
-      if (totals[5] > 0 && bad.empty()) bad = detail::cat(totals[5], " other rank(s) had a non-finite loss or gradient");
-      if (bad.empty()) {
-        stats.reconstruction_mse = totals[0] / totals[3];
-        stats.commitment_loss = totals[1] / totals[3];
-        stats.codebook_loss = totals[2] / totals[3];
-        stats.loss = stats.reconstruction_mse + stats.commitment_loss + stats.codebook_loss;
-      }
-    }
-    if (!bad.empty()) return refuse(bad);
-    if (distributed()) {
-      if (grad_codebooks)
-        average_gradients<Scalar>(*comm_, {&encoder_.gradients(), &decoder_.gradients(), &rvq_.codebook_gradients()},
-                                  rows);
-      else
-        average_gradients<Scalar>(*comm_, {&encoder_.gradients(), &decoder_.gradients()}, rows);
-    }
-
-    // From here every rank sees the same gradients and parameters, so each
-    // decision below is the same on every rank.
-    // torch's clip_grad_norm_ over every trained parameter; an infinite bound only measures.
-    const double bound = train_.max_grad_norm > 0 ? train_.max_grad_norm : std::numeric_limits<double>::infinity();
-    stats.grad_norm = grad_codebooks ? clip_grad_norm<Scalar>({&encoder_.gradients(), &decoder_.gradients(),
-                                                               &rvq_.codebook_gradients()}, bound)
-                                     : clip_grad_norm<Scalar>({&encoder_.gradients(), &decoder_.gradients()}, bound);
-    if (!std::isfinite(stats.grad_norm))
-      return refuse(detail::cat("the gradient norm is ", stats.grad_norm));
-    if (!optimizers_ready_) {
-      opt_encoder_ = make_optimizer(encoder_);
-      opt_decoder_ = make_optimizer(decoder_);
-      opt_codebooks_ = AdamWT<Scalar>(grad_codebooks ? rvq_.codebooks().size() : 0, train_.adamw);
-      opt_codebooks_.set_weight_decay(0, opt_codebooks_.size(), 0.0);  // codes are not weights to shrink
-      optimizers_ready_ = true;
-    }
-    // Every update is checked before any is applied.
-    const double limit = max_tokenizer_value;
-    const auto too_large = [&](double v) { return !(v <= limit); };
-    const double enc_after = opt_encoder_.max_abs_after_step(encoder_.parameters(), encoder_.gradients(), stats.lr);
-    const double dec_after = opt_decoder_.max_abs_after_step(decoder_.parameters(), decoder_.gradients(), stats.lr);
-    if (too_large(enc_after) || too_large(dec_after))
-      return refuse(detail::cat("the update would leave an encoder or decoder parameter at |", std::max(enc_after, dec_after),
-                                "| (limit gea::max_tokenizer_value = ", limit, ")"));
-    if (grad_codebooks) {
-      book_m = opt_codebooks_.first_moment();
-      book_v = opt_codebooks_.second_moment();
-      book_steps = opt_codebooks_.steps();
-      opt_codebooks_.step(rvq_.codebooks(), rvq_.codebook_gradients(), stats.lr);
-    }
-    stats.levels = rvq_.level_stats();
-    stats.distinct_tuples = rvq_.distinct_tuples();
-    const std::uint64_t restart_seed = seed_ * 1000003 + std::uint64_t(step_);
-    if (config_.rvq.update == CodebookUpdate::ema)
-      stats.restarted_codes = distributed() ? update_codebooks_together(restart_seed)
-                                            : rvq_.update_codebooks(restart_seed);
-    const double books_after = rvq_.codebooks().size() ? double(rvq_.codebooks().cwiseAbs().maxCoeff()) : 0.0;
-    if (!rvq_.codebooks().allFinite() || too_large(books_after))
-      return refuse(detail::cat("the update would leave a code at |", books_after, "| (limit gea::max_tokenizer_value = ",
-                                limit, ")"));
-    if (!rvq_.ema_counts().allFinite() || !rvq_.ema_sums().allFinite())
-      return refuse("the update would leave a non-finite EMA count or sum");
-
-    opt_encoder_.step(encoder_.parameters(), encoder_.gradients(), stats.lr);
-    opt_decoder_.step(decoder_.parameters(), decoder_.gradients(), stats.lr);
-    this->clear_detokenizer();
+    if (!failure) failure = on_this_rank([&] { bad = forward_backward(stats); });
+    if (distributed()) reduce_losses(stats, bad, failure, where);
+    if (bad.empty()) bad = average_and_clip_gradients(stats);
+    if (bad.empty()) bad = update(stats, before);
+    if (!bad.empty()) return refuse(before, std::move(stats), bad, where);
+    this->weights_changed();
     ++step_;
     if (distributed()) replica_check_(*comm_, step_, {&encoder_.parameters(), &decoder_.parameters(), &rvq_.codebooks()});
     return stats;
@@ -363,8 +275,7 @@ class ActionTokenizerT : public TokenizerModelT<Scalar> {
     static constexpr const char* where = "gea::ActionTokenizer::validation_mse()";
     std::map<std::string, double> sum;
     std::map<std::string, Index> count;
-    std::exception_ptr failure;
-    try {
+    const std::exception_ptr failure = on_this_rank([&] {
       this->require_ready(where);
       for (const auto& part : batch.parts()) {
         const Embodiment& e = config_.embodiments.get(part.embodiment);
@@ -375,23 +286,16 @@ class ActionTokenizerT : public TokenizerModelT<Scalar> {
         sum[e.name] += double((xhat.leftCols(e.dim) - x).squaredNorm()) / double(e.dim);
         count[e.name] += part.actions.rows();
       }
-    } catch (...) {
-      if (!distributed()) throw;
-      failure = std::current_exception();
-    }
+    });
     if (distributed()) {
       // Every rank knows every embodiment: sums and counts in the registry's order.
       const std::vector<std::string> names = config_.embodiments.names();
-      std::vector<double> totals(2 * names.size() + 1, 0.0);
+      std::vector<double> totals(2 * names.size(), 0.0);
       for (std::size_t i = 0; i < names.size(); ++i) {
         totals[2 * i] = sum.count(names[i]) ? sum[names[i]] : 0.0;
         totals[2 * i + 1] = count.count(names[i]) ? double(count[names[i]]) : 0.0;
       }
-      totals.back() = failure ? 1.0 : 0.0;
-      comm_->all_reduce_sum(totals.data(), totals.size());
-      if (failure) std::rethrow_exception(failure);
-      if (totals.back() > 0)
-        detail::fail<value_error>(where, ": ", totals.back(), " other rank(s) failed (their errors say why)");
+      agree_across_ranks(totals.data(), totals.size(), failure, where, "");
       sum.clear();
       count.clear();
       for (std::size_t i = 0; i < names.size(); ++i)
@@ -415,7 +319,7 @@ class ActionTokenizerT : public TokenizerModelT<Scalar> {
     typename Base::Workspace ws;
     Index row = 0;
     for (const auto& part : batch.parts()) {
-      Base::encode(part.actions, part.embodiment, ids.middleRows(row, part.actions.rows()), ws);
+      this->encode_into(part.actions, part.embodiment, ids.middleRows(row, part.actions.rows()), ws);
       row += part.actions.rows();
     }
     return ids;
@@ -478,14 +382,166 @@ class ActionTokenizerT : public TokenizerModelT<Scalar> {
     static constexpr const char* where = "gea::ActionTokenizer::init_codebooks()";
     assemble(batch, where);
     if (config_.rvq.init == CodebookInit::random) {
-      rvq_.init_random(seed_ * 7 + 11);
-      return;
+      rvq_.init_random(rng_);
+    } else {
+      if (x_.rows() < config_.rvq.codebook_size)
+        detail::fail<value_error>(where, ": k-means needs at least ", config_.rvq.codebook_size,
+                                  " actions, got ", x_.rows());
+      rvq_.init_kmeans(encoder_.forward(x_), rng_);
     }
-    if (x_.rows() < config_.rvq.codebook_size)
-      detail::fail<value_error>(where, ": k-means needs at least ", config_.rvq.codebook_size,
-                                " actions, got ", x_.rows());
-    rvq_.init_kmeans(encoder_.forward(x_), seed_ * 7 + 13);
-    this->clear_detokenizer();
+    this->weights_changed();
+  }
+
+  // Runs `f`. Data-parallel, its error is returned to be shared with the other
+  // ranks (agree_across_ranks()) instead of thrown past their collectives.
+  template <class F>
+  std::exception_ptr on_this_rank(F&& f) const {
+    if (!distributed()) {
+      f();
+      return nullptr;
+    }
+    try {
+      f();
+    } catch (...) {
+      return std::current_exception();
+    }
+    return nullptr;
+  }
+
+  // The one rank-failure protocol: `values` are summed over the ranks along
+  // with the count of ranks that failed; a rank that failed rethrows its own
+  // error and the others throw a value_error naming `where` and `when`, so
+  // that all of them leave the call together.
+  void agree_across_ranks(double* values, std::size_t n, std::exception_ptr failure, const char* where,
+                          const std::string& when) const {
+    std::vector<double> totals(values, values + n);
+    totals.push_back(failure ? 1.0 : 0.0);
+    comm_->all_reduce_sum(totals.data(), totals.size());
+    if (failure) std::rethrow_exception(failure);
+    if (totals.back() > 0)
+      detail::fail<value_error>(where, ": ", totals.back(), " other rank(s) failed", when, " (their errors say why)");
+    for (std::size_t i = 0; i < n; ++i) values[i] = totals[i];
+  }
+
+  // What a refused step restores: the quantiser (Q*K*D values, small next to
+  // the MLPs, whose updates are checked before they happen), the random state
+  // and, once stepped, the codebooks' AdamW moments.
+  struct Rollback {
+    typename Base::Quantizer::VectorType books, counts, sums, book_m, book_v;
+    std::int64_t book_steps = 0;
+    bool initialized = false;
+    RngState rng;
+  };
+  Rollback rollback_point() const {
+    Rollback r;
+    r.books = rvq_.codebooks();
+    r.counts = rvq_.ema_counts();
+    r.sums = rvq_.ema_sums();
+    r.initialized = rvq_.initialized();
+    r.rng = rng_.state();
+    return r;
+  }
+
+  TokenizerTrainStats refuse(const Rollback& r, TokenizerTrainStats stats, const std::string& reason,
+                             const char* where) {
+    rvq_.codebooks() = r.books;
+    rvq_.ema_counts() = r.counts;
+    rvq_.ema_sums() = r.sums;
+    rvq_.set_initialized(r.initialized);
+    rng_.set_state(r.rng);
+    if (r.book_m.size()) opt_codebooks_.restore(r.book_m, r.book_v, r.book_steps);
+    if (!train_.skip_bad_steps)
+      detail::fail<value_error>(where, ": step ", step_, " refused: ", reason,
+                                "; parameters, optimiser and EMA state are unchanged");
+    stats.skipped = true;
+    stats.skip_reason = reason;
+    return stats;
+  }
+
+  // Data-parallel: the losses averaged over every rank's rows; a rank that
+  // failed, or a non-finite loss anywhere, makes every rank refuse.
+  void reduce_losses(TokenizerTrainStats& stats, std::string& bad, std::exception_ptr failure, const char* where) {
+    const double rows = failure ? 0.0 : double(x_.rows());
+    const bool fine = bad.empty() && !failure;
+    double totals[5] = {fine ? rows * stats.reconstruction_mse : 0.0, fine ? rows * stats.commitment_loss : 0.0,
+                        fine ? rows * stats.codebook_loss : 0.0, rows, fine ? 0.0 : 1.0};
+    agree_across_ranks(totals, 5, failure, where, detail::cat(" at step ", step_));
+    if (totals[4] > 0 && bad.empty()) bad = detail::cat(totals[4], " other rank(s) had a non-finite loss or gradient");
+    if (!bad.empty()) return;
+    stats.reconstruction_mse = totals[0] / totals[3];
+    stats.commitment_loss = totals[1] / totals[3];
+    stats.codebook_loss = totals[2] / totals[3];
+    stats.loss = stats.reconstruction_mse + stats.commitment_loss + stats.codebook_loss;
+  }
+
+  // Averages the gradients over the ranks (weighted by their rows), then
+  // torch's clip_grad_norm_ over every trained parameter (an infinite bound
+  // only measures). From here every rank sees the same gradients and
+  // parameters, so each decision below is the same on every rank.
+  std::string average_and_clip_gradients(TokenizerTrainStats& stats) {
+    const bool grad_codebooks = config_.rvq.update == CodebookUpdate::gradient;
+    std::vector<Vector<Scalar>*> grads = {&encoder_.gradients(), &decoder_.gradients()};
+    if (grad_codebooks) grads.push_back(&rvq_.codebook_gradients());
+    const auto over = [&](auto&& f) {
+      if (grad_codebooks) return f({grads[0], grads[1], grads[2]});
+      return f({grads[0], grads[1]});
+    };
+    if (distributed())
+      over([&](std::initializer_list<Vector<Scalar>*> g) {
+        average_gradients<Scalar>(*comm_, g, double(x_.rows()));
+        return 0.0;
+      });
+    const double bound = train_.max_grad_norm > 0 ? train_.max_grad_norm : std::numeric_limits<double>::infinity();
+    stats.grad_norm = over([&](std::initializer_list<Vector<Scalar>*> g) { return clip_grad_norm<Scalar>(g, bound); });
+    if (!std::isfinite(stats.grad_norm)) return detail::cat("the gradient norm is ", stats.grad_norm);
+    return {};
+  }
+
+  // Builds the optimisers at the first step, so that inference pays no
+  // optimiser memory.
+  void make_optimizers() {
+    if (optimizers_ready_) return;
+    opt_encoder_ = make_optimizer(encoder_);
+    opt_decoder_ = make_optimizer(decoder_);
+    const bool grad_codebooks = config_.rvq.update == CodebookUpdate::gradient;
+    opt_codebooks_ = AdamWT<Scalar>(grad_codebooks ? rvq_.codebooks().size() : 0, train_.adamw);
+    opt_codebooks_.set_weight_decay(0, opt_codebooks_.size(), 0.0);  // codes are not weights to shrink
+    optimizers_ready_ = true;
+  }
+
+  // AdamW and the EMA update, or why the step must be refused. The MLPs'
+  // updates are checked before they happen (they are too large to copy); the
+  // quantiser's are checked after, and rolled back from `before`.
+  std::string update(TokenizerTrainStats& stats, Rollback& before) {
+    make_optimizers();
+    const double limit = train_.max_value;
+    const auto too_large = [&](double v) { return !(v <= limit); };
+    const auto limit_text = [&] {
+      return detail::cat(" (limit TokenizerTrainOptions::max_value = ", limit, ", default gea::max_tokenizer_value)");
+    };
+    const double enc_after = opt_encoder_.max_abs_after_step(encoder_.parameters(), encoder_.gradients(), stats.lr);
+    const double dec_after = opt_decoder_.max_abs_after_step(decoder_.parameters(), decoder_.gradients(), stats.lr);
+    if (too_large(enc_after) || too_large(dec_after))
+      return detail::cat("the update would leave an encoder or decoder parameter at |", std::max(enc_after, dec_after),
+                         "|", limit_text());
+    if (config_.rvq.update == CodebookUpdate::gradient) {
+      before.book_m = opt_codebooks_.first_moment();
+      before.book_v = opt_codebooks_.second_moment();
+      before.book_steps = opt_codebooks_.steps();
+      opt_codebooks_.step(rvq_.codebooks(), rvq_.codebook_gradients(), stats.lr);
+    }
+    stats.levels = rvq_.level_stats();
+    stats.distinct_tuples = rvq_.distinct_tuples();
+    if (config_.rvq.update == CodebookUpdate::ema)
+      stats.restarted_codes = distributed() ? update_codebooks_together() : rvq_.update_codebooks(rng_);
+    const double books_after = rvq_.codebooks().size() ? double(rvq_.codebooks().cwiseAbs().maxCoeff()) : 0.0;
+    if (!rvq_.codebooks().allFinite() || too_large(books_after))
+      return detail::cat("the update would leave a code at |", books_after, "|", limit_text());
+    if (!rvq_.ema_counts().allFinite() || !rvq_.ema_sums().allFinite())
+      return "the update would leave a non-finite EMA count or sum";
+    opt_encoder_.step(encoder_.parameters(), encoder_.gradients(), stats.lr);
+    opt_decoder_.step(decoder_.parameters(), decoder_.gradients(), stats.lr);
+    return {};
   }
 
   // This rank's forward and backward pass over x_ (assembled by the caller):
@@ -515,10 +571,11 @@ class ActionTokenizerT : public TokenizerModelT<Scalar> {
 
   // The EMA update from the statistics of every rank's rows; rank 0 alone
   // restarts dead codes, from its rows, and sends the result.
-  Index update_codebooks_together(std::uint64_t seed) {
+  Index update_codebooks_together() {
     rvq_.batch_statistics(rvq_statistics_);
     comm_->all_reduce_sum(rvq_statistics_);
-    double restarted = double(rvq_.update_codebooks(rvq_statistics_, seed, comm_->is_root()));
+    double restarted = double(
+        rvq_.update_codebooks(rvq_statistics_, rng_, comm_->is_root() ? DeadCodes::restart : DeadCodes::keep));
     comm_->broadcast(&restarted, 1, 0);
     if (restarted > 0) broadcast_codebooks();
     return Index(restarted);
@@ -530,7 +587,7 @@ class ActionTokenizerT : public TokenizerModelT<Scalar> {
     comm_->broadcast(&initialized, 1, 0);
     broadcast_buffers<Scalar>(*comm_, {&rvq_.codebooks(), &rvq_.ema_counts(), &rvq_.ema_sums()});
     rvq_.set_initialized(initialized != 0.0);
-    this->clear_detokenizer();
+    this->weights_changed();
   }
 
   AdamWT<Scalar> make_optimizer(const MlpT<Scalar>& mlp) const {
@@ -581,12 +638,25 @@ class ActionTokenizerT : public TokenizerModelT<Scalar> {
     set_train_options(TokenizerTrainOptions{});
   }
 
+  // A training checkpoint's state (detail::TokenizerTrainState, checked by
+  // gea/tokenizer/io.hpp), on a tokenizer just built from its weights.
+  template <class State>
+  void resume(const State& st) {
+    set_train_options(st.options);
+    step_ = st.step;
+    rng_.set_state(st.rng);
+    if (!st.optimizers_ready) return;
+    make_optimizers();
+    AdamWT<Scalar>* opts[3] = {&opt_encoder_, &opt_decoder_, &opt_codebooks_};
+    for (int i = 0; i < 3; ++i) opts[i]->restore(st.exp_avg[i], st.exp_avg_sq[i], st.adamw_steps[i]);
+  }
+
   using Base::config_;
   using Base::decoder_;
   using Base::encoder_;
   using Base::rvq_;
 
-  std::uint64_t seed_ = 0;
+  Rng rng_;
   TokenizerTrainOptions train_;
   CosineWarmupSchedule schedule_;
   AdamWT<Scalar> opt_encoder_, opt_decoder_, opt_codebooks_;

@@ -25,8 +25,7 @@ gea::TokenizerModel make_model(Path path) {
                                                         gea::Vector<double>::Constant(4, 2))});
   c.embodiments.add({"nav2", 2});
   gea::TokenizerModel m(c, 5);
-  m.rvq().codebooks().setRandom();
-  m.rvq().set_initialized(true);
+  m.set_codebooks(gea::Vector<float>::Random(m.rvq().codebooks().size()));
   if (path == Path::first_layer) m.compile_decoder_input();
   if (compiled) m.compile_detokenizer();
   return m;
@@ -61,7 +60,7 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
       const Eigen::Map<const gea::IndexMatrix> mat(ids.data(), rows, gea::Index(q));
       gea::TokenizerWorkspace ws;
       gea::RowMatrix<float> out(rows, m.embodiments().contains(embodiment) ? m.embodiments().get(embodiment).dim : 1);
-      m.decode(mat, embodiment, out, ws);
+      m.decode_into(mat, embodiment, out, ws);
     }
   });
 }

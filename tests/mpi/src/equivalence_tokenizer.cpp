@@ -155,7 +155,7 @@ TEST_CASE("A rank whose step fails makes every rank's step fail", "[mpi][tokeniz
   if (rank == 0)
     REQUIRE_THROWS_WITH(tok.init_codebooks(small.full), Catch::Contains("k-means needs at least 32 actions"));
   else
-    REQUIRE_THROWS_WITH(tok.init_codebooks(small.full), Catch::Contains("rank 0 could not initialise"));
+    REQUIRE_THROWS_WITH(tok.init_codebooks(small.full), Catch::Contains("1 other rank(s) failed to initialise the codebooks"));
   const Batches init = make_batch(data, 32, 0, 1);
   tok.init_codebooks(init.full);
   gea::ActionBatch bad;
