@@ -3,6 +3,7 @@
 // tables in step with the weights.
 #include <catch2/catch.hpp>
 
+#include <algorithm>
 #include <cstdio>
 #include <gea/tokenizer.hpp>
 #include <nlohmann/json.hpp>
@@ -311,4 +312,33 @@ TEST_CASE("TokenizerTrainOptions::validate and max_value", "[tokenizer][errors]"
   REQUIRE(st.skipped);
   REQUIRE_THAT(st.skip_reason, Catch::Contains("TokenizerTrainOptions::max_value = 0.001"));
   REQUIRE(t.steps_done() == 0);
+}
+
+TEST_CASE("max_value refuses exactly the steps that would cross it", "[tokenizer][errors]") {
+  gea::ActionTokenizer base(small_config(gea::CodebookUpdate::ema), 6);
+  base.set_train_options(small_options());
+  train(base, 0, 2);
+  gea::ActionTokenizer free_step = base;
+  train(free_step, 2, 3);
+  const double after = std::max({double(free_step.encoder().parameters().cwiseAbs().maxCoeff()),
+                                 double(free_step.decoder().parameters().cwiseAbs().maxCoeff()),
+                                 double(free_step.rvq().codebooks().cwiseAbs().maxCoeff())});
+  for (double factor : {1.0001, 0.9999}) {
+    INFO("max_value = " << factor << " x the largest value after the step");
+    // The checkpoint's options changed in place: set_train_options() would reset the moments.
+    const std::string path = rewrite_checkpoint(
+        base, "limit.st",
+        [&](gea::SafetensorsWriter& w, const gea::SafetensorsFile& f, std::map<std::string, std::string>& meta) {
+          for (const auto& n : f.names()) copy_tensor(w, f, n);
+          nlohmann::json j = nlohmann::json::parse(meta.at("gea.train"));
+          j["options"]["max_value"] = after * factor;
+          j["options"]["skip_bad_steps"] = true;
+          meta["gea.train"] = j.dump();
+        });
+    gea::ActionTokenizer limited = gea::ActionTokenizer::load(path);
+    std::remove(path.c_str());
+    const gea::TokenizerTrainStats st = limited.train_step(batch(2));
+    REQUIRE(st.skipped == (factor < 1));
+    if (factor > 1) require_same_state(limited, free_step);
+  }
 }

@@ -507,6 +507,42 @@ class ActionTokenizerT : public TokenizerModelT<Scalar>, public detail::Tokenize
     opt_codebooks_ = AdamWT<Scalar>(grad_codebooks ? rvq_.codebooks().size() : 0, train_.adamw);
     opt_codebooks_.set_weight_decay(0, opt_codebooks_.size(), 0.0);  // codes are not weights to shrink
     optimizers_ready_ = true;
+    moments_bounded_ = true;  // zero moments
+  }
+
+  // Adam's moments keep |m_i| <= C sqrt(v_i), C = (1 - b1) / sqrt(1 - b2) /
+  // (1 - b1 / sqrt(b2)), from zero moments on (each update maps the bound onto
+  // itself when b1 < sqrt(b2)), so one step moves a decayed value by at most
+  // lr / (1 - b1^t) * sqrt(1 - b2^t) * C, and with eps > 0 leaves it finite.
+  // The factor covers float rounding compounding over many steps.
+  static double moment_ratio_bound(const AdamWOptions& o) {
+    const double r = o.beta1 / std::sqrt(o.beta2);
+    if (!(o.eps > 0) || !(r < 1)) return std::numeric_limits<double>::infinity();
+    return (1 - o.beta1) / std::sqrt(1 - o.beta2) / (1 - r);
+  }
+  static bool moments_bounded(const AdamWT<Scalar>& opt) {
+    const double c = moment_ratio_bound(opt.options()) * 1.01;
+    if (!std::isfinite(c)) return false;
+    return (opt.first_moment().array().abs().template cast<double>() <=
+            c * opt.second_moment().array().template cast<double>().sqrt())
+        .all();
+  }
+
+  // The largest |value| AdamW's step at `lr` would leave in `mlp`, or an upper
+  // bound of it at most `limit`: the bound costs one read of the parameters,
+  // and only when it exceeds the limit does the exact dry run (a full update
+  // computed and thrown away) decide.
+  double max_abs_after_step(const MlpT<Scalar>& mlp, const AdamWT<Scalar>& opt, double lr, double limit) const {
+    const AdamWOptions& o = opt.options();
+    const double c = moment_ratio_bound(o) * 1.05;
+    if (moments_bounded_ && std::isfinite(c) && mlp.num_parameters() > 0) {
+      const double t = double(opt.steps() + 1);
+      const double move = lr / (1 - std::pow(o.beta1, t)) * std::sqrt(1 - std::pow(o.beta2, t)) * c;
+      const double shrink = std::max(1.0, std::abs(1 - lr * o.weight_decay));
+      const double bound = double(mlp.parameters().cwiseAbs().maxCoeff()) * shrink + move;
+      if (bound <= limit * (1 - 1e-6)) return bound;
+    }
+    return opt.max_abs_after_step(mlp.parameters(), mlp.gradients(), lr);
   }
 
   // AdamW and the EMA update, or why the step must be refused. The MLPs'
@@ -519,8 +555,8 @@ class ActionTokenizerT : public TokenizerModelT<Scalar>, public detail::Tokenize
     const auto limit_text = [&] {
       return detail::cat(" (limit TokenizerTrainOptions::max_value = ", limit, ", default gea::max_tokenizer_value)");
     };
-    const double enc_after = opt_encoder_.max_abs_after_step(encoder_.parameters(), encoder_.gradients(), stats.lr);
-    const double dec_after = opt_decoder_.max_abs_after_step(decoder_.parameters(), decoder_.gradients(), stats.lr);
+    const double enc_after = max_abs_after_step(encoder_, opt_encoder_, stats.lr, limit);
+    const double dec_after = max_abs_after_step(decoder_, opt_decoder_, stats.lr, limit);
     if (too_large(enc_after) || too_large(dec_after))
       return detail::cat("the update would leave an encoder or decoder parameter at |", std::max(enc_after, dec_after),
                          "|", limit_text());
@@ -649,6 +685,7 @@ class ActionTokenizerT : public TokenizerModelT<Scalar>, public detail::Tokenize
     make_optimizers();
     AdamWT<Scalar>* opts[3] = {&opt_encoder_, &opt_decoder_, &opt_codebooks_};
     for (int i = 0; i < 3; ++i) opts[i]->restore(st.exp_avg[i], st.exp_avg_sq[i], st.adamw_steps[i]);
+    moments_bounded_ = moments_bounded(opt_encoder_) && moments_bounded(opt_decoder_);
   }
 
   using Base::config_;
@@ -664,6 +701,7 @@ class ActionTokenizerT : public TokenizerModelT<Scalar>, public detail::Tokenize
   Matrix x_, grad_out_;
   std::vector<Index> dims_;
   bool optimizers_ready_ = false;
+  bool moments_bounded_ = false;  // |m| <= C sqrt(v) holds for the MLPs' moments (moment_ratio_bound())
   Communicator* comm_ = nullptr;
   ReplicaCheck replica_check_{0};
   Vector<Scalar> rvq_statistics_;
