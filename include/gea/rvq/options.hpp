@@ -31,6 +31,15 @@ struct enum_names<CodebookUpdate> {
   };
 };
 
+/// Whether ResidualVQ::update_codebooks() restarts dead codes after the EMA update.
+enum class DeadCodes { restart, keep };
+
+template <>
+struct enum_names<DeadCodes> {
+  static constexpr const char* type = "gea::DeadCodes";
+  static constexpr detail::EnumName<DeadCodes> table[] = {{DeadCodes::restart, "restart"}, {DeadCodes::keep, "keep"}};
+};
+
 /// How codebooks start: k-means on the first batch's residuals, or random.
 enum class CodebookInit { kmeans, random };
 
@@ -95,6 +104,15 @@ struct RvqLevelStats {
 };
 
 namespace detail {
+
+/// The one code-range check: a value_error naming `where`, the row and the
+/// level of the first code of `codes` (N x levels) outside [0, k).
+inline void check_code_range(const Eigen::Ref<const IndexMatrix>& codes, Index k, const char* where) {
+  for (Index n = 0; n < codes.rows(); ++n)
+    for (Index q = 0; q < codes.cols(); ++q)
+      if (codes(n, q) < 0 || codes(n, q) >= k)
+        fail<value_error>(where, ": code ", codes(n, q), " at row ", n, ", level ", q, " is outside [0, ", k, ")");
+}
 
 /// The Laplace-smoothed EMA count of one code (VQ-VAE-2, Sonnet's
 /// VectorQuantizerEMA): (N_k + eps) / (sum N + K eps) * sum N, so that no code
