@@ -111,8 +111,7 @@ TEST_CASE("a checkpoint saved from a PyTorch module loads and reproduces its for
     const auto actions = f.matrix<float>(std::string(name) + ".actions");
     const gea::Embodiment& e = t.embodiments().get(name);
     const auto x = gea::pad_actions(e.normalizer.normalize(actions), 21);
-    gea::Mlp::Workspace ws;
-    REQUIRE(gea_test::rel_err(t.encoder().forward(x, ws), f.matrix<float>(std::string(name) + ".latent")) < 1e-5);
+    REQUIRE(gea_test::rel_err(t.encoder().predict(x), f.matrix<float>(std::string(name) + ".latent")) < 1e-5);
     const gea::IndexMatrix ids = t.encode(actions, name);
     REQUIRE(ids == f.matrix<std::int32_t>(std::string(name) + ".ids"));
     REQUIRE(gea_test::rel_err(t.decode(ids, name), f.matrix<float>(std::string(name) + ".decoded")) < 1e-5);
@@ -144,8 +143,7 @@ TEST_CASE("ids decode through codes, sums of codes and the decoder", "[tokenizer
   REQUIRE((ids.array() >= 30000).all());
   REQUIRE((ids.array() < 30008).all());
   // decode == decoder(sum of codes), truncated to 4 dims and denormalised
-  gea::Mlp::Workspace ws;
-  const gea::RowMatrix<float> padded = t.decoder().forward(t.rvq().decode(codes), ws);
+  const gea::RowMatrix<float> padded = t.decoder().predict(t.rvq().decode(codes));
   const gea::RowMatrix<float> expected =
       t.embodiments().get("arm4").normalizer.denormalize(gea::truncate_actions(padded, 4));
   REQUIRE(t.decode(ids, "arm4") == expected);
