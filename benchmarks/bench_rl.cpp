@@ -102,11 +102,13 @@ gea::PpoOptions ppo_options() {
 struct PpoGea {
   gea::PpoBatch batch;
   gea::PpoResult result;
-  gea::Vector<float> d_tokens;
+  gea::PpoLossWorkspace workspace;
+  gea::Vector<float> step_log_probs, d_tokens;
 
   void run(const PpoData& d) {
-    d.steps.sum_into(d.token_log_probs, batch.log_probs);
-    gea::ppo_loss_into(batch, ppo_options(), result);
+    d.steps.sum_into(d.token_log_probs, step_log_probs);
+    batch.log_probs = step_log_probs;
+    gea::ppo_loss_into(batch, ppo_options(), result, workspace);
     d.steps.spread_into(result.d_log_probs, d_tokens);
   }
 };
@@ -135,7 +137,7 @@ constexpr double kGamma = 0.999, kLambda = 0.95;  // GEA
 
 struct GaeData {
   Matrix rewards, values, next_values;
-  gea::FlagMatrix terminated, truncated;
+  gea::StepFlagMatrix terminated, truncated;
 
   GaeData()
       : rewards(random_matrix(kGaeT, kGaeE, 31, 1.0f)),
@@ -191,9 +193,9 @@ struct HeadCase {
     a.add(ids());
     return a;
   }
-  gea::IdVector taken() const {
+  gea::TokenIdVector taken() const {
     const std::vector<std::int32_t> all = ids();
-    gea::IdVector t(rows);
+    gea::TokenIdVector t(rows);
     for (Index i = 0; i < rows; ++i) t(i) = all[std::size_t(i * 37) % all.size()];
     return t;
   }
@@ -210,7 +212,7 @@ double head_bytes(const HeadCase& c) { return double(sizeof(float)) * double(c.r
 void token_head_gea(benchmark::State& state, Index n) {
   const HeadCase c = full_vocab(n);
   const gea::AllowedTokens allowed = c.allowed_tokens();
-  const gea::IdVector taken = c.taken();
+  const gea::TokenIdVector taken = c.taken();
   const Matrix logits = c.logits();
   gea::TokenPolicyHead head(c.first_id);
   head.evaluate(logits, allowed, 0, taken);  // the head keeps its buffers: later calls allocate nothing
@@ -229,7 +231,7 @@ constexpr float kLogProbGrad = -0.5f, kEntropyGrad = -0.01f;
 struct HeadGradGea {
   HeadCase c;
   gea::AllowedTokens allowed = c.allowed_tokens();
-  gea::IdVector taken = c.taken();
+  gea::TokenIdVector taken = c.taken();
   Matrix logits = c.logits(), d_logits = Matrix(c.rows, c.vocab);
   gea::Vector<float> d_lp = gea::Vector<float>::Constant(c.rows, kLogProbGrad),
                      d_h = gea::Vector<float>::Constant(c.rows, kEntropyGrad);
@@ -388,7 +390,7 @@ torch::Tensor allowed_mask(const HeadCase& c) {
 }
 
 torch::Tensor taken_columns(const HeadCase& c) {
-  const gea::IdVector t = c.taken();
+  const gea::TokenIdVector t = c.taken();
   std::vector<std::int64_t> cols(t.data(), t.data() + t.size());
   for (auto& col : cols) col -= c.first_id;
   return torch::tensor(cols).reshape({c.rows, 1});

@@ -43,18 +43,18 @@ struct Episode {
 
 nlohmann::json read_json(const std::string& path) {
   std::ifstream in(path);
-  if (!in) gea::detail::fail<gea::io_error>("cannot open '", path, "'");
+  if (!in) throw gea::io_error("cannot open '" + path + "'");
   try {
     return nlohmann::json::parse(in);
   } catch (const nlohmann::json::exception& e) {
-    gea::detail::fail<gea::format_error>("'", path, "' is not valid JSON: ", e.what());
+    throw gea::format_error("'" + path + "' is not valid JSON: " + e.what());
   }
 }
 
 Episode read_episode(const std::string& path) {
   const nlohmann::json j = read_json(path);
   const auto need = [&](const char* key) -> const nlohmann::json& {
-    if (!j.contains(key)) gea::detail::fail<gea::format_error>("'", path, "' has no \"", key, "\"");
+    if (!j.contains(key)) throw gea::format_error("'" + path + "' has no \"" + key + "\"");
     return j.at(key);
   };
   Episode ep;
@@ -64,8 +64,9 @@ Episode read_episode(const std::string& path) {
   const nlohmann::json& widths = need("screenshot_widths");
   const nlohmann::json& heights = need("screenshot_heights");
   if (widths.size() < actions.size() || heights.size() < actions.size())
-    gea::detail::fail<gea::format_error>("'", path, "' has ", actions.size(), " actions but ",
-                                         widths.size(), " widths and ", heights.size(), " heights");
+    throw gea::format_error("'" + path + "' has " + std::to_string(actions.size()) + " actions but " +
+                            std::to_string(widths.size()) + " widths and " + std::to_string(heights.size()) +
+                            " heights");
   for (std::size_t i = 0; i < actions.size(); ++i) {
     const gea::TapGrid screen = gea::screen_from_android_control(j, i);
     const nlohmann::json& a = actions[i];
@@ -99,7 +100,7 @@ std::vector<Episode> read_shard(const std::string& path, cv::Mat* first_screen) 
 
 std::vector<std::string> read_lines(const std::string& path) {
   std::ifstream in(path);
-  if (!in) gea::detail::fail<gea::io_error>("cannot open '", path, "'");
+  if (!in) throw gea::io_error("cannot open '" + path + "'");
   std::vector<std::string> lines;
   for (std::string line; std::getline(in, line);) lines.push_back(line);
   while (!lines.empty() && lines.back().empty()) lines.pop_back();
@@ -126,7 +127,7 @@ void print_targets(const Episode& ep) {
     }
     const std::string screen = std::to_string(g.width) + "x" + std::to_string(g.height);
     std::printf("%4zu  %s%s%s%s%s\n", i, pad(screen, 10).c_str(), pad(gea::to_string(a.type), 14).c_str(),
-                pad(gea::format_ui_action(a, g.cols, g.rows), 40).c_str(), pad(patch, 9).c_str(), pixel.c_str());
+                pad(gea::format_ui_action(a, g), 40).c_str(), pad(patch, 9).c_str(), pixel.c_str());
     if (i < ep.instructions.size()) std::printf("      \"%s\"\n", ep.instructions[i].c_str());
   }
 }
@@ -147,7 +148,7 @@ std::vector<Scored> score(const Episode& ep, const std::vector<std::string>& all
     const gea::UiAction& truth = ep.actions[i];
     std::string verdict;
     try {
-      out[i].action = gea::parse_ui_action(lines[i], ep.screens[i].cols, ep.screens[i].rows);
+      out[i].action = gea::parse_ui_action(lines[i], ep.screens[i]);
       out[i].parsed = true;
       verdict = acc.add(out[i].action, truth) ? "correct" : "wrong";
     } catch (const gea::value_error& e) {
@@ -167,7 +168,7 @@ void print_accuracy(const gea::StepAccuracy& acc) {
     if (c.total == 0) std::printf("-\n");
     else std::printf("%.1f%%\n", 100.0 * c.rate());
   };
-  for (gea::UiActionType t : gea::action_types) row(gea::to_string(t), acc.of(t));
+  for (gea::UiActionType t : gea::ui_action_types) row(gea::to_string(t), acc.of(t));
   row("overall", acc.overall());
 }
 
@@ -267,12 +268,12 @@ int run(int argc, char** argv) {
   if (self_check)
     for (const Episode& e : episodes)
       for (std::size_t i = 0; i < e.actions.size(); ++i)
-        lines.push_back(gea::format_ui_action(e.actions[i], e.screens[i].cols, e.screens[i].rows));
+        lines.push_back(gea::format_ui_action(e.actions[i], e.screens[i]));
   std::vector<Scored> predicted;
   if (!lines.empty() || !predictions_path.empty()) {
     if (lines.size() != total_steps)
-      gea::detail::fail<gea::value_error>("the predictions file has ", lines.size(), " lines for ", total_steps,
-                                          " steps");
+      throw gea::value_error("the predictions file has " + std::to_string(lines.size()) + " lines for " +
+                             std::to_string(total_steps) + " steps");
     std::size_t first = 0;
     for (const Episode& e : episodes) {
       std::printf("\nepisode %s", e.id.c_str());
@@ -296,7 +297,7 @@ int run(int argc, char** argv) {
     } else if (!first_screen.empty()) {
       canvas = first_screen;  // the shard's own screenshot
     } else {
-      if (ep.screens.empty()) gea::detail::fail<gea::value_error>("no step gives a screen size to draw");
+      if (ep.screens.empty()) throw gea::value_error("no step gives a screen size to draw");
       canvas = cv::Mat(ep.screens[0].height, ep.screens[0].width, CV_8UC3, cv::Scalar(255, 255, 255));
     }
     render(canvas, ep, predicted, tolerance);

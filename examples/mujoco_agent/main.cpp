@@ -393,7 +393,7 @@ class TokenPolicy {
     for (Index q = 0; q < levels(); ++q) {
       rows_at(obs, q, ids_, rows_);
       const Matrix& logits = net_.forward(rows_);
-      const gea::IdVector& t = greedy ? head_.greedy(logits, allowed_, std::int32_t(q))
+      const gea::TokenIdVector& t = greedy ? head_.greedy(logits, allowed_, std::int32_t(q))
                                       : head_.sample(logits, allowed_, std::int32_t(q), rng);
       ids_.col(q) = t;
       if (log_probs) *log_probs += head_.log_probs();
@@ -454,7 +454,7 @@ class TokenPolicy {
 
 template <class Actor>
 void evaluate(const std::shared_ptr<const mjModel>& model, const std::string& name, long episodes, long parallel,
-              gea::Evaluation& table, Actor actor) {
+              gea::BenchmarkEvaluation& table, Actor actor) {
   const long p = std::min(parallel, episodes);
   std::vector<ReachEnv> envs;
   for (long e = 0; e < p; ++e) envs.emplace_back(model);
@@ -483,7 +483,7 @@ void evaluate(const std::shared_ptr<const mjModel>& model, const std::string& na
 }
 
 /// | policy | success (%) | 95% CI (%) | episodes |, one row per policy.
-std::string success_table(const gea::Evaluation& eval) {
+std::string success_table(const gea::BenchmarkEvaluation& eval) {
   std::string s = "| policy | success (%) | Wilson 95% CI (%) | episodes |\n|---|---:|---|---:|\n";
   for (const auto& t : eval.tasks())
     s += "| " + t.name + " | " + format("%.1f", 100 * t.score) + " | " +
@@ -491,7 +491,7 @@ std::string success_table(const gea::Evaluation& eval) {
   return s;
 }
 
-gea::Evaluation::Task task_of(const gea::Evaluation& eval, const std::string& name) {
+gea::BenchmarkEvaluation::Task task_of(const gea::BenchmarkEvaluation& eval, const std::string& name) {
   for (const auto& t : eval.tasks())
     if (t.name == name) return t;
   throw gea::value_error("mujoco_agent: no evaluation of " + name);
@@ -527,7 +527,7 @@ struct TokenData {
 struct SftBatch {
   Matrix obs, rows;
   gea::IndexMatrix ids;
-  gea::IdVector labels;
+  gea::TokenIdVector labels;
   std::vector<std::int32_t> sets;
 };
 
@@ -540,7 +540,7 @@ void draw_sft_batch(const TokenData& data, const TokenPolicy& policy, Index b, g
     out.ids.row(i) = data.ids.row(r);
   }
   policy.teacher_rows(out.obs, out.ids, out.rows, out.sets);
-  out.labels = Eigen::Map<const gea::IdVector>(out.ids.data(), out.ids.size());  // step-major, as the rows
+  out.labels = Eigen::Map<const gea::TokenIdVector>(out.ids.data(), out.ids.size());  // step-major, as the rows
 }
 
 void train_sft(TokenPolicy& policy, const TokenData& data, const Options& o, const fs::path& out_dir) {
@@ -601,7 +601,7 @@ void train_ppo(TokenPolicy& policy, gea::Mlp& value, gea::PopArt& popart, gea::A
   gea::Rng rng(o.seed * 17 + 9);
 
   Matrix obs(n, kObsDim), rewards(T, E), values(T, E), next_values(T, E), logp_old(T, E);
-  gea::FlagMatrix terminated(T, E), truncated(T, E);
+  gea::StepFlagMatrix terminated(T, E), truncated(T, E);
   gea::IndexMatrix ids(n, Q);
   Matrix current(E, kObsDim), next_obs(E, kObsDim), actions(E, kActionDim);
   gea::Vector<float> logp;
@@ -614,6 +614,11 @@ void train_ppo(TokenPolicy& policy, gea::Mlp& value, gea::PopArt& popart, gea::A
   Matrix rows;
   std::vector<std::int32_t> sets;
   SftBatch demo;
+  gea::Vector<float> step_log_probs, step_entropies;
+  gea::PpoBatch batch;
+  gea::PpoBatchBuffers buffers;
+  gea::PpoResult r;
+  gea::PpoLossWorkspace loss_workspace;
   for (long update = 0; update < o.ppo_updates; ++update) {
     long finished = 0, succeeded = 0;
     double returns_sum = 0;
@@ -644,11 +649,13 @@ void train_ppo(TokenPolicy& policy, gea::Mlp& value, gea::PopArt& popart, gea::A
       next_values.row(t) = popart.denormalize(value.forward(next_obs).col(0)).transpose();
     }
     const auto adv = gea::gae(rewards, values, next_values, terminated, truncated, {o.gamma, o.lambda});
-    const Eigen::Map<const gea::Vector<float>> flat_adv(adv.advantages.data(), n), flat_ret(adv.returns.data(), n);
-    const Eigen::Map<const gea::Vector<float>> flat_logp(logp_old.data(), n), flat_val(values.data(), n);
-    const double ev = gea::explained_variance(flat_val, flat_ret);
-    popart.update(gea::Vector<float>(flat_ret), value);  // the head now predicts the new normalised returns
-    const gea::Vector<float> target = popart.normalize(flat_ret);
+    const double ev = gea::explained_variance(values, adv.returns);  // T x E, both read row by row
+    popart.update(adv.returns, value);  // the head now predicts the new normalised returns
+    const gea::Vector<float> target = popart.normalize(adv.returns);  // flat t * E + e
+    gea::PpoBatch rollout;
+    rollout.advantages = adv.advantages;
+    rollout.returns = target;
+    rollout.old_log_probs = logp_old;
 
     const bool policy_frozen = update < o.value_warmup;  // gea's choice: fit the new value head first
     double pl = 0, vl = 0, sl = 0, ent = 0, kl = 0, cf = 0;
@@ -661,16 +668,15 @@ void train_ppo(TokenPolicy& policy, gea::Mlp& value, gea::PopArt& popart, gea::A
         policy.teacher_rows(x, a, rows, sets);
         const Matrix& logits = policy.net().forward(rows);
         policy.head().evaluate(logits, policy.allowed(), gea::RowSets(sets),
-                               Eigen::Map<const gea::IdVector>(a.data(), a.size()));
+                               Eigen::Map<const gea::TokenIdVector>(a.data(), a.size()));
         const gea::StepTokens steps = gea::StepTokens::uniform(b, Q);
-        gea::PpoBatch batch;
-        batch.log_probs = steps.sum(policy.head().log_probs());
-        batch.entropies = steps.sum(policy.head().entropies());
-        batch.old_log_probs = flat_logp(idx);
-        batch.advantages = flat_adv(idx);
-        batch.returns = target(idx);
+        steps.sum_into(policy.head().log_probs(), step_log_probs);
+        steps.sum_into(policy.head().entropies(), step_entropies);
+        batch.log_probs = step_log_probs;
+        batch.entropies = step_entropies;
         batch.values = value.forward(x).col(0);
-        const gea::PpoResult r = gea::ppo_loss(batch, ppo);
+        gea::gather_ppo_batch_into(rollout, idx, batch, buffers);
+        gea::ppo_loss_into(batch, ppo, r, loss_workspace);
         value.zero_grad();
         value.backward(r.d_values);
         gea::clip_grad_norm<float>(value.gradients(), 0.5);
@@ -861,7 +867,7 @@ int run_eval(const Options& o, const std::shared_ptr<const mjModel>& model) {
   TokenPolicy policy(tok.token_map(), 1, 0);
   policy.load(f, "policy");
   const std::string name = meta["stage"].get<std::string>();
-  gea::Evaluation eval("mujoco planar reach", gea::EvalMetric::success_rate);
+  gea::BenchmarkEvaluation eval("mujoco planar reach", gea::EvalMetric::success_rate);
   gea::Rng rng(0);
   evaluate(model, name, o.eval_episodes, o.eval_parallel, eval, [&](std::vector<ReachEnv>&, const Matrix& obs, Matrix& act) {
     act = tok.decode(policy.act(obs, true, rng), kEmbodiment);
@@ -927,7 +933,7 @@ int main(int argc, char** argv) try {
 
   // Evaluation of the expert, the expert through the tokenizer and SFT.
   t0 = std::chrono::steady_clock::now();
-  gea::Evaluation eval("mujoco planar reach", gea::EvalMetric::success_rate);
+  gea::BenchmarkEvaluation eval("mujoco planar reach", gea::EvalMetric::success_rate);
   gea::Rng eval_rng(o.seed * 31 + 7);
   evaluate(model, "expert", o.eval_episodes, o.eval_parallel, eval, [&](std::vector<ReachEnv>& envs, const Matrix&, Matrix& act) {
     for (std::size_t e = 0; e < envs.size(); ++e) expert.act(envs[e], &act(Index(e), 0));

@@ -152,8 +152,8 @@ RunResult train(std::uint64_t seed, const Config& cfg, gea::Communicator& comm) 
   const gea::Index n = kSteps * kEnvs;
   Matrix obs(n, 4), rewards(kSteps, kEnvs), values(kSteps, kEnvs), next_values(kSteps, kEnvs);
   Matrix logp_old(kSteps, kEnvs);
-  gea::FlagMatrix terminated(kSteps, kEnvs), truncated(kSteps, kEnvs);
-  gea::IdVector actions(n);
+  gea::StepFlagMatrix terminated(kSteps, kEnvs), truncated(kSteps, kEnvs);
+  gea::TokenIdVector actions(n);
   Matrix current(kEnvs, 4), true_next(kEnvs, 4);
 
   gea::PpoOptions ppo;
@@ -173,7 +173,7 @@ RunResult train(std::uint64_t seed, const Config& cfg, gea::Communicator& comm) 
       for (int e = 0; e < kEnvs; ++e)
         for (int k = 0; k < 4; ++k) current(e, k) = envs[std::size_t(e)].state()[k];
       obs.middleRows(t * kEnvs, kEnvs) = current;
-      const gea::IdVector& a = head.sample(policy.forward(current), allowed, 0, rng);
+      const gea::TokenIdVector& a = head.sample(policy.forward(current), allowed, 0, rng);
       actions.segment(t * kEnvs, kEnvs) = a;
       logp_old.row(t) = head.log_probs().transpose();
       values.row(t) = value.forward(current).col(0).transpose();
@@ -198,11 +198,18 @@ RunResult train(std::uint64_t seed, const Config& cfg, gea::Communicator& comm) 
     result.steps = (update + 1) * n * ranks;
     const auto adv = gea::gae(rewards, values, next_values, terminated, truncated, {0.99, 0.95});
 
-    // Update: flat index t * E + e matches obs rows and actions.
-    const Eigen::Map<const gea::Vector<float>> flat_adv(adv.advantages.data(), n), flat_ret(adv.returns.data(), n);
-    const Eigen::Map<const gea::Vector<float>> flat_val(values.data(), n), flat_logp(logp_old.data(), n);
+    // Update: flat index t * E + e matches obs rows and actions, and the
+    // rollout's T x E arrays (row-major) in memory.
+    gea::PpoBatch rollout;
+    rollout.advantages = adv.advantages;
+    rollout.returns = adv.returns;
+    rollout.old_values = values;
+    rollout.old_log_probs = logp_old;
     const double lr = schedule.lr(update);
     gea::PpoResult last;
+    gea::PpoBatch batch;
+    gea::PpoBatchBuffers buffers;
+    gea::PpoLossWorkspace loss_workspace;
     double kl = 0, clipfrac = 0;
     int minibatches = 0;
     for (int epoch = 0; epoch < kEpochs; ++epoch)
@@ -210,16 +217,12 @@ RunResult train(std::uint64_t seed, const Config& cfg, gea::Communicator& comm) 
         const gea::Index b = gea::Index(idx.size());
         const Matrix x = obs(idx, Eigen::all);
         head.evaluate(policy.forward(x), allowed, 0, actions(idx));
-        gea::PpoBatch batch;
         batch.log_probs = head.log_probs();
         batch.entropies = head.entropies();
-        batch.old_log_probs = flat_logp(idx);
-        batch.advantages = flat_adv(idx);
-        batch.returns = flat_ret(idx);
-        batch.old_values = flat_val(idx);
         batch.values = value.forward(x).col(0);
-        if (ranks > 1) gea::normalize_advantages(comm, batch.advantages);  // over every rank's share
-        last = gea::ppo_loss(batch, ranks > 1 ? local_ppo : ppo);
+        gea::gather_ppo_batch_into(rollout, idx, batch, buffers);
+        if (ranks > 1) gea::normalize_advantages(comm, buffers.advantages);  // over every rank's share
+        gea::ppo_loss_into(batch, ranks > 1 ? local_ppo : ppo, last, loss_workspace);
         kl += last.approx_kl_k3;
         clipfrac += last.clip_fraction;
         ++minibatches;
@@ -244,7 +247,7 @@ RunResult train(std::uint64_t seed, const Config& cfg, gea::Communicator& comm) 
     if (ranks > 1 && update % 10 == 0)
       gea::check_replicas<float>(comm, {&policy.parameters(), &value.parameters()}, "agent", update);
     result.curve.push_back({result.steps, mean, kl / minibatches, clipfrac / minibatches,
-                            gea::explained_variance(flat_val, flat_ret), seconds(), long(window[2])});
+                            gea::explained_variance(values, adv.returns), seconds(), long(window[2])});
     if (full_window && mean >= kBar && !result.reached) {
       result.reached = true;
       result.steps_to_bar = result.steps;

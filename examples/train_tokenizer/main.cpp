@@ -101,7 +101,7 @@ gea::RowMatrix<float> load_actions(const std::string& kind, const std::string& n
                 gea::to_string(demos.layout()));
     return demos.all_actions();
 #else
-    gea::detail::fail<gea::value_error>("--hdf5: this build of train_tokenizer has no HDF5 (libhdf5-dev)");
+    throw gea::value_error("--hdf5: this build of train_tokenizer has no HDF5 (libhdf5-dev)");
 #endif
   }
 #ifdef GEA_EXAMPLE_WITH_TFRECORD
@@ -110,7 +110,7 @@ gea::RowMatrix<float> load_actions(const std::string& kind, const std::string& n
               episodes.shards().size(), spec.c_str());
   return episodes.all_actions();
 #else
-  gea::detail::fail<gea::value_error>("--tfrecord: this build of train_tokenizer has no zlib (zlib1g-dev)");
+  throw gea::value_error("--tfrecord: this build of train_tokenizer has no zlib (zlib1g-dev)");
 #endif
 }
 
@@ -211,8 +211,8 @@ int main(int argc, char** argv) {
         st.mask.push_back(!(s.train.col(j).array().abs() == 1.0f).all());
       const auto given = stats.find(s.name);
       if (given != stats.end() && given->second.dim() != s.train.cols())
-        gea::detail::fail<gea::shape_error>("--stats-in: '", s.name, "' has ", given->second.dim(), " dims, its data ",
-                                            s.train.cols());
+        throw gea::shape_error("--stats-in: '" + s.name + "' has " + std::to_string(given->second.dim()) +
+                               " dims, its data " + std::to_string(s.train.cols()));
       const gea::Normalizer norm = given != stats.end() ? given->second.normalizer() : st.normalizer();
       if (given != stats.end() && root) std::printf("  %s: normalised with the statistics of %s\n", s.name.c_str(), stats_in.c_str());
       config.embodiments.add({s.name, s.train.cols(), norm});

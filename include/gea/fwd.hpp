@@ -84,12 +84,17 @@ using TokenPolicyHeadD = TokenPolicyHeadT<double>;
 template <class Scalar> struct PpoBatchT;
 using PpoBatch = PpoBatchT<float>;
 using PpoBatchD = PpoBatchT<double>;
+template <class Scalar> struct PpoBatchBuffersT;
+using PpoBatchBuffers = PpoBatchBuffersT<float>;
+using PpoBatchBuffersD = PpoBatchBuffersT<double>;
+struct PpoLossWorkspace;
 template <class Scalar> struct PpoResultT;
 using PpoResult = PpoResultT<float>;
 using PpoResultD = PpoResultT<double>;
 template <class Scalar> class PopArtT;
 using PopArt = PopArtT<float>;
 using PopArtD = PopArtT<double>;
+struct PopArtStats;
 template <class Scalar> class SftLossT;
 using SftLoss = SftLossT<float>;
 using SftLossD = SftLossT<double>;
@@ -97,6 +102,6 @@ class MinibatchSampler;
 struct RlPreset;
 
 // gea/eval/
-class Evaluation;
+class BenchmarkEvaluation;
 
 }  // namespace gea

@@ -7,6 +7,7 @@
 //   gea/rl/gae.hpp             generalised advantage estimation over a T x E rollout
 //   gea/rl/minibatch.hpp       epochs x minibatches over a T x E rollout
 //   gea/rl/popart.hpp          PopArt return normalisation for the value head
+//   gea/rl/ppo_batch.hpp       a PPO minibatch as views, gathered from a rollout
 //   gea/rl/ppo_loss.hpp        the clipped PPO objective, value loss, diagnostics, gradients
 //   gea/rl/preset.hpp          GEA's RL hyperparameters as the RL headers' options
 //   gea/rl/sft_loss.hpp        the SFT term kept during RL (token cross-entropy)
@@ -21,6 +22,7 @@
 #include "gea/rl/gae.hpp"
 #include "gea/rl/minibatch.hpp"
 #include "gea/rl/popart.hpp"
+#include "gea/rl/ppo_batch.hpp"
 #include "gea/rl/ppo_loss.hpp"
 #include "gea/rl/preset.hpp"
 #include "gea/rl/sft_loss.hpp"

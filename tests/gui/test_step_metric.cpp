@@ -46,8 +46,8 @@ TEST_CASE("the tap tolerance is a parameter", "[gui]") {
   StepMatchOptions bad;
   bad.tap_tolerance = -1;
   GEA_REQUIRE_THROWS(step_correct(UiAction::wait(), UiAction::wait(), bad), gea::value_error,
-                     Contains("gea::step_correct(): tap_tolerance must be >= 0, got -1"));
-  GEA_REQUIRE_THROWS(StepAccuracy{bad}, gea::value_error, Contains("gea::StepAccuracy: tap_tolerance"));
+                     Contains("gea::StepMatchOptions::validate(): tap_tolerance must be >= 0, got -1"));
+  GEA_REQUIRE_THROWS(StepAccuracy{bad}, gea::value_error, Contains("gea::StepMatchOptions::validate(): tap_tolerance must be >= 0, got -1"));
 }
 
 TEST_CASE("input text is correct when either string contains the other", "[gui]") {

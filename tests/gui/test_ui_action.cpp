@@ -104,25 +104,41 @@ TEST_CASE("text actions round-trip any text, escapes included", "[gui]") {
   }
 }
 
+namespace {
+// A grid of cols x rows patches without a screen size: the text grammar reads none.
+gea::TapGrid patches(std::int32_t cols, std::int32_t rows) {
+  gea::TapGrid g;
+  g.cols = cols;
+  g.rows = rows;
+  return g;
+}
+}  // namespace
+
 TEST_CASE("parse_ui_action reads patch indices against the grid size", "[gui]") {
-  REQUIRE(gea::parse_ui_action("click 9 3", 10, 4) == UiAction::click({9, 3}));
+  REQUIRE(gea::parse_ui_action("click 9 3", patches(10, 4)) == UiAction::click({9, 3}));
   REQUIRE_THAT(
       [] {
         try {
-          gea::parse_ui_action("click 10 3", 10, 4);
+          gea::parse_ui_action("click 10 3", patches(10, 4));
         } catch (const gea::value_error& e) {
           return std::string(e.what());
         }
         return std::string();
       }(),
       Contains("column 10 is outside [0, 10)"));
-  REQUIRE(gea::format_ui_action(UiAction::click({9, 3}), 10, 4) == "click 9 3");
-  GEA_REQUIRE_THROWS(gea::format_ui_action(UiAction::click({9, 4}), 10, 4), gea::value_error,
+  REQUIRE(gea::format_ui_action(UiAction::click({9, 3}), patches(10, 4)) == "click 9 3");
+  GEA_REQUIRE_THROWS(gea::format_ui_action(UiAction::click({9, 4}), patches(10, 4)), gea::value_error,
                      Contains("gea::format_ui_action(): patch (9, 4) is outside the 10 x 4 grid"));
-  GEA_REQUIRE_THROWS(gea::parse_ui_action("wait", 0, 4), gea::value_error,
+  GEA_REQUIRE_THROWS(gea::parse_ui_action("wait", patches(0, 4)), gea::value_error,
                      Contains("gea::parse_ui_action(): the grid must have positive cols and rows, got 0 x 4"));
-  GEA_REQUIRE_THROWS(gea::format_ui_action(UiAction::wait(), 5, -1), gea::value_error,
+  GEA_REQUIRE_THROWS(gea::format_ui_action(UiAction::wait(), patches(5, -1)), gea::value_error,
                      Contains("gea::format_ui_action(): the grid must have positive"));
+  // A whole screen's grid (what a dataset step carries) reads the same: only cols and rows count.
+  const gea::TapGrid screen = gea::TapGrid::screen(1080, 2400);
+  REQUIRE(gea::format_ui_action(UiAction::click({49, 49}), screen) == "click 49 49");
+  REQUIRE(gea::parse_ui_action("long_press 49 0", screen) == UiAction::long_press({49, 0}));
+  GEA_REQUIRE_THROWS(gea::parse_ui_action("click 50 0", screen), gea::value_error,
+                     Contains("column 50 is outside [0, 50)"));
 }
 
 TEST_CASE("parse_ui_action is strict about meaning", "[gui]") {
@@ -198,7 +214,7 @@ TEST_CASE("UiAction equality looks only at the fields of its type", "[gui]") {
 }
 
 TEST_CASE("action type and direction names follow Android Control", "[gui]") {
-  for (UiActionType t : gea::action_types) REQUIRE(gea::action_type_from_string(gea::to_string(t)) == t);
+  for (UiActionType t : gea::ui_action_types) REQUIRE(gea::action_type_from_string(gea::to_string(t)) == t);
   REQUIRE(std::string(gea::to_string(UiActionType::long_press)) == "long_press");
   GEA_REQUIRE_THROWS(gea::action_type_from_string("swipe"), gea::value_error,
                      Contains("gea::action_type_from_string(): unknown action type 'swipe'"));
@@ -211,7 +227,7 @@ TEST_CASE("the text actions start with the android_control domain's action words
   // The constrained decoder lets a mixed action start only with one of these
   // words, so every formatted action must, with the word of its own type.
   const gea::Domain& d = gea::builtin_domains().at("android_control");
-  REQUIRE(d.action_words.size() == gea::action_types.size());
+  REQUIRE(d.action_words.size() == gea::ui_action_types.size());
   for (const Case& c : every_type()) {
     const std::string text = gea::format_ui_action(c.action);
     const std::string word = gea::to_string(c.action.type);
@@ -242,14 +258,14 @@ TEST_CASE("The paper's wording: tap, long press, input text, ...", "[gui]") {
       {UiAction::navigate_back(), "navigate back"},
       {UiAction::wait(), "wait"}};
   for (const auto& [action, text] : cases) {
-    CHECK(gea::format_ui_action(action, 50, 50, paper) == text);
-    CHECK(gea::parse_ui_action(text, 50, 50, paper) == action);
+    CHECK(gea::format_ui_action(action, gea::TapGrid{}, paper) == text);
+    CHECK(gea::parse_ui_action(text, gea::TapGrid{}, paper) == action);
   }
   // The paper's example: the action type's name, then the arguments.
-  CHECK(gea::parse_ui_action("Tap 46 46", 50, 50, paper) == UiAction::click({46, 46}));
+  CHECK(gea::parse_ui_action("Tap 46 46", gea::TapGrid{}, paper) == UiAction::click({46, 46}));
   // The click's word is the wording's; the others read in either spelling.
-  CHECK(gea::parse_ui_action("long_press 1 2", 50, 50, paper) == UiAction::long_press({1, 2}));
-  GEA_REQUIRE_THROWS(gea::parse_ui_action("click 1 2", 50, 50, paper), gea::value_error,
+  CHECK(gea::parse_ui_action("long_press 1 2", gea::TapGrid{}, paper) == UiAction::long_press({1, 2}));
+  GEA_REQUIRE_THROWS(gea::parse_ui_action("click 1 2", gea::TapGrid{}, paper), gea::value_error,
                      Contains("unknown verb 'click' (expected tap, long press, scroll, open app, input text, "
                               "navigate home, navigate back or wait in the paper wording)"));
   GEA_REQUIRE_THROWS(gea::parse_ui_action("tap 46 46"), gea::value_error, Contains("unknown verb 'tap'"));

@@ -8,7 +8,7 @@
 namespace {
 
 using M = gea::RowMatrix<double>;
-using F = gea::FlagMatrix;
+using F = gea::StepFlagMatrix;
 
 // One environment, five steps, gamma = lambda = 0.5 (so gamma * lambda = 0.25)
 // and numbers that keep the arithmetic exact. next_values(t) = values(t + 1)
@@ -128,4 +128,8 @@ TEST_CASE("GAE rejects bad input", "[gae][errors]") {
   REQUIRE_THROWS_AS(gea::gae(M(0, 2), M(0, 2), M(0, 2), F(0, 2), F(0, 2)), gea::shape_error);
   REQUIRE_THROWS_AS(gea::gae(kRewards, kValues, kNext, none, none, {1.5, 0.95}), gea::value_error);
   REQUIRE_THROWS_AS(gea::gae(kRewards, kValues, kNext, none, none, {0.99, -0.1}), gea::value_error);
+  GEA_REQUIRE_THROWS(gea::gae(kRewards, kValues, kNext, none, none, {1.5, 0.95}), gea::value_error,
+                     Catch::Contains("gea::GaeOptions::validate(): gamma must be in [0, 1], got 1.5"));
+  GEA_REQUIRE_THROWS((gea::GaeOptions{0.99, NAN}.validate()), gea::value_error,
+                     Catch::Contains("gea::GaeOptions::validate(): lambda must be in [0, 1], got nan"));
 }

@@ -217,6 +217,12 @@ TEST_CASE("LoRA rejects bad options, shapes and misuse", "[lora][errors]") {
   REQUIRE_THROWS_AS(gea::LoraLinear(4, 4, {0}), gea::value_error);
   REQUIRE_THROWS_AS(gea::LoraLinear(4, 4, {2, 4.0, 1.0}), gea::value_error);
   REQUIRE_THROWS_AS(gea::LoraLinear(4, 4, {2, NAN}), gea::value_error);
+  GEA_REQUIRE_THROWS(gea::LoraLinear(4, 4, {0}), gea::value_error,
+                     Catch::Contains("gea::LoraOptions::validate(): rank must be > 0, got 0"));
+  GEA_REQUIRE_THROWS((gea::LoraOptions{2, 4.0, 1.0}.validate()), gea::value_error,
+                     Catch::Contains("gea::LoraOptions::validate(): dropout must be in [0, 1), got 1"));
+  GEA_REQUIRE_THROWS((gea::LoraOptions{2, INFINITY}.validate()), gea::value_error,
+                     Catch::Contains("gea::LoraOptions::validate(): alpha must be finite, got inf"));
   gea::LoraLinear layer(6, 3, {2, 4.0, 0.1});
   GEA_REQUIRE_THROWS(layer.forward(M<float>::Zero(2, 5)), gea::shape_error,
                      Catch::Contains("gea::LoraLinear::forward()") && Catch::Contains("6 columns"));

@@ -47,24 +47,20 @@ TEST_CASE("Minibatches over environments keep each environment's steps together"
     }
   }
   REQUIRE(envs_seen.size() == 6);
-  REQUIRE_THROWS_AS(gea::MinibatchSampler(t, e, {2, 7, gea::MinibatchOver::environments, 1}), gea::value_error);
+  REQUIRE_THROWS_AS(gea::MinibatchSampler(t, e, {2, 7, gea::MinibatchOver::environments}), gea::value_error);
   REQUIRE_THROWS_AS(gea::MinibatchSampler(0, e), gea::shape_error);
-  REQUIRE_THROWS_AS(gea::MinibatchSampler(t, e, {0, 6, gea::MinibatchOver::samples, 0}), gea::value_error);
+  GEA_REQUIRE_THROWS(gea::MinibatchSampler(t, e, {0, 6, gea::MinibatchOver::samples}), gea::value_error,
+                     Catch::Contains("gea::MinibatchOptions::validate(): epochs must be > 0, got 0"));
 }
 
-TEST_CASE("Minibatches drawn with the caller's generator equal the deprecated seeded ones", "[ppo][minibatch]") {
-  const gea::MinibatchOptions options{2, 4, gea::MinibatchOver::samples, 17};
-  gea::MinibatchSampler seeded(6, 5, options);
-  gea::Rng rng(17);
-#pragma GCC diagnostic push
-#pragma GCC diagnostic ignored "-Wdeprecated-declarations"
-  const auto first = seeded.next_epoch();
-  const auto rest = seeded.schedule();
-#pragma GCC diagnostic pop
-  REQUIRE(seeded.next_epoch(rng) == first);
-  const auto again = seeded.schedule(rng);
-  REQUIRE(again == rest);
-  REQUIRE(again.size() == 8);
+TEST_CASE("MinibatchOptions::validate() names the field", "[ppo][minibatch][errors]") {
+  REQUIRE_NOTHROW(gea::MinibatchOptions{}.validate());
+  GEA_REQUIRE_THROWS((gea::MinibatchOptions{2, -1}.validate()), gea::value_error,
+                     Catch::Contains("gea::MinibatchOptions::validate(): minibatches must be > 0, got -1"));
+  gea::MinibatchOptions bad;
+  bad.over = gea::MinibatchOver(7);
+  GEA_REQUIRE_THROWS(gea::MinibatchSampler(4, 4, bad), gea::value_error,
+                     Catch::Contains("over must be samples or environments, got 7"));
 }
 
 TEST_CASE("MinibatchOver has string forms", "[ppo][minibatch]") {

@@ -83,15 +83,53 @@ TEST_CASE("PopArt converts old values normalised before an update into the curre
   popart.update_statistics(gea::Vector<double>::LinSpaced(5, -2.0, 7.0));
   M<double> x = M<double>::Random(6, 3);
   const gea::RowMatrix<double> old_values = value.forward(x);  // recorded at rollout
+  const gea::PopArtStats recorded = popart.stats();             // with the units they are in
   gea::Vector<double> returns(6);
   returns << 30, -10, 12, 50, 8, 0;
   popart.update(returns, value);
   const gea::RowMatrix<double> now = value.forward(x);  // the rescaled head on the same inputs
-  const gea::Vector<double> carried = popart.renormalize_previous(old_values);
+  const gea::Vector<double> carried = popart.renormalize(old_values, recorded);
   REQUIRE(gea_test::rel_err(carried, gea::Vector<double>(now.col(0))) < 1e-12);
   // Without the conversion the old values are in other units.
   REQUIRE(gea_test::rel_err(gea::Vector<double>(old_values.col(0)), gea::Vector<double>(now.col(0))) > 0.1);
   REQUIRE(popart.previous_stddev() != popart.stddev());
+  // Values in the current units come back as they are.
+  REQUIRE(gea_test::rel_err(popart.renormalize(now, popart.stats()), gea::Vector<double>(now.col(0))) < 1e-15);
+  GEA_REQUIRE_THROWS(popart.renormalize(now, gea::PopArtStats{0.0, 0.0}), gea::value_error,
+                     Catch::Contains("gea::PopArt::renormalize(): the recorded statistics need"));
+}
+
+// Two updates between the rollout and its loss: converting from the last
+// update's previous statistics would leave the values in stale units; the
+// recorded statistics convert them exactly.
+TEST_CASE("PopArt renormalises old values across two updates", "[ppo][popart]") {
+  gea::MlpT<double> value({3, 8, 1}, gea::Activation::tanh, 7);
+  gea::PopArtT<double> popart;
+  popart.update_statistics(gea::Vector<double>::LinSpaced(5, -2.0, 7.0));
+  const M<double> x = M<double>::Random(6, 3);
+  const gea::RowMatrix<double> old_values = value.forward(x);
+  const gea::PopArtStats recorded = popart.stats();
+  popart.update(gea::Vector<double>::LinSpaced(6, 10.0, 60.0), value);
+  popart.update(gea::Vector<double>::LinSpaced(6, -40.0, 5.0), value);
+  const gea::RowMatrix<double> now = value.forward(x);
+  REQUIRE(gea_test::rel_err(popart.renormalize(old_values, recorded), gea::Vector<double>(now.col(0))) < 1e-12);
+  // The last update's previous statistics alone get it wrong.
+  const gea::PopArtStats last{popart.previous_mean(), popart.previous_stddev()};
+  REQUIRE(gea_test::rel_err(popart.renormalize(old_values, last), gea::Vector<double>(now.col(0))) > 0.01);
+}
+
+TEST_CASE("PopArtOptions::validate() names the field", "[ppo][popart][errors]") {
+  gea::PopArtOptions o;
+  REQUIRE_NOTHROW(o.validate());
+  o.beta = 1.5;
+  GEA_REQUIRE_THROWS(gea::PopArt(o).count(), gea::value_error,
+                     Catch::Contains("gea::PopArtOptions::validate(): beta must be in [0, 1], got 1.5"));
+  o = {};
+  o.min_std = 0;
+  GEA_REQUIRE_THROWS(o.validate(), gea::value_error, Catch::Contains("min_std must be finite and > 0, got 0"));
+  o = {};
+  o.max_std = 1e-5;
+  GEA_REQUIRE_THROWS(o.validate(), gea::value_error, Catch::Contains("max_std must be finite and >= min_std"));
 }
 
 TEST_CASE("PopArt statistics, rescaled layer and preserved outputs match a PyTorch PopArt", "[ppo][popart][golden]") {

@@ -94,7 +94,7 @@ TEST_CASE("Wilson 95% interval", "[scores]") {
 }
 
 TEST_CASE("Evaluation of success rates prints a per-task table", "[scores][eval]") {
-  gea::Evaluation ev("Habitat", gea::EvalMetric::success_rate);
+  gea::BenchmarkEvaluation ev("Habitat", gea::EvalMetric::success_rate);
   for (int i = 0; i < 10; ++i) ev.add_success("pick", i < 8);
   for (int i = 0; i < 4; ++i) ev.add_success("place", i < 1);
   const auto tasks = ev.tasks();
@@ -120,7 +120,7 @@ TEST_CASE("Evaluation of success rates prints a per-task table", "[scores][eval]
 }
 
 TEST_CASE("Evaluation of normalised scores", "[scores][eval]") {
-  gea::Evaluation atari("Atari", gea::EvalMetric::atari_absolute);
+  gea::BenchmarkEvaluation atari("Atari", gea::EvalMetric::atari_absolute);
   atari.add("Pong", -21.0);
   atari.add("Pong", -20.4);  // mean -20.7: the random score
   atari.add("Breakout", 30.5);
@@ -130,11 +130,11 @@ TEST_CASE("Evaluation of normalised scores", "[scores][eval]") {
   REQUIRE(atari.markdown().find("| Breakout | 1 | 30.50 | 100.0 |") != std::string::npos);
   REQUIRE(atari.markdown().find("| **Mean** (2 tasks) | | | **50.0** |") != std::string::npos);
   REQUIRE_THROWS_AS(atari.add("Pooyan", 1.0), gea::value_error);
-  gea::Evaluation procgen("Procgen", gea::EvalMetric::procgen_easy);
+  gea::BenchmarkEvaluation procgen("Procgen", gea::EvalMetric::procgen_easy);
   procgen.add("bigfish", 40);
   REQUIRE(procgen.mean() == 1.0);
   REQUIRE_THROWS_AS(procgen.add("Alien", 1.0), gea::value_error);
-  gea::Evaluation raw("CartPole \"v1\"", gea::EvalMetric::mean_return);
+  gea::BenchmarkEvaluation raw("CartPole \"v1\"", gea::EvalMetric::mean_return);
   REQUIRE_THROWS_AS(raw.mean(), gea::value_error);
   REQUIRE(raw.json() == "{\"benchmark\": \"CartPole \\\"v1\\\"\", \"metric\": \"mean_return\", \"mean\": null, \"tasks\": []}");
   raw.add("balance", 500);

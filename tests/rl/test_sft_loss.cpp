@@ -15,7 +15,7 @@ using M = gea::RowMatrix<S>;
 TEST_CASE("SFT term matches torch cross_entropy with ignore_index -100", "[ppo][sft][golden]") {
   const auto f = gea::SafetensorsFile::load(gea_test::data("sft_loss.safetensors"));
   const std::int32_t first = std::stoi(f.metadata().at("first_id"));
-  const gea::IdVector labels = f.vector<std::int32_t>("labels");
+  const gea::TokenIdVector labels = f.vector<std::int32_t>("labels");
   {
     gea::SftLossT<double> sft(first);
     const M<double> logits = f.matrix<double>("logits");
@@ -39,12 +39,12 @@ TEST_CASE("SFT term matches torch cross_entropy with ignore_index -100", "[ppo][
 TEST_CASE("SFT term rejects bad labels", "[ppo][sft][errors]") {
   gea::SftLoss sft(100);
   M<float> logits = M<float>::Zero(3, 4);
-  REQUIRE_THROWS_AS(sft.forward(logits, gea::IdVector::Constant(3, -100)), gea::value_error);
-  GEA_REQUIRE_THROWS(sft.forward(logits, (gea::IdVector(3) << 100, 104, -100).finished()), gea::value_error,
+  REQUIRE_THROWS_AS(sft.forward(logits, gea::TokenIdVector::Constant(3, -100)), gea::value_error);
+  GEA_REQUIRE_THROWS(sft.forward(logits, (gea::TokenIdVector(3) << 100, 104, -100).finished()), gea::value_error,
                      Catch::Contains("label 104 at row 1"));
-  REQUIRE_THROWS_AS(sft.forward(logits, gea::IdVector::Constant(2, 100)), gea::shape_error);
+  REQUIRE_THROWS_AS(sft.forward(logits, gea::TokenIdVector::Constant(2, 100)), gea::shape_error);
   M<float> d = M<float>::Zero(3, 4);
   REQUIRE_THROWS_AS(sft.add_gradient(d), gea::logic_error);
   logits(2, 1) = NAN;
-  REQUIRE_THROWS_AS(sft.forward(logits, gea::IdVector::Constant(3, 101)), gea::value_error);
+  REQUIRE_THROWS_AS(sft.forward(logits, gea::TokenIdVector::Constant(3, 101)), gea::value_error);
 }

@@ -35,5 +35,32 @@ TEST_CASE("StepTokens sum_into / spread_into on pairs and on mixed counts", "[rl
   REQUIRE(spread == (gea::Vector<float>(6) << 3, 3, 3, 15, 15, 15).finished());
   gea::StepTokens::uniform(3, 2).spread_into((gea::Vector<float>(3) << 1, 2, 3).finished(), spread);
   REQUIRE(spread == (gea::Vector<float>(6) << 1, 1, 2, 2, 3, 3).finished());
-  REQUIRE_THROWS_AS(mixed.sum_into(gea::Vector<float>(5), out), gea::shape_error);
+  REQUIRE_THROWS_AS(mixed.sum_into(gea::Vector<float>::Zero(5), out), gea::shape_error);
+}
+
+// A matrix of per-token (or per-step) values is read row by row, t * E + e,
+// as every RL header flattens T x E: a 3 x 2 row-major [[1, 2], [3, 4], [5, 6]]
+// of two-token steps sums to [3, 7, 11], not the column-major [4, 7, 10].
+TEST_CASE("StepTokens reads a matrix of values in row-major order", "[rl][step_tokens]") {
+  const gea::RowMatrix<float> tok = (gea::RowMatrix<float>(3, 2) << 1, 2, 3, 4, 5, 6).finished();
+  const gea::Vector<float> pairs = (gea::Vector<float>(3) << 3, 7, 11).finished();
+  REQUIRE(gea::StepTokens::uniform(3, 2).sum(tok) == pairs);
+  gea::Vector<float> out;
+  gea::StepTokens::uniform(3, 2).sum_into(tok, out);
+  REQUIRE(out == pairs);
+  const gea::StepTokens mixed = gea::StepTokens::from_counts({2, 1, 3});  // the general loop
+  REQUIRE(mixed.sum(tok) == (gea::Vector<float>(3) << 3, 3, 15).finished());
+  // A column-major matrix with the same entries reads the same.
+  const Eigen::MatrixXf col_major = tok;
+  REQUIRE(mixed.sum(col_major) == (gea::Vector<float>(3) << 3, 3, 15).finished());
+  // Per-step values as 2 x 3 (T x E): step t * 3 + e.
+  const gea::RowMatrix<float> per_step = (gea::RowMatrix<float>(2, 3) << 1, 2, 3, 4, 5, 6).finished();
+  REQUIRE(gea::StepTokens::uniform(6, 2).spread(per_step) ==
+          (gea::Vector<float>(12) << 1, 1, 2, 2, 3, 3, 4, 4, 5, 5, 6, 6).finished());
+  gea::Vector<float> spread;
+  gea::StepTokens::from_counts({1, 2, 1, 1, 1, 1}).spread_into(per_step, spread);
+  REQUIRE(spread == (gea::Vector<float>(7) << 1, 2, 2, 3, 4, 5, 6).finished());
+  // A row vector is a list like a column.
+  REQUIRE(mixed.sum(gea::Vector<float>(tok.reshaped<Eigen::RowMajor>()).transpose()) ==
+          (gea::Vector<float>(3) << 3, 3, 15).finished());
 }

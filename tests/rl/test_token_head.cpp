@@ -20,7 +20,7 @@ struct can_evaluate : std::false_type {};
 template <class A>
 struct can_evaluate<A, std::void_t<decltype(std::declval<gea::TokenPolicyHead&>().evaluate(
                            std::declval<const M<float>&>(), std::declval<A>(), gea::RowSets(0),
-                           std::declval<const gea::IdVector&>()))>> : std::true_type {};
+                           std::declval<const gea::TokenIdVector&>()))>> : std::true_type {};
 template <class A, class = void>
 struct can_sample : std::false_type {};
 template <class A>
@@ -34,11 +34,19 @@ struct can_greedy<A, std::void_t<decltype(std::declval<gea::TokenPolicyHead&>().
                          std::declval<const M<float>&>(), std::declval<A>(), gea::RowSets(0)))>>
     : std::true_type {};
 
-// The head keeps a pointer to its AllowedTokens: a temporary must not compile.
+// The head keeps a pointer to its AllowedTokens: a temporary must not compile,
+// nor a const rvalue (std::move of a const object, a function returning
+// `const AllowedTokens`), which would otherwise bind to the const& overload.
 static_assert(can_evaluate<gea::AllowedTokens&>::value && can_evaluate<const gea::AllowedTokens&>::value);
 static_assert(!can_evaluate<gea::AllowedTokens>::value, "evaluate() must reject a temporary AllowedTokens");
-static_assert(can_sample<gea::AllowedTokens&>::value && !can_sample<gea::AllowedTokens>::value);
-static_assert(can_greedy<gea::AllowedTokens&>::value && !can_greedy<gea::AllowedTokens>::value);
+static_assert(!can_evaluate<const gea::AllowedTokens>::value, "evaluate() must reject a const rvalue");
+static_assert(!can_evaluate<const gea::AllowedTokens&&>::value, "evaluate() must reject std::move(const_obj)");
+static_assert(can_sample<gea::AllowedTokens&>::value && can_sample<const gea::AllowedTokens&>::value);
+static_assert(!can_sample<gea::AllowedTokens>::value && !can_sample<const gea::AllowedTokens>::value);
+static_assert(!can_sample<const gea::AllowedTokens&&>::value);
+static_assert(can_greedy<gea::AllowedTokens&>::value && can_greedy<const gea::AllowedTokens&>::value);
+static_assert(!can_greedy<gea::AllowedTokens>::value && !can_greedy<const gea::AllowedTokens>::value);
+static_assert(!can_greedy<const gea::AllowedTokens&&>::value);
 
 }  // namespace
 
@@ -52,7 +60,7 @@ TEST_CASE("Token head: log-softmax, log-probs and entropy over the allowed set",
   REQUIRE(allowed.is_range(allowed.add({4, 3, 5})));  // a contiguous list is kept as a range
   M<double> logits(2, 6);  // ids 10..15
   logits << 1, 2, 3, 50, 50, 50, 0.5, -1, 9, 9, 9, 2;
-  gea::IdVector rows(2), taken(2);
+  gea::TokenIdVector rows(2), taken(2);
   rows << std::int32_t(range), std::int32_t(list);
   taken << 12, 15;
   gea::TokenPolicyHeadT<double> head(10);
@@ -67,12 +75,12 @@ TEST_CASE("Token head: log-softmax, log-probs and entropy over the allowed set",
   for (double z : {1.0, 2.0, 3.0}) h0 -= std::exp(z - lse0) * (z - lse0);
   REQUIRE(head.entropies()(0) == Approx(h0));
   // Uniform logits: entropy log(n).
-  head.evaluate(M<double>::Zero(1, 6), allowed, std::int32_t(list), gea::IdVector::Constant(1, 11));
+  head.evaluate(M<double>::Zero(1, 6), allowed, std::int32_t(list), gea::TokenIdVector::Constant(1, 11));
   REQUIRE(head.entropies()(0) == Approx(std::log(3.0)));
   // A -inf logit inside the allowed set has probability 0 and no NaN.
   M<double> masked = M<double>::Zero(1, 6);
   masked(0, 1) = -INFINITY;
-  head.evaluate(masked, allowed, std::int32_t(range), gea::IdVector::Constant(1, 10));
+  head.evaluate(masked, allowed, std::int32_t(range), gea::TokenIdVector::Constant(1, 10));
   REQUIRE(head.entropies()(0) == Approx(std::log(2.0)));
   M<double> d = M<double>::Zero(1, 6);
   head.add_gradient(gea::Vector<double>::Ones(1), gea::Vector<double>::Ones(1), d);
@@ -91,7 +99,7 @@ TEST_CASE("Token head gradients equal finite differences in double", "[ppo][head
     logits.data()[i] = 2 * rng.normal();
     g_soft.data()[i] = rng.normal();
   }
-  gea::IdVector rows(n), taken(n);
+  gea::TokenIdVector rows(n), taken(n);
   rows << 0, 1, 1, 0, 1;
   taken << 4, 10, 2, 8, 7;
   gea::Vector<double> a(n), b(n);
@@ -132,7 +140,7 @@ TEST_CASE("Token head samples from the masked softmax with a seeded generator", 
   logits.rowwise() = Eigen::RowVector<float, 5>(1.0f, 5.0f, 0.0f, -INFINITY, 5.0f);
   gea::TokenPolicyHead head;
   gea::Rng rng(42);
-  const gea::IdVector draws = head.sample(logits, allowed, 0, rng);
+  const gea::TokenIdVector draws = head.sample(logits, allowed, 0, rng);
   int counts[5] = {0, 0, 0, 0, 0};
   for (gea::Index i = 0; i < n; ++i) counts[draws(i)]++;
   REQUIRE(counts[1] == 0);  // not allowed
@@ -146,7 +154,7 @@ TEST_CASE("Token head samples from the masked softmax with a seeded generator", 
   gea::Rng other(43);
   REQUIRE(head.sample(logits, allowed, 0, other) != draws);
   // Greedy takes the most probable allowed id.
-  REQUIRE(head.greedy(logits.topRows(2), allowed, 0) == gea::IdVector::Constant(2, 0));
+  REQUIRE(head.greedy(logits.topRows(2), allowed, 0) == gea::TokenIdVector::Constant(2, 0));
 }
 
 TEST_CASE("Token head rejects bad input", "[ppo][head][errors]") {
@@ -155,21 +163,21 @@ TEST_CASE("Token head rejects bad input", "[ppo][head][errors]") {
   allowed.add({100, 103});
   gea::TokenPolicyHead head(100);
   M<float> logits = M<float>::Zero(2, 4);
-  const gea::IdVector taken = (gea::IdVector(2) << 101, 103).finished();
+  const gea::TokenIdVector taken = (gea::TokenIdVector(2) << 101, 103).finished();
   REQUIRE_NOTHROW(head.evaluate(logits, allowed, 0, taken));
   GEA_REQUIRE_THROWS(head.evaluate(logits, allowed, 1, taken), gea::value_error,
                      Catch::Contains("taken id 101 at row 0 is not in the row's allowed set 1"));
-  REQUIRE_THROWS_AS(head.evaluate(logits, allowed, 0, (gea::IdVector(2) << 99, 100).finished()), gea::value_error);
-  REQUIRE_THROWS_AS(head.evaluate(logits, allowed, 0, gea::IdVector::Constant(3, 100)), gea::shape_error);
+  REQUIRE_THROWS_AS(head.evaluate(logits, allowed, 0, (gea::TokenIdVector(2) << 99, 100).finished()), gea::value_error);
+  REQUIRE_THROWS_AS(head.evaluate(logits, allowed, 0, gea::TokenIdVector::Constant(3, 100)), gea::shape_error);
   REQUIRE_THROWS_AS(head.evaluate(logits, allowed, 2, taken), gea::value_error);
-  REQUIRE_THROWS_AS(head.evaluate(logits, allowed, gea::IdVector::Zero(3), taken), gea::shape_error);
+  REQUIRE_THROWS_AS(head.evaluate(logits, allowed, gea::TokenIdVector::Zero(3), taken), gea::shape_error);
   GEA_REQUIRE_THROWS(head.evaluate(M<float>::Zero(2, 3), allowed, 0, taken), gea::value_error,
                      Catch::Contains("outside the logits' ids [100, 103)"));
-  REQUIRE_THROWS_AS(head.evaluate(M<float>::Zero(0, 4), allowed, 0, gea::IdVector()), gea::shape_error);
+  REQUIRE_THROWS_AS(head.evaluate(M<float>::Zero(0, 4), allowed, 0, gea::TokenIdVector()), gea::shape_error);
   logits(1, 2) = NAN;
   GEA_REQUIRE_THROWS(head.evaluate(logits, allowed, 0, taken), gea::value_error, Catch::Contains("logits row 1"));
   logits(1, 2) = -INFINITY;
-  REQUIRE_THROWS_AS(head.evaluate(logits, allowed, 0, (gea::IdVector(2) << 101, 102).finished()), gea::value_error);
+  REQUIRE_THROWS_AS(head.evaluate(logits, allowed, 0, (gea::TokenIdVector(2) << 101, 102).finished()), gea::value_error);
   REQUIRE_THROWS_AS(allowed.add({}), gea::value_error);
   REQUIRE_THROWS_AS(allowed.add_range(5, 5), gea::value_error);
   REQUIRE_THROWS_AS(allowed.add({-1, 3}), gea::value_error);

@@ -49,7 +49,7 @@ struct AndroidControlEpisode {
     if (i >= actions.size())
       detail::fail<value_error>("gea::AndroidControlEpisode::target_text(): step ", i, " of episode ", episode_id,
                                 " is outside [0, ", actions.size(), ")");
-    return format_ui_action(actions[i], screens[i].cols, screens[i].rows);
+    return format_ui_action(actions[i], screens[i]);
   }
 };
 

@@ -245,7 +245,7 @@ inline EvalMetric metric_from_string(std::string_view s) {
 /// mean (the unweighted mean over tasks), as a Markdown table like the
 /// paper's per-task tables or as JSON. Tasks keep the order they first appear in.
 /// A normalised score is taken of the task's mean return.
-class Evaluation {
+class BenchmarkEvaluation {
  public:
   struct Task {
     std::string name;
@@ -255,14 +255,14 @@ class Evaluation {
     ConfidenceInterval ci95{std::nan(""), std::nan("")};  // Wilson interval for success rates, NaN otherwise
   };
 
-  Evaluation(std::string benchmark, EvalMetric metric) : benchmark_(std::move(benchmark)), metric_(metric) {}
+  BenchmarkEvaluation(std::string benchmark, EvalMetric metric) : benchmark_(std::move(benchmark)), metric_(metric) {}
 
   const std::string& benchmark() const { return benchmark_; }
   EvalMetric metric() const { return metric_; }
 
   /// One episode of `task`: 0 or 1 for success_rate, the return otherwise.
   void add(const std::string& task, double value) {
-    static constexpr const char* where = "gea::Evaluation::add()";
+    static constexpr const char* where = "gea::BenchmarkEvaluation::add()";
     if (task.empty()) detail::fail<value_error>(where, ": the task name is empty");
     if (!std::isfinite(value))
       detail::fail<value_error>(where, ": episode value for '", task, "' must be finite, got ", value);
@@ -298,7 +298,7 @@ class Evaluation {
 
   /// The unweighted mean of the tasks' scores.
   double mean() const {
-    if (order_.empty()) detail::fail<value_error>("gea::Evaluation::mean(): no episodes were added");
+    if (order_.empty()) detail::fail<value_error>("gea::BenchmarkEvaluation::mean(): no episodes were added");
     double sum = 0;
     for (const auto& t : tasks()) sum += t.score;
     return sum / double(order_.size());

@@ -38,13 +38,12 @@ struct StepMatchOptions {
   /// string contains the other") does not say; false reads it literally.
   bool text_ignore_case = false;
 
-  void validate(const char* where) const {
+  void validate() const {
     if (tap_tolerance < 0)
-      detail::fail<value_error>(where, ": tap_tolerance must be >= 0, got ", tap_tolerance);
+      detail::fail<value_error>("gea::StepMatchOptions::validate(): tap_tolerance must be >= 0, got ",
+                                tap_tolerance);
   }
 };
-
-using StepMatch [[deprecated("renamed gea::StepMatchOptions")]] = StepMatchOptions;
 
 /// Whether `predicted` is a correct step for `truth`: the types match and,
 /// for taps and long presses, both coordinates are within the tolerance; for
@@ -52,7 +51,7 @@ using StepMatch [[deprecated("renamed gea::StepMatchOptions")]] = StepMatchOptio
 /// any, as the rule reads); for scroll, the direction matches; for open app,
 /// the names match ignoring ASCII case.
 inline bool step_correct(const UiAction& predicted, const UiAction& truth, const StepMatchOptions& match = {}) {
-  match.validate("gea::step_correct()");
+  match.validate();
   if (predicted.type != truth.type) return false;
   switch (truth.type) {
     case UiActionType::click:
@@ -77,7 +76,7 @@ class StepAccuracy {
     double rate() const { return total == 0 ? std::nan("") : double(correct) / double(total); }
   };
 
-  explicit StepAccuracy(StepMatchOptions match = {}) : match_(match) { match.validate("gea::StepAccuracy"); }
+  explicit StepAccuracy(StepMatchOptions match = {}) : match_(match) { match.validate(); }
 
   /// Scores one step and returns whether it was correct.
   bool add(const UiAction& predicted, const UiAction& truth) {
@@ -115,7 +114,7 @@ class StepAccuracy {
   }
 
   StepMatchOptions match_;
-  std::array<Count, action_types.size()> by_type_{};
+  std::array<Count, ui_action_types.size()> by_type_{};
 };
 
 }  // namespace gea

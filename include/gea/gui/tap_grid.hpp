@@ -68,11 +68,17 @@ struct TapGrid {
     return g;
   }
 
-  /// Throws value_error unless the grid and the screen have positive sizes.
-  void validate(const char* where = "gea::TapGrid") const {
+  /// Throws value_error unless the grid has positive cols and rows: all that
+  /// naming a patch needs (the text grammar reads no screen size).
+  void validate_patches(const char* where = "gea::TapGrid") const {
     if (cols <= 0 || rows <= 0)
       detail::fail<value_error>(where, ": the grid must have positive cols and rows, got ", cols,
                                 " x ", rows);
+  }
+
+  /// Throws value_error unless the grid and the screen have positive sizes.
+  void validate(const char* where = "gea::TapGrid") const {
+    validate_patches(where);
     if (width <= 0 || height <= 0)
       detail::fail<value_error>(where, ": the screen must have a positive width and height, got ",
                                 width, " x ", height);

@@ -16,7 +16,8 @@
 //     navigate home | navigate back | wait
 // The android_control wording is the words of the built-in android_control
 // domain's "Actions:" line and of its constrained decoding (data/domains.json,
-// <gea/prompt/sequence.hpp>). C and R are patch indices in [0, cols) and [0, rows).
+// <gea/prompt/sequence.hpp>). C and R are patch indices in [0, cols) and [0, rows)
+// of a TapGrid (GEA's 50 x 50 by default; only its cols and rows are read).
 // Inside quotes \" stands for ", \\ for \, and \n, \r, \t for a newline,
 // carriage return and tab.
 //
@@ -40,7 +41,7 @@ namespace gea {
 
 /// Android Control's action types, with the dataset's names.
 enum class UiActionType { click, long_press, scroll, open_app, input_text, navigate_home, navigate_back, wait };
-inline constexpr std::array<UiActionType, 8> action_types = {
+inline constexpr std::array<UiActionType, 8> ui_action_types = {
     UiActionType::click,      UiActionType::long_press,    UiActionType::scroll,
     UiActionType::open_app,   UiActionType::input_text,    UiActionType::navigate_home,
     UiActionType::navigate_back, UiActionType::wait};
@@ -191,8 +192,8 @@ inline std::string lowered(std::string_view s) {
 /// Reads one action in the text grammar; every failure names the whole text.
 class UiActionScanner {
  public:
-  UiActionScanner(std::string_view text, std::int32_t cols, std::int32_t rows, UiActionWording wording)
-      : text_(text), cols_(cols), rows_(rows), wording_(wording) {}
+  UiActionScanner(std::string_view text, const TapGrid& grid, UiActionWording wording)
+      : text_(text), cols_(grid.cols), rows_(grid.rows), wording_(wording) {}
 
   UiAction action() {
     while (pos_ < text_.size() && is_space(text_[pos_])) ++pos_;
@@ -237,7 +238,7 @@ class UiActionScanner {
 
   [[noreturn]] void unknown_verb(const std::string& verb) const {
     std::string expected;
-    for (UiActionType t : action_types)
+    for (UiActionType t : ui_action_types)
       expected += std::string(expected.empty() ? "" : t == UiActionType::wait ? " or " : ", ") +
                   ui_action_verb(t, wording_);
     fail((verb.empty() ? std::string("no verb") : "unknown verb '" + verb + "'") + " (expected " + expected +
@@ -347,22 +348,20 @@ class UiActionScanner {
   std::size_t pos_ = 0;
 };
 
-inline void require_grid_size(std::int32_t cols, std::int32_t rows, const char* where) {
-  if (cols <= 0 || rows <= 0)
-    fail<value_error>(where, ": the grid must have positive cols and rows, got ", cols, " x ", rows);
-}
 
 }  // namespace ui
 }  // namespace detail
 
 /// The text the model emits for `action`, e.g. `click 12 31` or
 /// `input_text "hello world"` (in the paper's wording `tap 12 31`, `input text
-/// "hello world"`). A patch outside the cols x rows grid or an open app
-/// without a name is a value_error.
-inline std::string format_ui_action(const UiAction& action, std::int32_t cols = 50, std::int32_t rows = 50,
+/// "hello world"`). A patch outside the grid's cols x rows (the screen size
+/// is not read, so TapGrid{} is GEA's 50 x 50) or an open app without a name
+/// is a value_error.
+inline std::string format_ui_action(const UiAction& action, const TapGrid& grid = TapGrid{},
                                     UiActionWording wording = UiActionWording::android_control) {
   static constexpr const char* where = "gea::format_ui_action()";
-  detail::ui::require_grid_size(cols, rows, where);
+  grid.validate_patches(where);
+  const std::int32_t cols = grid.cols, rows = grid.rows;
   const auto quoted = [](const std::string& s) { return detail::quote_escaped(s, detail::OtherControls::keep); };
   const std::string verb = ui_action_verb(action.type, wording);
   if (action.has_patch()) {
@@ -394,12 +393,12 @@ inline std::string format_ui_action(const UiAction& action, std::int32_t cols = 
 /// after a complete action (an end-of-turn token, a second line) is ignored;
 /// an app name or text may also be given unquoted, running to the end of the
 /// line. Strict in meaning: an unknown verb, a missing argument, a patch index
-/// outside the cols x rows grid, an unknown scroll direction or an
-/// unterminated quote is a value_error quoting the text.
-inline UiAction parse_ui_action(std::string_view text, std::int32_t cols = 50, std::int32_t rows = 50,
+/// outside the grid's cols x rows (its screen size is not read), an unknown
+/// scroll direction or an unterminated quote is a value_error quoting the text.
+inline UiAction parse_ui_action(std::string_view text, const TapGrid& grid = TapGrid{},
                                 UiActionWording wording = UiActionWording::android_control) {
-  detail::ui::require_grid_size(cols, rows, "gea::parse_ui_action()");
-  return detail::ui::UiActionScanner(text, cols, rows, wording).action();
+  grid.validate_patches("gea::parse_ui_action()");
+  return detail::ui::UiActionScanner(text, grid, wording).action();
 }
 
 }  // namespace gea

@@ -40,8 +40,9 @@ struct LoraOptions {
 
   double scaling() const { return rslora ? alpha / std::sqrt(double(rank)) : alpha / double(rank); }
 
-  void validate(const char* where) const {
-    if (rank <= 0) detail::fail<value_error>(where, ": rank must be positive, got ", rank);
+  void validate() const {
+    static constexpr const char* where = "gea::LoraOptions::validate()";
+    if (rank <= 0) detail::fail<value_error>(where, ": rank must be > 0, got ", rank);
     if (!std::isfinite(alpha)) detail::fail<value_error>(where, ": alpha must be finite, got ", alpha);
     if (!(dropout >= 0.0 && dropout < 1.0))
       detail::fail<value_error>(where, ": dropout must be in [0, 1), got ", dropout);
@@ -63,7 +64,7 @@ class LoraLinearT {
   LoraLinearT(Index in, Index out, LoraOptions options = {}, std::uint64_t seed = 0)
       : in_(in), out_(out), options_(options) {
     static constexpr const char* where = "gea::LoraLinear::LoraLinear()";
-    options_.validate(where);
+    options_.validate();
     if (in <= 0 || out <= 0)
       detail::fail<shape_error>(where, ": in and out must be positive, got ", in, " and ", out);
     weight_ = Matrix::Zero(out, in);

@@ -106,14 +106,14 @@ class RowSets {
   template <class Derived>
   RowSets(const Eigen::MatrixBase<Derived>& per_row) : per_row_(per_row), all_(-1) {}  // NOLINT
   RowSets(const std::vector<std::int32_t>& per_row)  // NOLINT
-      : per_row_(Eigen::Map<const IdVector>(per_row.data(), Index(per_row.size()))), all_(-1) {}
+      : per_row_(Eigen::Map<const TokenIdVector>(per_row.data(), Index(per_row.size()))), all_(-1) {}
 
   bool per_row() const { return all_ < 0; }
   Index size() const { return per_row_.size(); }
   std::int32_t operator[](Index row) const { return all_ >= 0 ? all_ : per_row_(row); }
 
  private:
-  IdVector per_row_;
+  TokenIdVector per_row_;
   std::int32_t all_;
 };
 

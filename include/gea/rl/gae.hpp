@@ -17,7 +17,8 @@ struct GaeOptions {
   double gamma = 0.999;  // GEA
   double lambda = 0.95;  // GEA's tau
 
-  void validate(const char* where) const {
+  void validate() const {
+    static constexpr const char* where = "gea::GaeOptions::validate()";
     if (!(gamma >= 0.0 && gamma <= 1.0))
       detail::fail<value_error>(where, ": gamma must be in [0, 1], got ", gamma);
     if (!(lambda >= 0.0 && lambda <= 1.0))
@@ -39,10 +40,10 @@ template <class Scalar>
 GaeResultT<Scalar> gae(const Eigen::Ref<const RowMatrix<Scalar>>& rewards,
                        const Eigen::Ref<const RowMatrix<Scalar>>& values,
                        const Eigen::Ref<const RowMatrix<Scalar>>& next_values,
-                       const Eigen::Ref<const FlagMatrix>& terminated,
-                       const Eigen::Ref<const FlagMatrix>& truncated, const GaeOptions& options) {
+                       const Eigen::Ref<const StepFlagMatrix>& terminated,
+                       const Eigen::Ref<const StepFlagMatrix>& truncated, const GaeOptions& options) {
   static constexpr const char* where = "gea::gae()";
-  options.validate(where);
+  options.validate();
   const Index t_len = rewards.rows(), envs = rewards.cols();
   if (t_len == 0 || envs == 0)
     fail<shape_error>(where, ": the rollout is empty (", t_len, " x ", envs, ")");
@@ -88,16 +89,16 @@ GaeResultT<Scalar> gae(const Eigen::Ref<const RowMatrix<Scalar>>& rewards,
 inline GaeResultT<float> gae(const Eigen::Ref<const RowMatrix<float>>& rewards,
                              const Eigen::Ref<const RowMatrix<float>>& values,
                              const Eigen::Ref<const RowMatrix<float>>& next_values,
-                             const Eigen::Ref<const FlagMatrix>& terminated,
-                             const Eigen::Ref<const FlagMatrix>& truncated,
+                             const Eigen::Ref<const StepFlagMatrix>& terminated,
+                             const Eigen::Ref<const StepFlagMatrix>& truncated,
                              const GaeOptions& options = {}) {
   return detail::gae<float>(rewards, values, next_values, terminated, truncated, options);
 }
 inline GaeResultT<double> gae(const Eigen::Ref<const RowMatrix<double>>& rewards,
                               const Eigen::Ref<const RowMatrix<double>>& values,
                               const Eigen::Ref<const RowMatrix<double>>& next_values,
-                              const Eigen::Ref<const FlagMatrix>& terminated,
-                              const Eigen::Ref<const FlagMatrix>& truncated,
+                              const Eigen::Ref<const StepFlagMatrix>& terminated,
+                              const Eigen::Ref<const StepFlagMatrix>& truncated,
                               const GaeOptions& options = {}) {
   return detail::gae<double>(rewards, values, next_values, terminated, truncated, options);
 }

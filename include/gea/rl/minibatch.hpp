@@ -39,27 +39,30 @@ struct MinibatchOptions {
   Index epochs = 2;       // GEA
   Index minibatches = 6;  // GEA, per epoch
   MinibatchOver over = MinibatchOver::samples;
-  /// Seeds the generator of the deprecated next_epoch() and schedule()
-  /// without an Rng; next_epoch(rng) and schedule(rng) do not read it.
-  std::uint64_t seed = 0;
+
+  void validate() const {
+    static constexpr const char* where = "gea::MinibatchOptions::validate()";
+    if (epochs <= 0) detail::fail<value_error>(where, ": epochs must be > 0, got ", epochs);
+    if (minibatches <= 0) detail::fail<value_error>(where, ": minibatches must be > 0, got ", minibatches);
+    if (over != MinibatchOver::samples && over != MinibatchOver::environments)
+      detail::fail<value_error>(where, ": over must be samples or environments, got ", int(over));
+  }
 };
 
 /// Epochs x minibatches over a T x E rollout, reshuffled each epoch with the
 /// caller's generator (the draws are on the caller's behalf: gea's randomness
 /// rule). Indices are flat, t * E + e. When the units (samples or
 /// environments) do not divide evenly, minibatch sizes differ by at most one
-/// unit. next_epoch(Rng(seed)) repeated gives what the sampler drew from
-/// MinibatchOptions::seed before.
+/// unit. The sampler holds no generator and no reference: it is its options
+/// and the rollout's shape.
 class MinibatchSampler {
  public:
   MinibatchSampler(Index steps, Index envs, MinibatchOptions options = {})
-      : steps_(steps), envs_(envs), options_(options), own_rng_(options.seed) {
+      : steps_(steps), envs_(envs), options_(options) {
     static constexpr const char* where = "gea::MinibatchSampler::MinibatchSampler()";
+    options.validate();
     if (steps <= 0 || envs <= 0)
       detail::fail<shape_error>(where, ": the rollout is empty (", steps, " x ", envs, ")");
-    if (options.epochs <= 0 || options.minibatches <= 0)
-      detail::fail<value_error>(where, ": epochs and minibatches must be positive, got ", options.epochs,
-                                " and ", options.minibatches);
     const Index units = options.over == MinibatchOver::samples ? steps * envs : envs;
     if (options.minibatches > units)
       detail::fail<value_error>(where, ": ", options.minibatches, " minibatches over ", units,
@@ -100,17 +103,11 @@ class MinibatchSampler {
     return all;
   }
 
-  [[deprecated("pass the generator: next_epoch(rng)")]] std::vector<std::vector<Index>> next_epoch() {
-    return next_epoch(own_rng_);
-  }
-  [[deprecated("pass the generator: schedule(rng)")]] std::vector<std::vector<Index>> schedule() {
-    return schedule(own_rng_);
-  }
+  const MinibatchOptions& options() const { return options_; }
 
  private:
   Index steps_, envs_;
   MinibatchOptions options_;
-  Rng own_rng_;  // only for the deprecated calls without an Rng
 };
 
 }  // namespace gea

@@ -25,6 +25,23 @@ struct PopArtOptions {
   double beta = 0.0;
   double min_std = 1e-4;  // van Hasselt et al. 2016 bound sigma to [1e-4, 1e6]
   double max_std = 1e6;
+
+  void validate() const {
+    static constexpr const char* where = "gea::PopArtOptions::validate()";
+    if (!(beta >= 0.0 && beta <= 1.0)) detail::fail<value_error>(where, ": beta must be in [0, 1], got ", beta);
+    if (!(min_std > 0.0) || !std::isfinite(min_std))
+      detail::fail<value_error>(where, ": min_std must be finite and > 0, got ", min_std);
+    if (!(max_std >= min_std) || !std::isfinite(max_std))
+      detail::fail<value_error>(where, ": max_std must be finite and >= min_std (", min_std, "), got ", max_std);
+  }
+};
+
+/// The units PopArt normalises in at one moment: values normalised then are
+/// (G - mean) / stddev. Record them with a rollout's value predictions and
+/// hand them back to PopArtT::renormalize().
+struct PopArtStats {
+  double mean = 0.0;
+  double stddev = 1.0;
 };
 
 /// PopArt (van Hasselt et al. 2016): the value head predicts normalised
@@ -37,18 +54,13 @@ struct PopArtOptions {
 template <class Scalar>
 class PopArtT {
  public:
-  explicit PopArtT(PopArtOptions options = {}) : options_(options) {
-    static constexpr const char* where = "gea::PopArt::PopArt()";
-    if (!(options.beta >= 0.0 && options.beta <= 1.0))
-      detail::fail<value_error>(where, ": beta must be in [0, 1], got ", options.beta);
-    if (!(options.min_std > 0.0) || !(options.max_std >= options.min_std) || !std::isfinite(options.max_std))
-      detail::fail<value_error>(where, ": need 0 < min_std <= max_std < inf, got ", options.min_std, " and ",
-                                options.max_std);
-  }
+  explicit PopArtT(PopArtOptions options = {}) : options_(options) { options_.validate(); }
 
   double mean() const { return mu_; }
   double stddev() const { return sigma_; }
   std::int64_t count() const { return count_; }
+  /// The current units, to record next to values normalised now.
+  PopArtStats stats() const { return {mu_, sigma_}; }
 
   /// The statistics before the last update (equal to the current ones before any).
   double previous_mean() const { return mu_prev_; }
@@ -68,15 +80,22 @@ class PopArtT {
     const Eigen::ArrayXd x = flat(v, "gea::PopArt::denormalize()", "values");
     return (x * sigma_ + mu_).matrix().template cast<Scalar>();
   }
-  /// Values normalised with the statistics before the last update, expressed in
-  /// the current ones: (sigma_prev v + mu_prev - mu) / sigma. A rollout's old
-  /// value predictions, recorded before update(), need this before they enter a
-  /// clipped value loss next to predictions of the rescaled head; the rescaled
-  /// head gives exactly these numbers for the rollout's inputs.
+  /// Values normalised in the units `recorded` (stats() when they were
+  /// predicted), expressed in the current ones: (sigma_r v + mu_r - mu) / sigma.
+  /// A rollout's old value predictions need this before they enter a clipped
+  /// value loss next to predictions of the rescaled head; the rescaled head
+  /// gives these numbers for the rollout's inputs however many updates came in
+  /// between (only the statistics that normalised the values matter, which is
+  /// why they are passed back rather than assumed to be the last update's).
+  /// Read row by row like normalize().
   template <class Derived>
-  Vector<Scalar> renormalize_previous(const Eigen::MatrixBase<Derived>& old_values) const {
-    const Eigen::ArrayXd x = flat(old_values, "gea::PopArt::renormalize_previous()", "old_values");
-    return ((x * sigma_prev_ + mu_prev_ - mu_) / sigma_).matrix().template cast<Scalar>();
+  Vector<Scalar> renormalize(const Eigen::MatrixBase<Derived>& old_values, const PopArtStats& recorded) const {
+    static constexpr const char* where = "gea::PopArt::renormalize()";
+    if (!std::isfinite(recorded.mean) || !(recorded.stddev > 0.0) || !std::isfinite(recorded.stddev))
+      detail::fail<value_error>(where, ": the recorded statistics need a finite mean and a finite stddev > 0, got ",
+                                recorded.mean, " and ", recorded.stddev);
+    const Eigen::ArrayXd x = flat(old_values, where, "old_values");
+    return ((x * recorded.stddev + recorded.mean - mu_) / sigma_).matrix().template cast<Scalar>();
   }
 
   /// Folds a batch of (unnormalised) returns into the statistics, without

@@ -1,5 +1,5 @@
 // gea/rl/ppo_loss.hpp: the clipped PPO objective of one minibatch, its value loss,
-// diagnostics and gradients.
+// diagnostics and gradients (the minibatch itself: gea/rl/ppo_batch.hpp).
 //
 // GEA's RL stage (docs/paper.md, "RL stage"): PPO with clip 0.2.
 #pragma once
@@ -13,6 +13,7 @@
 #include "gea/detail/enum_names.hpp"
 #include "gea/error.hpp"
 #include "gea/matrix.hpp"
+#include "gea/rl/ppo_batch.hpp"
 
 namespace gea {
 
@@ -69,34 +70,27 @@ struct PpoOptions {
   EntropyNormalization entropy_normalization = EntropyNormalization::none;
   bool normalize_advantages = true;
 
-  void validate(const char* where) const {
-    auto bad = [&](const char* name, double v) {
-      detail::fail<value_error>(where, ": ", name, " must be finite and >= 0, got ", v);
+  void validate() const {
+    static constexpr const char* where = "gea::PpoOptions::validate()";
+    auto non_negative = [&](const char* name, double v) {
+      if (!(v >= 0.0) || !std::isfinite(v))
+        detail::fail<value_error>(where, ": ", name, " must be finite and >= 0, got ", v);
     };
-    if (!(clip >= 0.0) || !std::isfinite(clip)) bad("clip", clip);
-    if (!(value_clip >= 0.0) || !std::isfinite(value_clip)) bad("value_clip", value_clip);
-    if (!(value_coef >= 0.0) || !std::isfinite(value_coef)) bad("value_coef", value_coef);
+    non_negative("clip", clip);
+    non_negative("value_clip", value_clip);
+    non_negative("value_coef", value_coef);
     if (!std::isfinite(entropy_coef))
       detail::fail<value_error>(where, ": entropy_coef must be finite, got ", entropy_coef);
+    if (value_loss != ValueLoss::none && value_loss != ValueLoss::mse && value_loss != ValueLoss::clipped_max &&
+        value_loss != ValueLoss::clipped_prediction)
+      detail::fail<value_error>(where, ": value_loss must be one of none, mse, clipped_max, clipped_prediction, got ",
+                                int(value_loss));
+    if (entropy_normalization != EntropyNormalization::none &&
+        entropy_normalization != EntropyNormalization::max_entropy)
+      detail::fail<value_error>(where, ": entropy_normalization must be none or max_entropy, got ",
+                                int(entropy_normalization));
   }
 };
-
-/// One minibatch of S steps. returns and values may be empty with
-/// ValueLoss::none, old_values unless the value loss is clipped, entropies
-/// when entropy_coef is 0, max_entropies unless the entropy is normalised.
-template <class Scalar>
-struct PpoBatchT {
-  Vector<Scalar> log_probs;      // log pi_new(a | s): a step's summed token log-probs
-  Vector<Scalar> old_log_probs;  // log pi_old(a | s) recorded at rollout
-  Vector<Scalar> advantages;     // GAE advantages (normalised here when asked)
-  Vector<Scalar> returns;        // value targets
-  Vector<Scalar> values;         // current value predictions
-  Vector<Scalar> old_values;     // value predictions at rollout
-  Vector<Scalar> entropies;      // a step's summed token entropies
-  Vector<Scalar> max_entropies;  // a step's maximum entropy (EntropyNormalization::max_entropy only), > 0
-};
-using PpoBatch = PpoBatchT<float>;
-using PpoBatchD = PpoBatchT<double>;
 
 template <class Scalar>
 struct PpoResultT {
@@ -115,23 +109,55 @@ struct PpoResultT {
 using PpoResult = PpoResultT<float>;
 using PpoResultD = PpoResultT<double>;
 
-/// 1 - Var(target - prediction) / Var(target), NaN when Var(target) is 0
-/// (numpy's and Stable-Baselines3's convention); a NaN or Inf input is a
-/// value_error naming its row and column.
+namespace detail {
+// Every entry of `m` in double into `out`, in row-major order (t * E + e for a
+// T x E matrix); a vector in its own order.
+template <class Derived>
+void flat_row_major_into(const Eigen::MatrixBase<Derived>& m, Eigen::ArrayXd& out) {
+  if (m.rows() == 1 || m.cols() == 1)
+    out = m.derived().reshaped().template cast<double>().array();
+  else
+    out = m.derived().template reshaped<Eigen::RowMajor>().template cast<double>().array();
+}
+}  // namespace detail
+
+namespace detail {
+// explained_variance() with its two double arrays in the caller's storage.
 template <class DA, class DB>
-double explained_variance(const Eigen::MatrixBase<DA>& prediction, const Eigen::MatrixBase<DB>& target) {
+double explained_variance(const Eigen::MatrixBase<DA>& prediction, const Eigen::MatrixBase<DB>& target,
+                          Eigen::ArrayXd& y, Eigen::ArrayXd& r) {
   if (prediction.size() != target.size() || target.size() == 0)
-    detail::fail<shape_error>("gea::explained_variance(): need two non-empty inputs of one size, got ",
-                              prediction.size(), " and ", target.size());
+    fail<shape_error>("gea::explained_variance(): need two non-empty inputs of one size, got ", prediction.size(),
+                      " and ", target.size());
   // NaN is the answer for a constant target only: a NaN or Inf input is an error.
-  detail::require_finite(prediction.derived(), "gea::explained_variance()", "prediction");
-  detail::require_finite(target.derived(), "gea::explained_variance()", "target");
-  const Eigen::ArrayXd y = target.derived().reshaped().template cast<double>().array();
-  const Eigen::ArrayXd r = y - prediction.derived().reshaped().template cast<double>().array();
+  require_finite(prediction.derived(), "gea::explained_variance()", "prediction");
+  require_finite(target.derived(), "gea::explained_variance()", "target");
+  flat_row_major_into(target, y);
+  flat_row_major_into(prediction, r);
+  r = y - r;
   const double var_y = (y - y.mean()).square().mean();
   if (var_y == 0.0) return std::numeric_limits<double>::quiet_NaN();
   return 1.0 - (r - r.mean()).square().mean() / var_y;
 }
+}  // namespace detail
+
+/// 1 - Var(target - prediction) / Var(target), NaN when Var(target) is 0
+/// (numpy's and Stable-Baselines3's convention); a NaN or Inf input is a
+/// value_error naming its row and column. A matrix (T x E) is read row by row,
+/// so a vector in t * E + e order pairs with the matrix entry by entry.
+template <class DA, class DB>
+double explained_variance(const Eigen::MatrixBase<DA>& prediction, const Eigen::MatrixBase<DB>& target) {
+  Eigen::ArrayXd y, r;
+  return detail::explained_variance(prediction, target, y, r);
+}
+
+/// What ppo_loss_into() needs besides its result: the explained variance's
+/// two arrays and the normalised entropy's maxima, in double. Keep one per
+/// thread and pass it to every call: after the first at a minibatch size,
+/// nothing is allocated.
+struct PpoLossWorkspace {
+  Eigen::ArrayXd target, residual, max_entropies;
+};
 
 /// The clipped PPO objective of one minibatch, its parts, diagnostics and
 /// gradients, as CleanRL / Stable-Baselines3 compute them with autograd
@@ -139,72 +165,102 @@ double explained_variance(const Eigen::MatrixBase<DA>& prediction, const Eigen::
 /// normalised per minibatch when asked: (A - mean) / (std + 1e-8), std with
 /// N - 1, which needs at least 2 steps.
 template <class Scalar>
-void ppo_loss_into(const PpoBatchT<Scalar>& b, const PpoOptions& o, PpoResultT<Scalar>& out);
+void ppo_loss_into(const PpoBatchT<Scalar>& batch, const PpoOptions& options, PpoResultT<Scalar>& out,
+                   PpoLossWorkspace& workspace);
 
 template <class Scalar>
-PpoResultT<Scalar> ppo_loss(const PpoBatchT<Scalar>& b, const PpoOptions& o = {}) {
+PpoResultT<Scalar> ppo_loss(const PpoBatchT<Scalar>& batch, const PpoOptions& options = {}) {
   PpoResultT<Scalar> r;
-  ppo_loss_into(b, o, r);
+  PpoLossWorkspace ws;
+  ppo_loss_into(batch, options, r, ws);
   return r;
 }
 
-/// ppo_loss() into `out`, whose gradient buffers are reused: after the first
-/// call at a minibatch size nothing is allocated. Every field of `out` is
-/// overwritten; a buffer the options leave unused is emptied.
+namespace detail {
+
+// Which of a minibatch's optional fields take part, once they are checked.
+struct PpoTerms {
+  Index steps = 0;
+  bool value = false;                  // a value loss (returns and values given)
+  bool returns_and_values = false;     // given, with a value loss or without: explained variance
+  bool entropy = false;                // entropies given
+  bool per_max = false;                // the entropy normalised by max_entropies
+};
+
+// Every field the options need has one entry per step, all finite; the
+// maxima of a normalised entropy are positive.
 template <class Scalar>
-void ppo_loss_into(const PpoBatchT<Scalar>& b, const PpoOptions& o, PpoResultT<Scalar>& out) {
-  static constexpr const char* where = "gea::ppo_loss()";
-  o.validate(where);
-  const Index n = b.log_probs.size();
-  if (n == 0) detail::fail<shape_error>(where, ": the minibatch is empty");
-  auto check = [&](const Vector<Scalar>& v, const char* name, bool required) {
+PpoTerms check_ppo_batch(const PpoBatchT<Scalar>& b, const PpoOptions& o, const char* where) {
+  PpoTerms t;
+  t.steps = b.log_probs.size();
+  if (t.steps == 0) fail<shape_error>(where, ": the minibatch is empty");
+  auto check = [&](const typename PpoBatchT<Scalar>::View& v, const char* name, bool required) {
     if (v.size() == 0 && !required) return false;
-    if (v.size() != n)
-      detail::fail<shape_error>(where, ": ", name, " has ", v.size(), " entries, expected ", n,
-                                " (one per step, as log_probs)");
-    detail::require_finite(v, where, name);
+    if (v.size() != t.steps)
+      fail<shape_error>(where, ": ", name, " has ", v.size(), " entries, expected ", t.steps,
+                        " (one per step, as log_probs)");
+    require_finite(v.map(), where, name);
     return true;
   };
-  const bool value = o.value_loss != ValueLoss::none;
+  t.value = o.value_loss != ValueLoss::none;
   const bool clipped = o.value_loss == ValueLoss::clipped_max || o.value_loss == ValueLoss::clipped_prediction;
   check(b.log_probs, "log_probs", true);
   check(b.old_log_probs, "old_log_probs", true);
   check(b.advantages, "advantages", true);
-  const bool has_returns = check(b.returns, "returns", value);
-  const bool has_values = check(b.values, "values", value);
+  const bool has_returns = check(b.returns, "returns", t.value);
+  const bool has_values = check(b.values, "values", t.value);
+  t.returns_and_values = has_returns && has_values;
   check(b.old_values, "old_values", clipped);
-  const bool has_entropy = check(b.entropies, "entropies", o.entropy_coef != 0.0);
-  const bool per_max = has_entropy && o.entropy_normalization == EntropyNormalization::max_entropy;
-  if (per_max) {
+  t.entropy = check(b.entropies, "entropies", o.entropy_coef != 0.0);
+  t.per_max = t.entropy && o.entropy_normalization == EntropyNormalization::max_entropy;
+  if (t.per_max) {
     check(b.max_entropies, "max_entropies", true);
-    for (Index i = 0; i < n; ++i)
+    for (Index i = 0; i < t.steps; ++i)
       if (!(b.max_entropies(i) > 0))
-        detail::fail<value_error>(where, ": max_entropies must be > 0, got ", b.max_entropies(i), " at step ", i);
+        fail<value_error>(where, ": max_entropies must be > 0, got ", b.max_entropies(i), " at step ", i);
   }
+  return t;
+}
 
-  // Advantages are normalised block by block below, from these two numbers.
-  double adv_mean = 0.0, adv_scale = 1.0;
-  if (o.normalize_advantages) {
-    if (n < 2)
-      detail::fail<value_error>(where, ": advantage normalisation needs at least 2 steps, got 1");
-    const auto a = b.advantages.template cast<double>().array();
-    adv_mean = a.mean();
-    const double std = std::sqrt((a - adv_mean).square().sum() / double(n - 1));
-    adv_scale = std + advantage_norm_eps;
-  }
+// Every number of `r` reset, its gradient buffers kept for reuse (and emptied
+// where the options leave them unused).
+template <class Scalar>
+void reset_ppo_result(PpoResultT<Scalar>& r, const PpoTerms& t) {
+  Vector<Scalar> lp = std::move(r.d_log_probs), dv = std::move(r.d_values), de = std::move(r.d_entropies);
+  r = PpoResultT<Scalar>{};
+  r.d_log_probs = std::move(lp);
+  r.d_values = std::move(dv);
+  r.d_entropies = std::move(de);
+  if (!t.value) r.d_values.resize(0);
+  if (!t.entropy) r.d_entropies.resize(0);
+  r.d_log_probs.resize(t.steps);
+}
 
-  PpoResultT<Scalar>& r = out;
-  {  // every number reset, the buffers kept for reuse
-    Vector<Scalar> lp = std::move(r.d_log_probs), dv = std::move(r.d_values), de = std::move(r.d_entropies);
-    r = PpoResultT<Scalar>{};
-    r.d_log_probs = std::move(lp);
-    r.d_values = std::move(dv);
-    r.d_entropies = std::move(de);
-  }
-  if (!value) r.d_values.resize(0);
-  if (!has_entropy) r.d_entropies.resize(0);
+// (A - mean) / scale turns the advantages into the normalised ones.
+struct AdvantageNormalizer {
+  double mean = 0.0, scale = 1.0;
+};
+
+template <class Scalar>
+AdvantageNormalizer advantage_normalizer(const PpoBatchT<Scalar>& b, const PpoOptions& o, const char* where) {
+  AdvantageNormalizer a;
+  if (!o.normalize_advantages) return a;
+  const Index n = b.advantages.size();
+  if (n < 2) fail<value_error>(where, ": advantage normalisation needs at least 2 steps, got 1");
+  const auto adv = b.advantages.map().template cast<double>().array();
+  a.mean = adv.mean();
+  const double std = std::sqrt((adv - a.mean).square().sum() / double(n - 1));
+  a.scale = std + advantage_norm_eps;
+  return a;
+}
+
+// The clipped surrogate, its gradient and the ratio diagnostics.
+template <class Scalar>
+void ppo_policy_terms(const PpoBatchT<Scalar>& b, const PpoOptions& o, const AdvantageNormalizer& norm,
+                      PpoResultT<Scalar>& r) {
+  const Index n = b.log_probs.size();
   const double inv_n = 1.0 / double(n);
-  r.d_log_probs.resize(n);
+  const auto lp = b.log_probs.map(), old_lp = b.old_log_probs.map(), adv = b.advantages.map();
   double pg = 0, k1 = 0, k3 = 0, clipped_count = 0;
   // Blocks of steps as array expressions in double, on the stack: Eigen
   // vectorises exp here, which a per-step std::exp does not (they agree to an
@@ -213,12 +269,12 @@ void ppo_loss_into(const PpoBatchT<Scalar>& b, const PpoOptions& o, PpoResultT<S
   using Block = Eigen::Array<double, Eigen::Dynamic, 1, Eigen::ColMajor, block, 1>;
   for (Index i0 = 0; i0 < n; i0 += block) {
     const Index len = std::min(block, n - i0);
-    const Block log_ratio = b.log_probs.segment(i0, len).template cast<double>().array() -
-                            b.old_log_probs.segment(i0, len).template cast<double>().array();
+    const Block log_ratio = lp.segment(i0, len).template cast<double>().array() -
+                            old_lp.segment(i0, len).template cast<double>().array();
     const Block ratio = log_ratio.exp();
     const Block a = o.normalize_advantages
-                        ? Block((b.advantages.segment(i0, len).template cast<double>().array() - adv_mean) / adv_scale)
-                        : Block(b.advantages.segment(i0, len).template cast<double>().array());
+                        ? Block((adv.segment(i0, len).template cast<double>().array() - norm.mean) / norm.scale)
+                        : Block(adv.segment(i0, len).template cast<double>().array());
     const Block unclipped = -a * ratio;
     const Block clipped_term = -a * ratio.max(1.0 - o.clip).min(1.0 + o.clip);
     pg += unclipped.max(clipped_term).sum();
@@ -234,50 +290,79 @@ void ppo_loss_into(const PpoBatchT<Scalar>& b, const PpoOptions& o, PpoResultT<S
   r.approx_kl_k1 = k1 * inv_n;
   r.approx_kl_k3 = k3 * inv_n;
   r.clip_fraction = clipped_count * inv_n;
+}
 
-  if (value) {
-    r.d_values.resize(n);
-    double vl = 0;
-    const double scale = o.value_coef * inv_n;  // d(0.5 e^2)/de = e
-    for (Index i = 0; i < n; ++i) {
-      const double v = b.values(i), ret = b.returns(i);
-      double grad = 0;
-      if (o.value_loss == ValueLoss::mse) {
-        vl += (v - ret) * (v - ret);
-        grad = v - ret;
-      } else {
-        const double vo = b.old_values(i);
-        const double delta = v - vo;
-        const double vc = vo + std::clamp(delta, -o.value_clip, o.value_clip);
-        const double pass = std::abs(delta) <= o.value_clip ? 1.0 : 0.0;  // clamp's gradient
-        const double eu = (v - ret) * (v - ret), ec = (vc - ret) * (vc - ret);
-        if (o.value_loss == ValueLoss::clipped_prediction) {
-          vl += ec;
-          grad = (vc - ret) * pass;
-        } else {
-          vl += std::max(eu, ec);
-          if (eu > ec)
-            grad = v - ret;
-          else if (ec > eu)
-            grad = (vc - ret) * pass;
-          else
-            grad = 0.5 * (v - ret) + 0.5 * (vc - ret) * pass;
-        }
-      }
-      r.d_values(i) = Scalar(grad * scale);
-    }
-    r.value_loss = 0.5 * vl * inv_n;
+// One step's value loss term (before the 0.5 and the mean) and its gradient.
+struct ValueTerm {
+  double loss = 0, grad = 0;
+};
+
+inline ValueTerm ppo_value_term(const PpoOptions& o, double v, double ret, double vo) {
+  if (o.value_loss == ValueLoss::mse) return {(v - ret) * (v - ret), v - ret};
+  const double delta = v - vo;
+  const double vc = vo + std::clamp(delta, -o.value_clip, o.value_clip);
+  const double pass = std::abs(delta) <= o.value_clip ? 1.0 : 0.0;  // clamp's gradient
+  const double eu = (v - ret) * (v - ret), ec = (vc - ret) * (vc - ret);
+  if (o.value_loss == ValueLoss::clipped_prediction) return {ec, (vc - ret) * pass};
+  if (eu > ec) return {eu, v - ret};
+  if (ec > eu) return {ec, (vc - ret) * pass};
+  return {eu, 0.5 * (v - ret) + 0.5 * (vc - ret) * pass};  // torch halves the gradient at a tie of max()
+}
+
+template <class Scalar>
+void ppo_value_terms(const PpoBatchT<Scalar>& b, const PpoOptions& o, PpoResultT<Scalar>& r) {
+  const Index n = b.values.size();
+  const double inv_n = 1.0 / double(n);
+  r.d_values.resize(n);
+  double vl = 0;
+  const double scale = o.value_coef * inv_n;  // d(0.5 e^2)/de = e
+  const bool clipped = o.value_loss != ValueLoss::mse;
+  for (Index i = 0; i < n; ++i) {
+    const ValueTerm t = ppo_value_term(o, double(b.values(i)), double(b.returns(i)),
+                                       clipped ? double(b.old_values(i)) : 0.0);
+    vl += t.loss;
+    r.d_values(i) = Scalar(t.grad * scale);
   }
-  if (has_entropy && per_max) {
-    const Eigen::ArrayXd h_max = b.max_entropies.template cast<double>().array();
-    r.entropy = (b.entropies.template cast<double>().array() / h_max).mean();
+  r.value_loss = 0.5 * vl * inv_n;
+}
+
+template <class Scalar>
+void ppo_entropy_terms(const PpoBatchT<Scalar>& b, const PpoOptions& o, bool per_max, PpoResultT<Scalar>& r,
+                       PpoLossWorkspace& ws) {
+  const Index n = b.entropies.size();
+  const double inv_n = 1.0 / double(n);
+  if (per_max) {
+    Eigen::ArrayXd& h_max = ws.max_entropies;
+    h_max = b.max_entropies.map().template cast<double>().array();
+    r.entropy = (b.entropies.map().template cast<double>().array() / h_max).mean();
     r.d_entropies = (-o.entropy_coef * inv_n / h_max).matrix().template cast<Scalar>();
-  } else if (has_entropy) {
-    r.entropy = b.entropies.template cast<double>().mean();
+  } else {
+    r.entropy = b.entropies.map().template cast<double>().mean();
     r.d_entropies = Vector<Scalar>::Constant(n, Scalar(-o.entropy_coef * inv_n));
   }
-  if (has_values && has_returns) r.explained_variance = explained_variance(b.values, b.returns);
-  r.loss = r.policy_loss + o.value_coef * r.value_loss - o.entropy_coef * r.entropy;
+}
+
+}  // namespace detail
+
+/// ppo_loss() into `out`, whose gradient buffers are reused, with the scratch
+/// in `workspace`: after the first call at a minibatch size nothing is
+/// allocated. Every field of `out` is overwritten; a buffer the options leave
+/// unused is emptied.
+template <class Scalar>
+void ppo_loss_into(const PpoBatchT<Scalar>& batch, const PpoOptions& options, PpoResultT<Scalar>& out,
+                   PpoLossWorkspace& workspace) {
+  static constexpr const char* where = "gea::ppo_loss()";
+  options.validate();
+  const detail::PpoTerms terms = detail::check_ppo_batch(batch, options, where);
+  const detail::AdvantageNormalizer norm = detail::advantage_normalizer(batch, options, where);
+  detail::reset_ppo_result(out, terms);
+  detail::ppo_policy_terms(batch, options, norm, out);
+  if (terms.value) detail::ppo_value_terms(batch, options, out);
+  if (terms.entropy) detail::ppo_entropy_terms(batch, options, terms.per_max, out, workspace);
+  if (terms.returns_and_values)
+    out.explained_variance =
+        detail::explained_variance(batch.values.map(), batch.returns.map(), workspace.target, workspace.residual);
+  out.loss = out.policy_loss + options.value_coef * out.value_loss - options.entropy_coef * out.entropy;
 }
 
 }  // namespace gea

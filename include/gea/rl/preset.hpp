@@ -8,8 +8,10 @@
 // these; every other field is gea's default and says so.
 #pragma once
 
+#include <cmath>
 #include <cstdint>
 
+#include "gea/error.hpp"
 #include "gea/rl/gae.hpp"
 #include "gea/rl/minibatch.hpp"
 #include "gea/rl/ppo_loss.hpp"
@@ -28,6 +30,23 @@ struct RlPreset {
   GaeOptions gae;
   MinibatchOptions minibatches;
   double sft_weight = 0.1;  ///< PPO + 0.1 SFT (SftLossT::gea_weight)
+
+  /// Its own fields, then those of ppo, gae and minibatches.
+  void validate() const {
+    static constexpr const char* where = "gea::RlPreset::validate()";
+    if (rollout_steps <= 0) detail::fail<value_error>(where, ": rollout_steps must be > 0, got ", rollout_steps);
+    auto positive = [&](const char* name, double v) {
+      if (!(v > 0.0) || !std::isfinite(v))
+        detail::fail<value_error>(where, ": ", name, " must be finite and > 0, got ", v);
+    };
+    positive("learning_rate", learning_rate);
+    positive("value_learning_rate", value_learning_rate);
+    if (!(sft_weight >= 0.0) || !std::isfinite(sft_weight))
+      detail::fail<value_error>(where, ": sft_weight must be finite and >= 0, got ", sft_weight);
+    ppo.validate();
+    gae.validate();
+    minibatches.validate();
+  }
 
   /// GEA's values. Of PpoOptions, clip (0.2), entropy_coef (1e-4) and the
   /// normalisation of the entropy are the paper's; value_loss (mse) and

@@ -33,7 +33,7 @@ class SftLossT {
       : first_id_(first_id), ignore_(ignore_index) {}
 
   /// The mean cross-entropy; keeps what add_gradient() needs.
-  double forward(const Eigen::Ref<const Matrix>& logits, const Eigen::Ref<const IdVector>& labels) {
+  double forward(const Eigen::Ref<const Matrix>& logits, const Eigen::Ref<const TokenIdVector>& labels) {
     static constexpr const char* where = "gea::SftLoss::forward()";
     const Index n = logits.rows(), v = logits.cols();
     if (labels.size() != n)
@@ -92,7 +92,7 @@ class SftLossT {
   std::int32_t first_id_, ignore_;
   std::vector<Index> rows_, pending_rows_;
   Matrix probs_;
-  IdVector cols_;
+  TokenIdVector cols_;
   double loss_ = 0;
 };
 

@@ -57,7 +57,8 @@ class StepTokens {
   Index offset(Index s) const { return offsets_[std::size_t(s)]; }
   Index count(Index s) const { return offsets_[std::size_t(s) + 1] - offsets_[std::size_t(s)]; }
 
-  /// Per-token values -> per-step sums.
+  /// Per-token values -> per-step sums. A matrix of values is read row by row
+  /// (entry t * E + e is (t, e), the flat order of every RL header).
   template <class Derived>
   Vector<typename Derived::Scalar> sum(const Eigen::MatrixBase<Derived>& per_token) const {
     Vector<typename Derived::Scalar> out;
@@ -69,17 +70,16 @@ class StepTokens {
   void sum_into(const Eigen::MatrixBase<Derived>& per_token, Vector<typename Derived::Scalar>& out) const {
     check(per_token.size(), tokens(), "gea::StepTokens::sum()", "per-token values");
     out.resize(steps());
-    const auto flat = per_token.derived().reshaped();
-    if (pairs_) {
-      // Two tokens per step (GEA's RVQ actions): a + b for each pair, the
-      // same sum as the general loop without a reduction per step.
-      for (Index s = 0; s < steps(); ++s) out(s) = flat(2 * s) + flat(2 * s + 1);
-      return;
-    }
-    for (Index s = 0; s < steps(); ++s) out(s) = flat.segment(offset(s), count(s)).sum();
+    // A vector keeps its own linear order (and Eigen's vectorised segment sums);
+    // a matrix is flattened row-major, which reshaped() alone would not do.
+    if (per_token.rows() == 1 || per_token.cols() == 1)
+      sum_flat(per_token.derived().reshaped(), out);
+    else
+      sum_flat(per_token.derived().template reshaped<Eigen::RowMajor>(), out);
   }
 
   /// Per-step values -> each token gets its step's value (the gradient of sum()).
+  /// A matrix of values is read row by row, as in sum().
   template <class Derived>
   Vector<typename Derived::Scalar> spread(const Eigen::MatrixBase<Derived>& per_step) const {
     Vector<typename Derived::Scalar> out;
@@ -91,7 +91,26 @@ class StepTokens {
   void spread_into(const Eigen::MatrixBase<Derived>& per_step, Vector<typename Derived::Scalar>& out) const {
     check(per_step.size(), steps(), "gea::StepTokens::spread()", "per-step values");
     out.resize(tokens());
-    const auto flat = per_step.derived().reshaped();
+    if (per_step.rows() == 1 || per_step.cols() == 1)
+      spread_flat(per_step.derived().reshaped(), out);
+    else
+      spread_flat(per_step.derived().template reshaped<Eigen::RowMajor>(), out);
+  }
+
+ private:
+  template <class Flat, class Out>
+  void sum_flat(const Flat& flat, Out& out) const {
+    if (pairs_) {
+      // Two tokens per step (GEA's RVQ actions): a + b for each pair, the
+      // same sum as the general loop without a reduction per step.
+      for (Index s = 0; s < steps(); ++s) out(s) = flat(2 * s) + flat(2 * s + 1);
+      return;
+    }
+    for (Index s = 0; s < steps(); ++s) out(s) = flat.segment(offset(s), count(s)).sum();
+  }
+
+  template <class Flat, class Out>
+  void spread_flat(const Flat& flat, Out& out) const {
     if (pairs_) {
       for (Index s = 0; s < steps(); ++s) out(2 * s) = out(2 * s + 1) = flat(s);
       return;
@@ -99,7 +118,6 @@ class StepTokens {
     for (Index s = 0; s < steps(); ++s) out.segment(offset(s), count(s)).setConstant(flat(s));
   }
 
- private:
   static void check(Index got, Index expected, const char* where, const char* what) {
     if (got != expected)
       detail::fail<shape_error>(where, ": ", what, " has ", got, " entries, expected ", expected);

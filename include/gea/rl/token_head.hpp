@@ -35,8 +35,8 @@ namespace gea {
 /// nothing. An allowed logit may be -inf (probability 0); NaN or +inf is a
 /// value_error. The head refers to the AllowedTokens of the last call until
 /// the next one: keep it alive while taking gradients. A temporary
-/// AllowedTokens does not compile (the rvalue overloads are deleted), so the
-/// reference cannot dangle by construction.
+/// AllowedTokens, const or not, does not compile (the rvalue overloads are
+/// deleted), so the reference cannot dangle by construction.
 template <class Scalar>
 class TokenPolicyHeadT {
  public:
@@ -54,7 +54,7 @@ class TokenPolicyHeadT {
 
   /// Masked log-softmax of `logits` (N x V) and the log-probs of the taken ids (N).
   void evaluate(const Eigen::Ref<const Matrix>& logits, const AllowedTokens& allowed,
-                const RowSets& rows, const Eigen::Ref<const IdVector>& taken) {
+                const RowSets& rows, const Eigen::Ref<const TokenIdVector>& taken) {
     static constexpr const char* where = "gea::TokenPolicyHead::evaluate()";
     compute(where, logits, allowed, rows);
     if (taken.size() != logits.rows())
@@ -64,7 +64,7 @@ class TokenPolicyHeadT {
 
   /// Draws one id per row from the masked softmax with `rng`; log_probs() and
   /// entropies() then describe the draws (the old log-probs of a rollout).
-  const IdVector& sample(const Eigen::Ref<const Matrix>& logits, const AllowedTokens& allowed,
+  const TokenIdVector& sample(const Eigen::Ref<const Matrix>& logits, const AllowedTokens& allowed,
                          const RowSets& rows, Rng& rng) {
     static constexpr const char* where = "gea::TokenPolicyHead::sample()";
     compute(where, logits, allowed, rows);
@@ -77,7 +77,7 @@ class TokenPolicyHeadT {
   }
 
   /// The most probable allowed id per row (the lowest id on ties), for evaluation.
-  const IdVector& greedy(const Eigen::Ref<const Matrix>& logits, const AllowedTokens& allowed,
+  const TokenIdVector& greedy(const Eigen::Ref<const Matrix>& logits, const AllowedTokens& allowed,
                          const RowSets& rows) {
     static constexpr const char* where = "gea::TokenPolicyHead::greedy()";
     compute(where, logits, allowed, rows);
@@ -91,11 +91,14 @@ class TokenPolicyHeadT {
     return taken_;
   }
 
-  // The head keeps a pointer to `allowed` for add_gradient(): a temporary would dangle.
-  void evaluate(const Eigen::Ref<const Matrix>&, AllowedTokens&&, const RowSets&,
-                const Eigen::Ref<const IdVector>&) = delete;
-  const IdVector& sample(const Eigen::Ref<const Matrix>&, AllowedTokens&&, const RowSets&, Rng&) = delete;
-  const IdVector& greedy(const Eigen::Ref<const Matrix>&, AllowedTokens&&, const RowSets&) = delete;
+  // The head keeps a pointer to `allowed` for add_gradient(): a temporary would
+  // dangle. `const AllowedTokens&&` is the better match for every rvalue, const
+  // (std::move of a const object, a function returning const AllowedTokens) or
+  // not, so deleting it alone keeps each of them off the `const&` overloads.
+  void evaluate(const Eigen::Ref<const Matrix>&, const AllowedTokens&&, const RowSets&,
+                const Eigen::Ref<const TokenIdVector>&) = delete;
+  const TokenIdVector& sample(const Eigen::Ref<const Matrix>&, const AllowedTokens&&, const RowSets&, Rng&) = delete;
+  const TokenIdVector& greedy(const Eigen::Ref<const Matrix>&, const AllowedTokens&&, const RowSets&) = delete;
 
   Index rows() const { return logp_.rows(); }
   /// N x V masked log-softmax (-inf outside each row's allowed set).
@@ -104,7 +107,7 @@ class TokenPolicyHeadT {
   const VectorType& log_probs() const { return logp_taken_; }
   /// N entropies over the allowed sets.
   const VectorType& entropies() const { return entropy_; }
-  const IdVector& taken() const { return taken_; }
+  const TokenIdVector& taken() const { return taken_; }
 
   /// d_logits += d(sum_i d_log_probs(i) * log_probs(i) + d_entropies(i) * entropies(i)) / d logits.
   /// Either vector may be empty (no such term).
@@ -279,7 +282,7 @@ class TokenPolicyHeadT {
 
   std::int32_t first_id_ = 0;
   const AllowedTokens* allowed_ = nullptr;
-  IdVector row_set_, taken_;
+  TokenIdVector row_set_, taken_;
   Matrix logp_;
   VectorType entropy_, logp_taken_;
   Eigen::Array<Scalar, Eigen::Dynamic, 3> scratch_;  // column-major: each column one contiguous buffer

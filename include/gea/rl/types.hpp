@@ -9,8 +9,8 @@
 namespace gea {
 
 /// Per-step flags (terminated, truncated), T x E.
-using FlagMatrix = RowMatrix<bool>;
+using StepFlagMatrix = RowMatrix<bool>;
 /// A column of token ids (or of set indices, one per row).
-using IdVector = Eigen::Matrix<std::int32_t, Eigen::Dynamic, 1>;
+using TokenIdVector = Eigen::Matrix<std::int32_t, Eigen::Dynamic, 1>;
 
 }  // namespace gea

@@ -41,7 +41,7 @@ TEST_CASE("2 ranks run one PPO update as 1 process on all the steps", "[mpi][ppo
   gea::Rng data(77);
   Matrix obs(n, 4);
   for (gea::Index i = 0; i < obs.size(); ++i) obs.data()[i] = float(data.normal());
-  gea::IdVector taken(n);
+  gea::TokenIdVector taken(n);
   gea::Vector<float> adv(n), returns(n);
   for (gea::Index i = 0; i < n; ++i) {
     taken(i) = std::int32_t(data.below(2));
