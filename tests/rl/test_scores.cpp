@@ -2,6 +2,7 @@
 
 #include <gea/eval/scores.hpp>
 
+#include <cstdio>
 #include <fstream>
 #include <sstream>
 
@@ -153,4 +154,38 @@ TEST_CASE("Score enums have string forms", "[scores]") {
   GEA_REQUIRE_THROWS(gea::metric_from_string("elo"), gea::value_error,
                      Catch::Contains("gea::metric_from_string(): unknown metric 'elo'"));
   REQUIRE_THROWS_AS(gea::procgen_mode_from_string("medium"), gea::value_error);
+}
+
+namespace {
+std::string read_text(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  std::ostringstream s;
+  s << in.rdbuf();
+  return s.str();
+}
+}  // namespace
+
+// The tables are written through the atomic writer: the file holds exactly the
+// text, an existing file is replaced whole, and a path that cannot be written
+// is an io_error naming the entry point and the path that leaves no file behind.
+TEST_CASE("BenchmarkEvaluation writes its tables as files", "[scores][eval][io]") {
+  gea::BenchmarkEvaluation ev("Habitat", gea::EvalMetric::success_rate);
+  for (int i = 0; i < 5; ++i) ev.add_success("pick", i < 3);
+  const std::string md = gea_test::temp_path("scores.md"), json = gea_test::temp_path("scores.json");
+  {
+    std::ofstream old(md);
+    old << "an older, much longer table that the new one must replace entirely\n";
+  }
+  ev.write_markdown(md);
+  REQUIRE(read_text(md) == ev.markdown());
+  ev.write_json(json);
+  REQUIRE(read_text(json) == ev.json() + "\n");
+  std::remove(md.c_str());
+  std::remove(json.c_str());
+  const std::string missing = gea_test::temp_path("no_such_dir") + "/scores.json";
+  GEA_REQUIRE_THROWS(ev.write_json(missing), gea::io_error,
+                     Catch::Contains("gea::BenchmarkEvaluation::write_json()") && Catch::Contains(missing));
+  GEA_REQUIRE_THROWS(ev.write_markdown(missing), gea::io_error,
+                     Catch::Contains("gea::BenchmarkEvaluation::write_markdown()"));
+  REQUIRE(!std::ifstream(missing));
 }

@@ -11,7 +11,7 @@
 //
 // JSON is written by hand here rather than through nlohmann/json: the output
 // is one flat object, and an evaluation program should not pay nlohmann's
-// compile time for it.
+// compile time for it. Files are written through gea's one atomic writer.
 #pragma once
 
 #include <algorithm>
@@ -26,6 +26,7 @@
 #include <vector>
 
 #include "gea/detail/enum_names.hpp"
+#include "gea/detail/file.hpp"
 #include "gea/detail/quote.hpp"
 #include "gea/error.hpp"
 #include "gea/matrix.hpp"
@@ -333,6 +334,17 @@ class BenchmarkEvaluation {
     else
       s += "| **Mean** (" + count + ") | | **" + mean_text + "** |\n";
     return s;
+  }
+
+  /// markdown() as the file `path`, written atomically: a crash or a failed
+  /// write leaves the old file or the complete new one. An io_error names the path.
+  void write_markdown(const std::string& path) const {
+    detail::write_file_atomic(path, markdown(), "gea::BenchmarkEvaluation::write_markdown()");
+  }
+
+  /// json() and a newline as the file `path`, written atomically as write_markdown().
+  void write_json(const std::string& path) const {
+    detail::write_file_atomic(path, json() + "\n", "gea::BenchmarkEvaluation::write_json()");
   }
 
   /// {"benchmark": ..., "metric": ..., "mean": ..., "tasks": [{"task", "episodes", "mean_value", "score", "ci95"}]}

@@ -74,14 +74,17 @@ TEST_CASE("2 ranks run one PPO update as 1 process on all the steps", "[mpi][ppo
   auto update = [&](Agent& agent, const std::vector<gea::Index>& idx, bool distributed) {
     const Matrix x = obs(idx, Eigen::all);
     agent.head.evaluate(agent.policy.forward(x), allowed, 0, taken(idx));
-    gea::PpoBatch batch;
+    const gea::Vector<float> targets = agent.popart.normalize(returns);
+    gea::PpoBatch rollout, batch;
+    rollout.old_log_probs = old_logp;
+    rollout.advantages = adv;
+    rollout.returns = targets;
+    rollout.old_values = old_values;
     batch.log_probs = agent.head.log_probs();
-    batch.old_log_probs = old_logp(idx);
-    batch.advantages = adv(idx);
-    batch.returns = agent.popart.normalize(returns(idx));
-    batch.old_values = old_values(idx);
     batch.values = agent.value.forward(x).col(0);
-    if (distributed) gea::normalize_advantages(*world, batch.advantages);
+    gea::PpoBatchBuffers buffers;
+    gea::gather_ppo_batch_into(rollout, idx, batch, buffers);
+    if (distributed) gea::normalize_advantages(*world, buffers.advantages);
     const gea::PpoResult r = gea::ppo_loss(batch, distributed ? local : ppo);
     Matrix d_logits = Matrix::Zero(x.rows(), 2);
     agent.head.add_gradient(r.d_log_probs, r.d_entropies, d_logits);
