@@ -175,7 +175,8 @@ TEST_CASE("PpoOptions::validate() names the field, the rule and the value", "[pp
   GEA_REQUIRE_THROWS(o.validate(), gea::value_error, Catch::Contains("value_loss must be one of"));
   o = {};
   o.entropy_normalization = gea::EntropyNormalization(5);
-  GEA_REQUIRE_THROWS(o.validate(), gea::value_error, Catch::Contains("entropy_normalization must be none or max_entropy"));
+  GEA_REQUIRE_THROWS(o.validate(), gea::value_error,
+                     Catch::Contains("entropy_normalization must be none or max_entropy"));
   // ppo_loss() calls it first.
   o = {};
   o.clip = -0.5;

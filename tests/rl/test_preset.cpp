@@ -72,7 +72,8 @@ TEST_CASE("The entropy normalisation needs a positive finite maximum per step", 
   GEA_REQUIRE_THROWS(gea::ppo_loss(b, o), gea::shape_error, Catch::Contains("max_entropies has 0 entries"));
   b.max_entropies = max_entropies;
   max_entropies(1) = 0.0;
-  GEA_REQUIRE_THROWS(gea::ppo_loss(b, o), gea::value_error, Catch::Contains("max_entropies must be > 0, got 0 at step 1"));
+  GEA_REQUIRE_THROWS(gea::ppo_loss(b, o), gea::value_error,
+                     Catch::Contains("max_entropies must be > 0, got 0 at step 1"));
   max_entropies(1) = NAN;
   GEA_REQUIRE_THROWS(gea::ppo_loss(b, o), gea::value_error, Catch::Contains("max_entropies has a non-finite value"));
   max_entropies(1) = std::log(4.0);
@@ -108,7 +109,8 @@ TEST_CASE("RlPreset::validate() checks its own fields and its options'", "[ppo][
                      Catch::Contains("gea::RlPreset::validate(): rollout_steps must be > 0, got 0"));
   p = gea::RlPreset::gea();
   p.learning_rate = -1e-3;
-  GEA_REQUIRE_THROWS(p.validate(), gea::value_error, Catch::Contains("learning_rate must be finite and > 0, got -0.001"));
+  GEA_REQUIRE_THROWS(p.validate(), gea::value_error,
+                     Catch::Contains("learning_rate must be finite and > 0, got -0.001"));
   p = gea::RlPreset::gea();
   p.value_learning_rate = NAN;
   GEA_REQUIRE_THROWS(p.validate(), gea::value_error, Catch::Contains("value_learning_rate must be finite and > 0"));
@@ -117,7 +119,8 @@ TEST_CASE("RlPreset::validate() checks its own fields and its options'", "[ppo][
   GEA_REQUIRE_THROWS(p.validate(), gea::value_error, Catch::Contains("sft_weight must be finite and >= 0, got -0.1"));
   p = gea::RlPreset::gea();
   p.gae.gamma = 2;
-  GEA_REQUIRE_THROWS(p.validate(), gea::value_error, Catch::Contains("gea::GaeOptions::validate(): gamma must be in [0, 1], got 2"));
+  GEA_REQUIRE_THROWS(p.validate(), gea::value_error,
+                     Catch::Contains("gea::GaeOptions::validate(): gamma must be in [0, 1], got 2"));
   p = gea::RlPreset::gea();
   p.minibatches.minibatches = 0;
   GEA_REQUIRE_THROWS(p.validate(), gea::value_error, Catch::Contains("gea::MinibatchOptions::validate()"));

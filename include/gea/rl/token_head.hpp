@@ -65,7 +65,7 @@ class TokenPolicyHeadT {
   /// Draws one id per row from the masked softmax with `rng`; log_probs() and
   /// entropies() then describe the draws (the old log-probs of a rollout).
   const TokenIdVector& sample(const Eigen::Ref<const Matrix>& logits, const AllowedTokens& allowed,
-                         const RowSets& rows, Rng& rng) {
+                              const RowSets& rows, Rng& rng) {
     static constexpr const char* where = "gea::TokenPolicyHead::sample()";
     compute(where, logits, allowed, rows);
     for (Index i = 0; i < logits.rows(); ++i) {
@@ -78,7 +78,7 @@ class TokenPolicyHeadT {
 
   /// The most probable allowed id per row (the lowest id on ties), for evaluation.
   const TokenIdVector& greedy(const Eigen::Ref<const Matrix>& logits, const AllowedTokens& allowed,
-                         const RowSets& rows) {
+                              const RowSets& rows) {
     static constexpr const char* where = "gea::TokenPolicyHead::greedy()";
     compute(where, logits, allowed, rows);
     for (Index i = 0; i < logits.rows(); ++i) {
@@ -97,7 +97,8 @@ class TokenPolicyHeadT {
   // not, so deleting it alone keeps each of them off the `const&` overloads.
   void evaluate(const Eigen::Ref<const Matrix>&, const AllowedTokens&&, const RowSets&,
                 const Eigen::Ref<const TokenIdVector>&) = delete;
-  const TokenIdVector& sample(const Eigen::Ref<const Matrix>&, const AllowedTokens&&, const RowSets&, Rng&) = delete;
+  const TokenIdVector& sample(const Eigen::Ref<const Matrix>&, const AllowedTokens&&, const RowSets&,
+                              Rng&) = delete;
   const TokenIdVector& greedy(const Eigen::Ref<const Matrix>&, const AllowedTokens&&, const RowSets&) = delete;
 
   Index rows() const { return logp_.rows(); }
