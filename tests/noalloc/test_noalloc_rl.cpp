@@ -46,10 +46,13 @@ TEST_CASE("TokenPolicyHead evaluate and gradient allocate nothing after the firs
   gea::RowMatrix<float> d_logits = gea::RowMatrix<float>::Zero(4, 16);
   gea::TokenPolicyHead head(100);
   head.evaluate(logits, allowed, rows, taken);
+  const gea::StepTokens steps = gea::StepTokens::uniform(2, 2);
+  const gea::Vector<float> d_step = gea::Vector<float>::Constant(2, 0.5f);
   REQUIRE_NOTHROW(without_malloc([&] {
     for (int i = 0; i < 3; ++i) {
       head.evaluate(logits, allowed, rows, taken);
       head.add_gradient(d_lp, d_h, d_logits);
+      head.add_gradient(steps, d_step, d_step, d_logits);  // per-step, spread without a temporary
     }
   }));
   gea::Rng rng(3);

@@ -189,3 +189,38 @@ TEST_CASE("Token head rejects bad input", "[ppo][head][errors]") {
   M<float> wrong = M<float>::Zero(2, 5);
   REQUIRE_THROWS_AS(head.add_gradient(gea::Vector<float>::Ones(2), gea::Vector<float>(), wrong), gea::shape_error);
 }
+
+// The per-step gradient is the per-row one of the spread values, bit for bit,
+// on steps of one, two and three tokens; a gradient of the wrong length is a
+// shape_error naming the entry point.
+TEST_CASE("Token head: per-step gradients spread to each step's tokens", "[ppo][head]") {
+  gea::AllowedTokens allowed;
+  const auto range = allowed.add_range(0, 5);
+  const auto list = allowed.add({0, 2, 4});
+  gea::Rng rng(8);
+  M<float> logits(6, 5);
+  for (gea::Index i = 0; i < logits.size(); ++i) logits.data()[i] = float(rng.normal());
+  const gea::TokenIdVector rows =
+      (gea::TokenIdVector(6) << std::int32_t(range), std::int32_t(list), 0, 1, 0, 1).finished();
+  const gea::TokenIdVector taken = (gea::TokenIdVector(6) << 3, 2, 1, 4, 0, 0).finished();
+  gea::TokenPolicyHead head(0);
+  head.evaluate(logits, allowed, rows, taken);
+  const gea::StepTokens steps = gea::StepTokens::from_counts({1, 2, 3});
+  const gea::Vector<float> d_lp = (gea::Vector<float>(3) << 0.5f, -1.25f, 2.0f).finished();
+  const gea::Vector<float> d_h = (gea::Vector<float>(3) << 0.1f, 0.0f, -0.3f).finished();
+  M<float> by_step = M<float>::Zero(6, 5), by_row = M<float>::Zero(6, 5);
+  head.add_gradient(steps, d_lp, d_h, by_step);
+  head.add_gradient(steps.spread(d_lp), steps.spread(d_h), by_row);
+  REQUIRE(by_step == by_row);
+  M<float> only_lp = M<float>::Zero(6, 5), only_lp_rows = M<float>::Zero(6, 5);
+  head.add_gradient(steps, d_lp, gea::Vector<float>(), only_lp);
+  head.add_gradient(steps.spread(d_lp), gea::Vector<float>(), only_lp_rows);
+  REQUIRE(only_lp == only_lp_rows);
+  GEA_REQUIRE_THROWS(head.add_gradient(steps, gea::Vector<float>::Zero(6), d_h, by_step), gea::shape_error,
+                     Catch::Contains("gea::TokenPolicyHead::add_gradient(): a per-step gradient has 6 entries, "
+                                     "expected 3 (or 0)"));
+  GEA_REQUIRE_THROWS(head.add_gradient(gea::StepTokens::uniform(2, 2), d_lp.head(2), d_h.head(2), by_step),
+                     gea::shape_error, Catch::Contains("the steps cover 4 tokens, the head holds 6 rows"));
+  GEA_REQUIRE_THROWS(head.add_gradient(gea::Vector<float>::Zero(3), d_h, by_row), gea::shape_error,
+                     Catch::Contains("a per-row gradient has 3 entries, expected 6 (or 0)"));
+}

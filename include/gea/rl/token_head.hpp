@@ -117,48 +117,30 @@ class TokenPolicyHeadT {
     static constexpr const char* where = "gea::TokenPolicyHead::add_gradient()";
     require_evaluated(where);
     const Index n = rows();
-    for (const auto* v : {&d_log_probs, &d_entropies})
-      if (v->size() != 0 && v->size() != n)
-        detail::fail<shape_error>(where, ": a per-row gradient has ", v->size(), " entries, expected ",
-                                  n, " (or 0)");
+    check_gradient_sizes(where, "per-row", d_log_probs, d_entropies, n);
     detail::require_shape(d_logits, n, logp_.cols(), where, "d_logits");
-    const Scalar neg_inf = -std::numeric_limits<Scalar>::infinity();
-    for (Index i = 0; i < n; ++i) {
-      const Scalar g_lp = d_log_probs.size() ? d_log_probs(i) : Scalar(0);
-      const Scalar g_h = d_entropies.size() ? d_entropies(i) : Scalar(0);
-      if (g_lp == Scalar(0) && g_h == Scalar(0)) continue;
-      // d log p_a / dz_j = [j = a] - p_j;  dH / dz_j = -p_j (log p_j + H)
-      const Scalar h = entropy_(i);
-      const auto set = Index(row_set_(i));
-      if (allowed_->is_range(set)) {
-        const Index c0 = allowed_->first(set) - first_id_;
-        const Index len = allowed_->end(set) - allowed_->first(set);
-        Eigen::Map<const Eigen::Array<Scalar, 1, Eigen::Dynamic>> lp(logp_.row(i).data() + c0, len);
-        if (!has_neg_inf_[std::size_t(i)])
-          d_logits.row(i).segment(c0, len).array() -= lp.exp() * (g_lp + g_h * (lp + h));
-        else  // Eigen's vectorised exp(-inf) is tiny, not 0, and select() is scalar: only here
-          d_logits.row(i).segment(c0, len).array() -=
-              (lp > neg_inf).select(lp.exp() * (g_lp + g_h * (lp + h)), Scalar(0));
-      } else {
-        for (std::int32_t id : allowed_->list(set)) {
-          const Index c = id - first_id_;
-          const Scalar lp = logp_(i, c);
-          if (lp > neg_inf) d_logits(i, c) -= std::exp(lp) * (g_lp + g_h * (lp + h));
-        }
-      }
-      d_logits(i, taken_(i) - first_id_) += g_lp;
-    }
+    for (Index i = 0; i < n; ++i)
+      add_row_gradient(i, d_log_probs.size() ? d_log_probs(i) : Scalar(0),
+                       d_entropies.size() ? d_entropies(i) : Scalar(0), d_logits);
   }
 
-  /// The same with per-step gradients, spread to each step's tokens.
+  /// The same with per-step gradients, each step's given to every one of its
+  /// tokens (the gradient of StepTokens::sum()); nothing is allocated.
   void add_gradient(const StepTokens& steps, const Eigen::Ref<const VectorType>& d_step_log_probs,
                     const Eigen::Ref<const VectorType>& d_step_entropies, Eigen::Ref<Matrix> d_logits) const {
+    static constexpr const char* where = "gea::TokenPolicyHead::add_gradient()";
     if (steps.tokens() != rows())
-      detail::fail<shape_error>("gea::TokenPolicyHead::add_gradient(): the steps cover ", steps.tokens(),
-                                " tokens, the head holds ", rows(), " rows");
-    const VectorType lp = d_step_log_probs.size() ? steps.spread(d_step_log_probs) : VectorType();
-    const VectorType h = d_step_entropies.size() ? steps.spread(d_step_entropies) : VectorType();
-    add_gradient(lp, h, d_logits);
+      detail::fail<shape_error>(where, ": the steps cover ", steps.tokens(), " tokens, the head holds ", rows(),
+                                " rows");
+    check_gradient_sizes(where, "per-step", d_step_log_probs, d_step_entropies, steps.steps());
+    require_evaluated(where);
+    detail::require_shape(d_logits, rows(), logp_.cols(), where, "d_logits");
+    for (Index s = 0; s < steps.steps(); ++s) {
+      const Scalar g_lp = d_step_log_probs.size() ? d_step_log_probs(s) : Scalar(0);
+      const Scalar g_h = d_step_entropies.size() ? d_step_entropies(s) : Scalar(0);
+      for (Index i = steps.offset(s); i < steps.offset(s) + steps.count(s); ++i)
+        add_row_gradient(i, g_lp, g_h, d_logits);
+    }
   }
 
   /// d_logits += the gradient through the log-softmax of an upstream
@@ -181,6 +163,41 @@ class TokenPolicyHeadT {
  private:
   void require_evaluated(const char* where) const {
     if (!allowed_) detail::fail<logic_error>(where, ": call evaluate(), sample() or greedy() first");
+  }
+
+  // Each of the two gradients is empty (no such term) or has n entries.
+  static void check_gradient_sizes(const char* where, const char* what, const Eigen::Ref<const VectorType>& a,
+                                   const Eigen::Ref<const VectorType>& b, Index n) {
+    for (const auto* v : {&a, &b})
+      if (v->size() != 0 && v->size() != n)
+        detail::fail<shape_error>(where, ": a ", what, " gradient has ", v->size(), " entries, expected ", n,
+                                  " (or 0)");
+  }
+
+  // d_logits.row(i) += d(g_lp log p_taken + g_h H) / d logits.row(i).
+  void add_row_gradient(Index i, Scalar g_lp, Scalar g_h, Eigen::Ref<Matrix>& d_logits) const {
+    if (g_lp == Scalar(0) && g_h == Scalar(0)) return;
+    const Scalar neg_inf = -std::numeric_limits<Scalar>::infinity();
+    // d log p_a / dz_j = [j = a] - p_j;  dH / dz_j = -p_j (log p_j + H)
+    const Scalar h = entropy_(i);
+    const auto set = Index(row_set_(i));
+    if (allowed_->is_range(set)) {
+      const Index c0 = allowed_->first(set) - first_id_;
+      const Index len = allowed_->end(set) - allowed_->first(set);
+      Eigen::Map<const Eigen::Array<Scalar, 1, Eigen::Dynamic>> lp(logp_.row(i).data() + c0, len);
+      if (!has_neg_inf_[std::size_t(i)])
+        d_logits.row(i).segment(c0, len).array() -= lp.exp() * (g_lp + g_h * (lp + h));
+      else  // Eigen's vectorised exp(-inf) is tiny, not 0, and select() is scalar: only here
+        d_logits.row(i).segment(c0, len).array() -=
+            (lp > neg_inf).select(lp.exp() * (g_lp + g_h * (lp + h)), Scalar(0));
+    } else {
+      for (std::int32_t id : allowed_->list(set)) {
+        const Index c = id - first_id_;
+        const Scalar lp = logp_(i, c);
+        if (lp > neg_inf) d_logits(i, c) -= std::exp(lp) * (g_lp + g_h * (lp + h));
+      }
+    }
+    d_logits(i, taken_(i) - first_id_) += g_lp;
   }
 
   template <class F>
