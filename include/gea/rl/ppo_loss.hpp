@@ -317,11 +317,16 @@ void ppo_value_terms(const PpoBatchT<Scalar>& b, const PpoOptions& o, PpoResultT
   double vl = 0;
   const double scale = o.value_coef * inv_n;  // d(0.5 e^2)/de = e
   const bool clipped = o.value_loss != ValueLoss::mse;
+  // Plain pointers and a local copy of the options: through the views and the
+  // result's vector the compiler reloads them on every step.
+  const PpoOptions opt = o;
+  const Scalar *values = b.values.data(), *returns = b.returns.data(), *old_values = b.old_values.data();
+  Scalar* d_values = r.d_values.data();
   for (Index i = 0; i < n; ++i) {
-    const ValueTerm t = ppo_value_term(o, double(b.values(i)), double(b.returns(i)),
-                                       clipped ? double(b.old_values(i)) : 0.0);
+    const ValueTerm t =
+        ppo_value_term(opt, double(values[i]), double(returns[i]), clipped ? double(old_values[i]) : 0.0);
     vl += t.loss;
-    r.d_values(i) = Scalar(t.grad * scale);
+    d_values[i] = Scalar(t.grad * scale);
   }
   r.value_loss = 0.5 * vl * inv_n;
 }
