@@ -2,6 +2,7 @@
 
 #include <gea/eval/scores.hpp>
 
+#include <cstdio>
 #include <fstream>
 #include <sstream>
 
@@ -94,7 +95,7 @@ TEST_CASE("Wilson 95% interval", "[scores]") {
 }
 
 TEST_CASE("Evaluation of success rates prints a per-task table", "[scores][eval]") {
-  gea::Evaluation ev("Habitat", gea::EvalMetric::success_rate);
+  gea::BenchmarkEvaluation ev("Habitat", gea::EvalMetric::success_rate);
   for (int i = 0; i < 10; ++i) ev.add_success("pick", i < 8);
   for (int i = 0; i < 4; ++i) ev.add_success("place", i < 1);
   const auto tasks = ev.tasks();
@@ -120,7 +121,7 @@ TEST_CASE("Evaluation of success rates prints a per-task table", "[scores][eval]
 }
 
 TEST_CASE("Evaluation of normalised scores", "[scores][eval]") {
-  gea::Evaluation atari("Atari", gea::EvalMetric::atari_absolute);
+  gea::BenchmarkEvaluation atari("Atari", gea::EvalMetric::atari_absolute);
   atari.add("Pong", -21.0);
   atari.add("Pong", -20.4);  // mean -20.7: the random score
   atari.add("Breakout", 30.5);
@@ -130,11 +131,11 @@ TEST_CASE("Evaluation of normalised scores", "[scores][eval]") {
   REQUIRE(atari.markdown().find("| Breakout | 1 | 30.50 | 100.0 |") != std::string::npos);
   REQUIRE(atari.markdown().find("| **Mean** (2 tasks) | | | **50.0** |") != std::string::npos);
   REQUIRE_THROWS_AS(atari.add("Pooyan", 1.0), gea::value_error);
-  gea::Evaluation procgen("Procgen", gea::EvalMetric::procgen_easy);
+  gea::BenchmarkEvaluation procgen("Procgen", gea::EvalMetric::procgen_easy);
   procgen.add("bigfish", 40);
   REQUIRE(procgen.mean() == 1.0);
   REQUIRE_THROWS_AS(procgen.add("Alien", 1.0), gea::value_error);
-  gea::Evaluation raw("CartPole \"v1\"", gea::EvalMetric::mean_return);
+  gea::BenchmarkEvaluation raw("CartPole \"v1\"", gea::EvalMetric::mean_return);
   REQUIRE_THROWS_AS(raw.mean(), gea::value_error);
   REQUIRE(raw.json() == "{\"benchmark\": \"CartPole \\\"v1\\\"\", \"metric\": \"mean_return\", \"mean\": null, \"tasks\": []}");
   raw.add("balance", 500);
@@ -154,4 +155,38 @@ TEST_CASE("Score enums have string forms", "[scores]") {
                      Catch::Contains("gea::from_string<gea::EvalMetric>(): 'elo' is not one of success_rate, atari, atari_absolute, "
                                      "procgen_easy, procgen_hard, mean_return"));
   REQUIRE_THROWS_AS(gea::from_string<gea::ProcgenMode>("medium"), gea::value_error);
+}
+
+namespace {
+std::string read_text(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  std::ostringstream s;
+  s << in.rdbuf();
+  return s.str();
+}
+}  // namespace
+
+// The tables are written through the atomic writer: the file holds exactly the
+// text, an existing file is replaced whole, and a path that cannot be written
+// is an io_error naming the entry point and the path that leaves no file behind.
+TEST_CASE("BenchmarkEvaluation writes its tables as files", "[scores][eval][io]") {
+  gea::BenchmarkEvaluation ev("Habitat", gea::EvalMetric::success_rate);
+  for (int i = 0; i < 5; ++i) ev.add_success("pick", i < 3);
+  const std::string md = gea_test::temp_path("scores.md"), json = gea_test::temp_path("scores.json");
+  {
+    std::ofstream old(md);
+    old << "an older, much longer table that the new one must replace entirely\n";
+  }
+  ev.write_markdown(md);
+  REQUIRE(read_text(md) == ev.markdown());
+  ev.write_json(json);
+  REQUIRE(read_text(json) == ev.json() + "\n");
+  std::remove(md.c_str());
+  std::remove(json.c_str());
+  const std::string missing = gea_test::temp_path("no_such_dir") + "/scores.json";
+  GEA_REQUIRE_THROWS(ev.write_json(missing), gea::io_error,
+                     Catch::Contains("gea::BenchmarkEvaluation::write_json()") && Catch::Contains(missing));
+  GEA_REQUIRE_THROWS(ev.write_markdown(missing), gea::io_error,
+                     Catch::Contains("gea::BenchmarkEvaluation::write_markdown()"));
+  REQUIRE(!std::ifstream(missing));
 }

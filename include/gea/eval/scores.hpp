@@ -11,7 +11,7 @@
 //
 // JSON is written by hand here rather than through nlohmann/json: the output
 // is one flat object, and an evaluation program should not pay nlohmann's
-// compile time for it.
+// compile time for it. Files are written through gea's one atomic writer.
 #pragma once
 
 #include <algorithm>
@@ -26,6 +26,7 @@
 #include <vector>
 
 #include "gea/detail/enum_names.hpp"
+#include "gea/detail/file.hpp"
 #include "gea/detail/quote.hpp"
 #include "gea/error.hpp"
 #include "gea/matrix.hpp"
@@ -234,7 +235,7 @@ struct enum_names<EvalMetric> {
 /// mean (the unweighted mean over tasks), as a Markdown table like the
 /// paper's per-task tables or as JSON. Tasks keep the order they first appear in.
 /// A normalised score is taken of the task's mean return.
-class Evaluation {
+class BenchmarkEvaluation {
  public:
   struct Task {
     std::string name;
@@ -244,14 +245,14 @@ class Evaluation {
     ConfidenceInterval ci95{std::nan(""), std::nan("")};  // Wilson interval for success rates, NaN otherwise
   };
 
-  Evaluation(std::string benchmark, EvalMetric metric) : benchmark_(std::move(benchmark)), metric_(metric) {}
+  BenchmarkEvaluation(std::string benchmark, EvalMetric metric) : benchmark_(std::move(benchmark)), metric_(metric) {}
 
   const std::string& benchmark() const { return benchmark_; }
   EvalMetric metric() const { return metric_; }
 
   /// One episode of `task`: 0 or 1 for success_rate, the return otherwise.
   void add(const std::string& task, double value) {
-    static constexpr const char* where = "gea::Evaluation::add()";
+    static constexpr const char* where = "gea::BenchmarkEvaluation::add()";
     if (task.empty()) detail::fail<value_error>(where, ": the task name is empty");
     if (!std::isfinite(value))
       detail::fail<value_error>(where, ": episode value for '", task, "' must be finite, got ", value);
@@ -287,7 +288,7 @@ class Evaluation {
 
   /// The unweighted mean of the tasks' scores.
   double mean() const {
-    if (order_.empty()) detail::fail<value_error>("gea::Evaluation::mean(): no episodes were added");
+    if (order_.empty()) detail::fail<value_error>("gea::BenchmarkEvaluation::mean(): no episodes were added");
     double sum = 0;
     for (const auto& t : tasks()) sum += t.score;
     return sum / double(order_.size());
@@ -322,6 +323,17 @@ class Evaluation {
     else
       s += "| **Mean** (" + count + ") | | **" + mean_text + "** |\n";
     return s;
+  }
+
+  /// markdown() as the file `path`, written atomically: a crash or a failed
+  /// write leaves the old file or the complete new one. An io_error names the path.
+  void write_markdown(const std::string& path) const {
+    detail::write_file_atomic(path, markdown(), "gea::BenchmarkEvaluation::write_markdown()");
+  }
+
+  /// json() and a newline as the file `path`, written atomically as write_markdown().
+  void write_json(const std::string& path) const {
+    detail::write_file_atomic(path, json() + "\n", "gea::BenchmarkEvaluation::write_json()");
   }
 
   /// {"benchmark": ..., "metric": ..., "mean": ..., "tasks": [{"task", "episodes", "mean_value", "score", "ci95"}]}
