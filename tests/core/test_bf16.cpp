@@ -141,9 +141,8 @@ TEST_CASE("MlpBf16 matches PyTorch with bf16 weights", "[bf16][golden]") {
     for (Index l = 0; l < mlp.num_layers(); ++l)
       for (Index i = 0; i < mlp.weight(l).size(); ++i)
         REQUIRE(bf.weight(l).data()[i] == bf16::widen(bf16::round(mlp.weight(l).data()[i])));
-    gea::MlpBf16::Workspace ws;
     const Matrix x = file.matrix<float>(std::string(act) + ".x");
-    const Matrix& y = bf.forward(x, ws);
+    const Matrix y = bf.predict(x);
     const Matrix expected = file.matrix<float>(std::string(act) + ".y");
     CHECK(gea_test::rel_err(y, expected) < 1e-6);
     // The float32 MLP is off by the weight rounding: far more than the above.
@@ -158,9 +157,8 @@ TEST_CASE("MlpBf16 stays within the derived bound of the float32 MLP", "[bf16]")
     const gea::Mlp mlp({300, 517, 260, 21}, act, 7);
     const gea::MlpBf16 bf(mlp);
     const Matrix x = random_matrix(6, 300, 3);
-    gea::MlpBf16::Workspace wsb;
     const Matrix yf = mlp.predict(x);
-    const Matrix& yb = bf.forward(x, wsb);
+    const Matrix yb = bf.predict(x);
     const MatrixD bound = error_bound(mlp, bf, x);
     const MatrixD err = (yb.cast<double>() - yf.cast<double>()).cwiseAbs();
     CHECK((err.array() <= bound.array()).all());
@@ -184,10 +182,9 @@ TEST_CASE("MlpBf16 on GEA's action decoder: each layer within its bound, the who
     layer.weight(0) = mlp.weight(l);
     layer.bias(0) = mlp.bias(l);
     const gea::MlpBf16 layer_bf(layer);
-    gea::MlpBf16::Workspace wsb;
     const Matrix yf = layer.predict(a);
     const MatrixD bound = error_bound(layer, layer_bf, a);
-    const MatrixD err = (layer_bf.forward(a, wsb).cast<double>() - yf.cast<double>()).cwiseAbs();
+    const MatrixD err = (layer_bf.predict(a).cast<double>() - yf.cast<double>()).cwiseAbs();
     CHECK((err.array() <= bound.array()).all());
     CHECK(err.maxCoeff() > 1e-3 * bound.maxCoeff());  // and the bound is not vacuous
     a = last ? yf : Matrix(yf.cwiseMax(0.0f));
@@ -198,9 +195,8 @@ TEST_CASE("MlpBf16 on GEA's action decoder: each layer within its bound, the who
   // that much relative rms error and L layers sqrt(L) times it: 4.5e-3 here.
   // Measured with seeds 1 and 2 and 8 inputs: rms 3.0e-3 to 3.3e-3 of the
   // output rms, max 2.9e-3 to 3.9e-3 of max |y|.
-  gea::MlpBf16::Workspace wsb;
   const Matrix yf = mlp.predict(x);
-  const Matrix& yb = bf.forward(x, wsb);
+  const Matrix yb = bf.predict(x);
   const double spread = std::sqrt(double(mlp.num_layers())) * u_bf16 / std::sqrt(3.0);
   CHECK((yb - yf).norm() < 2 * spread * yf.norm());
   CHECK((yb - yf).norm() > 0.1 * spread * yf.norm());
@@ -213,37 +209,47 @@ TEST_CASE("MlpBf16 gives the same bits at 1 and 2 threads", "[bf16][threads]") {
     INFO("batch " << batch);
     const Matrix x = random_matrix(batch, 1024, 9);
     gea::MlpBf16::Workspace ws;
+    Matrix one(batch, 37), two(batch, 37);
     gea::set_num_threads(1);
-    const Matrix one = bf.forward(x, ws);
+    bf.predict_into(x, one, ws);
     gea::set_num_threads(2);
-    const Matrix& two = bf.forward(x, ws);
+    bf.predict_into(x, two, ws);
     REQUIRE(std::memcmp(one.data(), two.data(), sizeof(float) * std::size_t(one.size())) == 0);
   }
 }
 
-TEST_CASE("MlpBf16 takes a strided input, an empty batch and a reused workspace", "[bf16]") {
+TEST_CASE("MlpBf16 takes a strided input and output, an empty batch and a reused workspace", "[bf16]") {
   const gea::Mlp mlp({32, 20, 5}, gea::Activation::tanh, 4);
   const gea::MlpBf16 bf(mlp);
   const Matrix wide = random_matrix(3, 40, 8);
   const Matrix x = wide.leftCols(32);
+  const Matrix dense = bf.predict(x);
   gea::MlpBf16::Workspace ws;
-  const Matrix dense = bf.forward(x, ws);
-  const Matrix& strided = bf.forward(wide.leftCols(32), ws);
-  CHECK(strided == dense);
-  const float* where = strided.data();
-  CHECK(bf.forward(x, ws).data() == where);  // no reallocation at the same batch size
-  CHECK(bf.forward(Matrix(0, 32), ws).rows() == 0);
-  CHECK(bf.forward(x, ws) == dense);
+  Matrix out = Matrix::Constant(3, 9, -7.0f);  // the output as a block of a wider matrix
+  bf.predict_into(wide.leftCols(32), out.leftCols(5), ws);
+  CHECK(out.leftCols(5) == dense);
+  CHECK((out.rightCols(4).array() == -7.0f).all());  // nothing written past the block
+  Matrix y(3, 5);
+  bf.predict_into(x, y, ws);
+  CHECK(y == dense);
+  Matrix none(0, 5);
+  bf.predict_into(Matrix(0, 32), none, ws);
+  bf.predict_into(x, y, ws);  // the workspace sized for batch 0 serves batch 3 again
+  CHECK(y == dense);
 }
 
 TEST_CASE("MlpBf16 rejects a wrong input shape and an empty MLP", "[bf16][errors]") {
   const gea::MlpBf16 bf(gea::Mlp({21, 16, 4}));
   gea::MlpBf16::Workspace ws;
-  GEA_REQUIRE_THROWS(bf.forward(Matrix::Zero(7, 8), ws), gea::shape_error,
-                     Catch::Equals("gea::MlpBf16::forward(): input must have 21 columns, got 7 x 8"));
+  Matrix y(7, 4);
+  GEA_REQUIRE_THROWS(bf.predict_into(Matrix::Zero(7, 8), y, ws), gea::shape_error,
+                     Catch::Equals("gea::MlpBf16::predict_into(): input must have 21 columns, got 7 x 8"));
+  Matrix wrong(7, 3);
+  GEA_REQUIRE_THROWS(bf.predict_into(Matrix::Zero(7, 21), wrong, ws), gea::shape_error,
+                     Catch::Equals("gea::MlpBf16::predict_into(): output must be 7 x 4, got 7 x 3"));
   GEA_REQUIRE_THROWS(bf.weight(2), gea::value_error, Catch::Contains("layer 2 is outside [0, 2)"));
-  GEA_REQUIRE_THROWS(gea::MlpBf16().forward(Matrix::Zero(1, 1), ws), gea::logic_error,
-                     Catch::Contains("gea::MlpBf16::forward(): the MLP has no layers"));
+  GEA_REQUIRE_THROWS(gea::MlpBf16().predict(Matrix::Zero(1, 1)), gea::logic_error,
+                     Catch::Contains("gea::MlpBf16::predict_into(): the MLP has no layers"));
 }
 
 TEST_CASE("bf16 kernel: the AVX-512 and portable paths agree up to float summation", "[bf16]") {

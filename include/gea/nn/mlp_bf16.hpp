@@ -34,7 +34,7 @@ class MlpBf16 {
   /// hidden layer's output, rows padded to the kernel's multiple of 16.
   class Workspace {
     friend class MlpBf16;
-    Matrix input, out;
+    Matrix input;
     std::vector<Matrix> hidden;
   };
 
@@ -82,17 +82,22 @@ class MlpBf16 {
   }
   const Vector<float>& bias(Index l) const { return biases_[std::size_t(check_layer(l))]; }
 
-  /// Y = MLP(X) for X of N x in_features(), with the scratch in `ws`. The
-  /// returned reference lives in `ws` until its next use. Allocation-free
-  /// after the first call at a batch size.
-  ///
-  /// The one exception to the foo_into(inputs, out, ws) rule, as Mlp::forward(x, ws):
-  /// each layer's output is the next layer's input inside the workspace, so
-  /// returning the last of them saves the caller a copy and an output buffer.
-  const Matrix& forward(const Eigen::Ref<const Matrix>& x, Workspace& ws) const {
-    static constexpr const char* where = "gea::MlpBf16::forward()";
+  /// Y = MLP(X) for X of N x in_features().
+  Matrix predict(const Eigen::Ref<const Matrix>& x) const {
+    Workspace ws;
+    Matrix y(x.rows(), out_features());
+    predict_into(x, y, ws);
+    return y;
+  }
+
+  /// predict() into `y` (N x out_features()) with the scratch in `ws`; the
+  /// last layer writes straight into `y`. Allocation-free after the first call
+  /// at a batch size.
+  void predict_into(const Eigen::Ref<const Matrix>& x, Eigen::Ref<Matrix> y, Workspace& ws) const {
+    static constexpr const char* where = "gea::MlpBf16::predict_into()";
     if (num_layers() == 0) detail::fail<logic_error>(where, ": the MLP has no layers");
     detail::require_cols(x, in_features(), where, "input");
+    detail::require_shape(y, x.rows(), out_features(), where, "output");
     const Index n = x.rows(), L = num_layers();
     const float* in = x.data();
     Index ld = x.outerStride();
@@ -104,22 +109,21 @@ class MlpBf16 {
     }
     if (Index(ws.hidden.size()) != L - 1) ws.hidden.resize(std::size_t(L - 1));
     for (Index l = 0; l < L; ++l) {
-      const bool last = l + 1 == L;
-      Matrix& y = last ? ws.out : ws.hidden[std::size_t(l)];
-      if (last)
-        y.resize(n, out_features());
-      else
-        resize_zero(y, n, stride(l + 1));
       const Index out = widths_[l + 1];
+      if (l + 1 == L) {
+        detail::bf16::linear({weights_.data() + w_offsets_[std::size_t(l)], stride(l),
+                              biases_[std::size_t(l)].data(), out, stride(l), in, ld, n, y.data(),
+                              y.outerStride()});
+        break;
+      }
+      Matrix& h = ws.hidden[std::size_t(l)];
+      resize_zero(h, n, stride(l + 1));
       detail::bf16::linear({weights_.data() + w_offsets_[std::size_t(l)], stride(l),
-                            biases_[std::size_t(l)].data(), out, stride(l), in, ld, n, y.data(),
-                            y.cols()});
-      if (last) break;
-      for (Index r = 0; r < n; ++r) detail::activate(activation_, y.row(r).data(), y.row(r).data(), out);
-      in = y.data();
-      ld = y.cols();
+                            biases_[std::size_t(l)].data(), out, stride(l), in, ld, n, h.data(), h.cols()});
+      for (Index r = 0; r < n; ++r) detail::activate(activation_, h.row(r).data(), h.row(r).data(), out);
+      in = h.data();
+      ld = h.cols();
     }
-    return ws.out;
   }
 
  private:

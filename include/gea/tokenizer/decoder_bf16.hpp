@@ -36,7 +36,7 @@ class TokenizerDecoderBf16 {
   class Workspace {
     friend class TokenizerDecoderBf16;
     IndexMatrix codes;
-    Matrix code_sum;
+    Matrix code_sum, padded;
     MlpBf16::Workspace decoder;
   };
 
@@ -59,7 +59,9 @@ class TokenizerDecoderBf16 {
     const Embodiment& e = detail::action_embodiment(embodiments_, embodiment, codes.rows(), actions, where);
     ws.code_sum.resize(codes.rows(), rvq_.options().dim);
     rvq_.decode_into(codes, ws.code_sum);
-    detail::padded_to_actions<float>(e, decoder_.forward(ws.code_sum, ws.decoder), actions);
+    ws.padded.resize(codes.rows(), decoder_.out_features());
+    decoder_.predict_into(ws.code_sum, ws.padded, ws.decoder);
+    detail::padded_to_actions<float>(e, ws.padded, actions);
   }
   /// N x Q codes -> N x d actions of `embodiment`.
   Matrix decode_codes(const Eigen::Ref<const IndexMatrix>& codes, const std::string& embodiment) const {
