@@ -126,7 +126,7 @@ TEST_CASE("options and names are validated", "[rvq][errors]") {
     change(o);
     INFO(field);
     GEA_REQUIRE_THROWS(gea::ResidualVQ(o), gea::value_error,
-                       Catch::Contains("gea::ResidualVQ::ResidualVQ()") && Catch::Contains(field));
+                       Catch::Contains("gea::RvqOptions::validate(): ") && Catch::Contains(field));
   };
   rejects([](gea::RvqOptions& o) { o.levels = 0; }, "levels");
   rejects([](gea::RvqOptions& o) { o.codebook_size = 0; }, "codebook_size");

@@ -71,8 +71,9 @@ struct RvqOptions {
   CodebookInit init = CodebookInit::kmeans;
   Index kmeans_iters = 10;
 
-  /// Throws value_error naming `where` unless every field is usable.
-  void validate(const char* where) const {
+  /// Throws value_error `gea::RvqOptions::validate(): <field> must be <rule>, got <value>`.
+  void validate() const {
+    static constexpr const char* where = "gea::RvqOptions::validate()";
     auto bad = [&](const char* name, double v, const char* range) {
       detail::fail<value_error>(where, ": ", name, " must be ", range, ", got ", v);
     };

@@ -67,7 +67,7 @@ class ResidualVQT {
   /// set_codebooks().
   explicit ResidualVQT(RvqOptions options = {}, std::uint64_t seed = 0)
       : options_(options), rng_(seed) {
-    options_.validate("gea::ResidualVQ::ResidualVQ()");
+    options_.validate();
     const Index Q = options_.levels, K = options_.codebook_size, D = options_.dim;
     codebooks_ = VectorType::Zero(Q * K * D);
     ema_counts_ = VectorType::Zero(Q * K);

@@ -70,7 +70,7 @@ struct TokenizerConfig {
     detail::require_size(where, "latent", latent, max_tokenizer_width, "max_tokenizer_width");
     if (rvq.dim != latent)
       detail::fail<value_error>(where, ": rvq.dim (", rvq.dim, ") must equal latent (", latent, ")");
-    rvq.validate(where);
+    rvq.validate();
     const std::int64_t params = parameter_count();
     if (params > max_tokenizer_parameters)
       detail::fail<value_error>(where, ": the sizes make ", params, " parameters, more than ",
