@@ -120,7 +120,7 @@ TEST_CASE("options and names are validated", "[rvq][errors]") {
                      Catch::Contains("gea::from_string<gea::CodebookInit>(): 'zeros' is not one of kmeans, random"));
 
   const gea::RvqOptions good = rvq_test::options(2, 8, 4);
-  REQUIRE_NOTHROW(good.validate("here"));
+  REQUIRE_NOTHROW(good.validate());
   auto rejects = [&](auto change, const char* field) {
     gea::RvqOptions o = good;
     change(o);
