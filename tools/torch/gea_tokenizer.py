@@ -20,6 +20,13 @@ residual VQ (nearest code by squared distance, ties to the lowest index),
 straight-through z_q = z + sg(q - z), commitment beta * sum_q mean((sg(e_q) - r_q)^2),
 reconstruction MSE averaged over each sample's own dims, EMA codebooks with
 Laplace smoothing.
+
+save_gea() also writes gea's self-check (the metadata key gea.self_check, the
+layout of gea/tokenizer/io.hpp): for the first 4 embodiments by name, 4 actions
+(the normaliser's inverse of 0, -1, +1 and 0.5, -0.5, ... in normalised units),
+their token ids and the actions decoded from those ids. gea's load() and
+load_gea() verify it, so that weights transposed or misordered between the
+frameworks fail at load.
 """
 import copy
 import json
@@ -36,6 +43,10 @@ ACTIVATIONS = {
     "silu": torch.nn.functional.silu,
     "tanh": torch.tanh,
 }
+
+SELF_CHECK_EMBODIMENTS = 4
+SELF_CHECK_TOLERANCE = 1e-4  # decoded values, relative to max(1, |stored|)
+SELF_CHECK_TIE = 1e-4        # squared code distances, relative to the magnitudes compared
 
 # GEA's sizes (gea::TokenizerConfig{}); fields gea chooses where the paper is silent are marked.
 DEFAULT_CONFIG = {
@@ -257,17 +268,100 @@ class GeaTokenizer(torch.nn.Module):
             smoothed = (self.rvq.ema_counts[q] + eps) / (total + k * eps) * total
             self.rvq.codebooks[q] = self.rvq.ema_sums[q] / smoothed[:, None]
 
+    # ---- self-check ---------------------------------------------------------
+    def self_check_actions(self, name):
+        """The self-check's raw actions of `name`: the normaliser's inverse of the
+        centre 0, the corners -1 and +1, and 0.5, -0.5, 0.5, ... (gea's rows)."""
+        dim = self.embodiments[name]["dim"]
+        u = torch.zeros(4, dim, device=self.rvq.codebooks.device)
+        u[1] = -1.0
+        u[2] = 1.0
+        u[3] = torch.tensor([-0.5 if j % 2 else 0.5 for j in range(dim)])
+        return self.denormalize(u, name)
+
+    @torch.no_grad()
+    def self_check(self):
+        """gea.self_check as a dict, computed by this module; None before the
+        codebooks are set (all zero), as gea writes none before they are initialised."""
+        if not self.embodiments or not bool(self.rvq.codebooks.any()):
+            return None
+        out = []
+        for name in sorted(self.embodiments)[:SELF_CHECK_EMBODIMENTS]:
+            actions = self.self_check_actions(name).float()
+            ids = self.encode(actions, name)
+            out.append({"name": name, "actions": actions.double().cpu().tolist(), "ids": ids.cpu().tolist(),
+                        "decoded": self.decode(ids, name).double().cpu().tolist()})
+        return {"version": 1, "embodiments": out}
+
+    @torch.no_grad()
+    def verify_self_check(self, check, path="<memory>"):
+        """Raises ValueError unless the module reproduces `check` (gea's rule: ids
+        exactly except at a tie, decoded values within SELF_CHECK_TOLERANCE)."""
+        where = f"GeaTokenizer.load_gea: {path!r}"
+        if not isinstance(check, dict) or set(check) != {"version", "embodiments"} or check["version"] != 1:
+            raise ValueError(f"{where}: gea.self_check must be {{\"version\": 1, \"embodiments\": [...]}}")
+        device = self.rvq.codebooks.device
+        for i, e in enumerate(check["embodiments"]):
+            if not isinstance(e, dict) or set(e) != {"name", "actions", "ids", "decoded"}:
+                raise ValueError(f"{where}: gea.self_check /embodiments/{i} needs name, actions, ids, decoded")
+            name = e["name"]
+            if name not in self.embodiments:
+                raise ValueError(f"{where}: gea.self_check /embodiments/{i}/name: embodiment {name!r} is not "
+                                 f"in the config")
+            dim = self.embodiments[name]["dim"]
+            actions = torch.tensor(e["actions"], dtype=torch.float32, device=device)
+            ids = torch.tensor(e["ids"], dtype=torch.long, device=device)
+            decoded = torch.tensor(e["decoded"], dtype=torch.float64, device=device)
+            n = actions.shape[0]
+            if (actions.dim() != 2 or tuple(actions.shape) != (n, dim) or tuple(ids.shape) != (n, self.levels)
+                    or tuple(decoded.shape) != (n, dim)):
+                raise ValueError(f"{where}: gea.self_check /embodiments/{i}: expected rows of {dim} actions, "
+                                 f"{self.levels} ids and {dim} decoded values")
+
+            def fail(row, what):
+                raise ValueError(f"{where} self-check failed for embodiment {name!r}, example {row}: {what}; "
+                                 f"the weights may be transposed or misordered")
+
+            codes = self.ids_to_codes(ids)
+            got = self.encode(actions, name)
+            for row in range(n):
+                if not torch.equal(got[row], ids[row]):
+                    self._check_tie(actions[row:row + 1], name, codes[row], got[row], ids[row], lambda w: fail(row, w))
+            out = self.decode(ids, name).double()
+            err = ((out - decoded).abs() / decoded.abs().clamp(min=1.0)).amax(dim=1)
+            for row in range(n):
+                if not float(err[row]) <= SELF_CHECK_TOLERANCE:
+                    fail(row, f"decoded action differs by {float(err[row]):g} (tolerance 1e-4)")
+
+    def _check_tie(self, action, name, codes, got, stored, fail):
+        # Along the stored codes, each must be as near the residual as the nearest code up to rounding.
+        residual = self.mlp(self.encoder.layers, self.pad(self.normalize(action, name)))[0]
+        for q in range(self.levels):
+            cb = self.rvq.codebooks[q]
+            dist = (cb - residual[None, :]).pow(2).sum(-1)
+            c = int(codes[q])
+            scale = float(residual.pow(2).sum()) + float(cb[c].pow(2).sum())
+            if float(dist[c]) - float(dist.min()) > SELF_CHECK_TIE * scale:
+                fail(f"token {q} is {int(got[q])}, expected {int(stored[q])} (squared distance "
+                     f"{float(dist.min()):g} against {float(dist[c]):g} for the stored code; tie tolerance 1e-4)")
+            residual = residual - cb[c]
+
     # ---- checkpoints --------------------------------------------------------
     def save_gea(self, path, with_ema_state=True):
-        """A checkpoint gea::ActionTokenizer::load() reads: gea's names, the config in gea.config."""
+        """A checkpoint gea::ActionTokenizer::load() reads: gea's names, the config in
+        gea.config, the self-check in gea.self_check."""
         state = {k: v.detach().float().cpu().contiguous() for k, v in self.state_dict().items()
                  if with_ema_state or not k.startswith("rvq.ema_")}
-        _safetensors().save(path, state, {"gea.config": json.dumps(self.config),
-                                          "format": "gea.action_tokenizer.v1"})
+        meta = {"gea.config": json.dumps(self.config), "format": "gea.action_tokenizer.v1"}
+        check = self.self_check()
+        if check is not None:
+            meta["gea.self_check"] = json.dumps(check)
+        _safetensors().save(path, state, meta)
 
     @classmethod
-    def load_gea(cls, path):
-        """Reads a checkpoint gea (or save_gea) wrote; without EMA tensors the EMA state is fresh."""
+    def load_gea(cls, path, verify_self_check=True):
+        """Reads a checkpoint gea (or save_gea) wrote; without EMA tensors the EMA state is fresh.
+        Its gea.self_check, when present, is verified unless verify_self_check is False."""
         tensors, meta = _safetensors().load(path)
         if "gea.config" not in meta:
             raise ValueError(f"GeaTokenizer.load_gea: {path!r} has no gea.config metadata")
@@ -287,6 +381,12 @@ class GeaTokenizer(torch.nn.Module):
                 state[name].copy_(torch.from_numpy(value.copy()))
             if "rvq.ema_counts" not in tensors and hasattr(model.rvq, "ema_counts"):
                 model.set_codebooks(model.rvq.codebooks.clone(), fresh_ema=True)
+        if verify_self_check and "gea.self_check" in meta:
+            try:
+                check = json.loads(meta["gea.self_check"])
+            except json.JSONDecodeError as e:
+                raise ValueError(f"GeaTokenizer.load_gea: {path!r}: gea.self_check is not JSON ({e})") from None
+            model.verify_self_check(check, path)
         return model
 
     # ---- helpers ------------------------------------------------------------

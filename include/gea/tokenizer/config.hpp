@@ -88,7 +88,18 @@ struct TokenizerConfig {
   }
 };
 
-/// What a tokenizer load() took from elsewhere than the file.
+/// How a tokenizer load() reads a file.
+struct TokenizerLoadOptions {
+  /// Verify the examples of the metadata key gea.self_check, when the file
+  /// has one (gea/tokenizer/io.hpp).
+  bool verify_self_check = true;
+
+  /// Every field is a flag, so any value is valid; kept so that every options
+  /// struct has one.
+  void validate() const {}
+};
+
+/// What a tokenizer load() took from elsewhere than the file, and what it checked.
 struct TokenizerLoadReport {
   bool config_from_file = true;        ///< false: the caller's config (a plain state_dict)
   std::vector<std::string> defaulted;  ///< gea.config fields (JSON pointers) missing from the file, given GEA's defaults
@@ -96,6 +107,8 @@ struct TokenizerLoadReport {
   /// The file is a training checkpoint (ActionTokenizer::save_checkpoint()),
   /// and ActionTokenizer::load() resumed its step, optimisers and random state.
   bool training_state = false;
+  /// The file's gea.self_check examples were verified (and passed).
+  bool self_checked = false;
 
   /// One line for a log, e.g. "config from the file; GEA's defaults for /rvq/beta; fresh EMA state (...)".
   std::string summary() const {
@@ -106,6 +119,7 @@ struct TokenizerLoadReport {
     }
     if (fresh_ema_state) out += "; fresh EMA state (counts 1, sums = codes)";
     if (training_state) out += "; training resumed from the checkpoint's step";
+    if (self_checked) out += "; self-check passed";
     return out;
   }
 };

@@ -17,8 +17,26 @@
 // (flat, in the order of the parameter buffers; codebooks in gradient mode
 // only, none before the first step) and the metadata key "gea.train": the
 // step, the train options, the AdamW step counts and the Rng state.
+//
+// Both formats carry a self-check in the metadata key "gea.self_check", so that
+// weights transposed or misordered on their way from another framework fail
+// at load instead of decoding nonsense: for the first 4 embodiments by name
+// (byte order, as gea.config lists them), 4 actions in raw units (the normaliser's inverse of the
+// centre 0, the corners -1 and +1, and 0.5, -0.5, 0.5, ... in normalised
+// units), their token ids and the actions decoded from those ids, as computed
+// by the model that was saved:
+//   {"version": 1, "embodiments": [{"name": "arm7", "actions": [[...] x 4],
+//    "ids": [[...] x 4], "decoded": [[...] x 4]}]}
+// load() re-encodes the actions and decodes the stored ids: ids must match
+// exactly, except at a tie (a stored code whose squared distance to the
+// residual exceeds the nearest code's by at most 1e-4 of the magnitudes
+// compared, level by level along the stored codes), and each decoded value
+// within 1e-4 of the stored one relative to max(1, |stored|).
+// TokenizerLoadOptions::verify_self_check = false skips it; a file without
+// the key loads as before. tools/torch/gea_tokenizer.py writes the same key.
 #pragma once
 
+#include <algorithm>
 #include <cmath>
 #include <cstdint>
 #include <initializer_list>
@@ -249,6 +267,7 @@ namespace detail {
 
 inline constexpr const char* tokenizer_weights_format = "gea.action_tokenizer.v1";
 inline constexpr const char* tokenizer_checkpoint_format = "gea.action_tokenizer.train.v1";
+inline constexpr const char* tokenizer_self_check_key = "gea.self_check";
 
 /// A training checkpoint's state beyond the weights, read and checked before
 /// a tokenizer is built from it.
@@ -303,14 +322,16 @@ struct TokenizerIo {
   /// missing fields. A file without EMA tensors gets a fresh EMA state.
   template <class Model>
   static Model load(const std::string& path, const char* entry, const TokenizerConfig* given,
-                    TokenizerLoadReport* report) {
-    return load<Model>(SafetensorsFile::load(path), entry, given, report);
+                    const TokenizerLoadOptions& options, TokenizerLoadReport* report) {
+    options.validate();
+    return load<Model>(SafetensorsFile::load(path), entry, given, options, report);
   }
 
   /// load() of a file already read (or parsed from memory); f.path() names it.
   template <class Model>
   static Model load(const SafetensorsFile& f, const char* entry, const TokenizerConfig* given,
-                    TokenizerLoadReport* report) {
+                    const TokenizerLoadOptions& options, TokenizerLoadReport* report) {
+    options.validate();
     using S = typename Model::Matrix::Scalar;
     const std::string& path = f.path();
     const std::string where = std::string(entry) + ": '" + path + "'";
@@ -400,6 +421,7 @@ struct TokenizerIo {
         info.training_state = true;
       }
     }
+    if (options.verify_self_check) info.self_checked = verify_self_check<S>(t, f, entry);
     if (report) *report = std::move(info);
     return t;
   }
@@ -429,7 +451,149 @@ struct TokenizerIo {
       w.add_tensor<S>("rvq.ema_sums", {q, k, d}, m.rvq().ema_sums().data());
     }
     w.set_metadata("gea.config", to_json(config).dump());
+    if (m.rvq().initialized() && !config.embodiments.names().empty())
+      w.set_metadata(tokenizer_self_check_key, self_check<S>(m).dump());
     return w;
+  }
+
+  static constexpr std::size_t self_check_embodiments = 4;
+  static constexpr double self_check_tolerance = 1e-4;  // decoded values, relative to max(1, |stored|)
+  static constexpr double self_check_tie = 1e-4;        // squared distances, relative to the magnitudes compared
+
+  // The self-check's actions of `e`: the normaliser's inverse of fixed points
+  // in normalised units, so that every normaliser gives actions in its range.
+  template <class S>
+  static RowMatrix<S> self_check_actions(const Embodiment& e) {
+    RowMatrix<S> u(4, e.dim);
+    for (Index j = 0; j < e.dim; ++j) {
+      u(0, j) = S(0);
+      u(1, j) = S(-1);
+      u(2, j) = S(1);
+      u(3, j) = S(j % 2 ? -0.5 : 0.5);
+    }
+    return e.normalizer.denormalize(u);
+  }
+
+  template <class M>
+  static nlohmann::json rows_json(const M& m) {
+    nlohmann::json rows = nlohmann::json::array();
+    for (Index i = 0; i < m.rows(); ++i) {
+      nlohmann::json row = nlohmann::json::array();
+      for (Index j = 0; j < m.cols(); ++j) row.push_back(m(i, j));
+      rows.push_back(std::move(row));
+    }
+    return rows;
+  }
+
+  // gea.self_check, computed by the model being saved.
+  template <class S>
+  static nlohmann::json self_check(const TokenizerModelT<S>& m) {
+    nlohmann::json embodiments = nlohmann::json::array();
+    for (const auto& name : m.embodiments().names()) {
+      if (embodiments.size() == self_check_embodiments) break;
+      const RowMatrix<S> actions = self_check_actions<S>(m.embodiments().get(name));
+      const IndexMatrix ids = m.encode(actions, name);
+      embodiments.push_back({{"name", name},
+                             {"actions", rows_json(actions)},
+                             {"ids", rows_json(ids)},
+                             {"decoded", rows_json(m.decode(ids, name))}});
+    }
+    return {{"version", 1}, {"embodiments", std::move(embodiments)}};
+  }
+
+  // The array of `rows` (any count when -1) arrays of `cols` values at obj[key],
+  // each read by `value(json, path)`.
+  template <class M, class Read>
+  static M read_rows(const JsonReader& r, const nlohmann::json& obj, const std::string& path, const char* key,
+                     Index rows, Index cols, Read value) {
+    const nlohmann::json& v = r.member(obj, path, key);
+    const std::string p = json_child(path, key);
+    if (!v.is_array() || v.empty() || (rows >= 0 && Index(v.size()) != rows))
+      r.fail(p, "expected ", rows >= 0 ? std::to_string(rows) : std::string("one or more"), " rows, got ",
+             describe_json(v));
+    M out(Index(v.size()), cols);
+    for (std::size_t i = 0; i < v.size(); ++i) {
+      const std::string pi = json_child(p, i);
+      if (!v[i].is_array() || Index(v[i].size()) != cols)
+        r.fail(pi, "expected a row of ", cols, " values, got ", describe_json(v[i]));
+      for (Index j = 0; j < cols; ++j)
+        out(Index(i), j) = typename M::Scalar(value(v[i][std::size_t(j)], json_child(pi, std::size_t(j))));
+    }
+    return out;
+  }
+
+  // Verifies the file's gea.self_check against the loaded model; false when
+  // the file has none. A malformed key and a failed example are format_errors.
+  template <class S>
+  static bool verify_self_check(const TokenizerModelT<S>& t, const SafetensorsFile& f, const char* entry) {
+    const auto meta = f.metadata().find(tokenizer_self_check_key);
+    if (meta == f.metadata().end()) return false;
+    const std::string source = "'" + f.path() + "' " + tokenizer_self_check_key;
+    const nlohmann::json j = parse_json(meta->second, entry, source);
+    const JsonReader r(entry, source);
+    r.only_keys(j, "", {"version", "embodiments"});
+    r.integer(j, "", "version", 1, 1);
+    const auto& embodiments = r.member(j, "", "embodiments");
+    if (!embodiments.is_array()) r.fail("/embodiments", "expected an array, got ", describe_json(embodiments));
+    const auto number = [&](const nlohmann::json& v, const std::string& p) { return r.number_value(v, p); };
+    const auto id = [&](const nlohmann::json& v, const std::string& p) {
+      return r.integer_value(v, p, 0, std::numeric_limits<std::int32_t>::max());
+    };
+    for (std::size_t i = 0; i < embodiments.size(); ++i) {
+      const nlohmann::json& ej = embodiments[i];
+      const std::string p = json_child("/embodiments", i);
+      r.only_keys(ej, p, {"name", "actions", "ids", "decoded"});
+      const std::string name = r.string(ej, p, "name");
+      if (!t.embodiments().contains(name))
+        r.fail(json_child(p, "name"), "embodiment '", name, "' is not in the config");
+      const Embodiment& e = t.embodiments().get(name);
+      const auto actions = read_rows<RowMatrix<S>>(r, ej, p, "actions", -1, e.dim, number);
+      const auto ids = read_rows<IndexMatrix>(r, ej, p, "ids", actions.rows(), t.config().rvq.levels, id);
+      const auto decoded = read_rows<RowMatrix<S>>(r, ej, p, "decoded", actions.rows(), e.dim, number);
+      const auto codes = r.convert(json_child(p, "ids"), [&] { return t.token_map().to_codes(ids); });
+      const auto fail = [&](Index row, auto&&... what) {
+        detail::fail<format_error>(entry, ": '", f.path(), "' self-check failed for embodiment '", name,
+                                   "', example ", row, ": ", what...,
+                                   "; the weights may be transposed or misordered");
+      };
+      const IndexMatrix got = t.encode(actions, name);
+      for (Index row = 0; row < actions.rows(); ++row)
+        if (got.row(row) != ids.row(row)) check_tie(t, e, actions.row(row), codes.row(row), got.row(row), ids.row(row), [&](auto&&... what) { fail(row, what...); });
+      const RowMatrix<S> out = t.decode_codes(codes, name);
+      for (Index row = 0; row < actions.rows(); ++row) {
+        double worst = 0;
+        for (Index c = 0; c < e.dim; ++c)
+          worst = std::max(worst, std::abs(double(out(row, c)) - double(decoded(row, c))) /
+                                      std::max(1.0, std::abs(double(decoded(row, c)))));
+        if (!(worst <= self_check_tolerance))
+          fail(row, "decoded action differs by ", worst, " (tolerance 1e-4)");
+      }
+    }
+    return true;
+  }
+
+  // An example whose ids differ from the stored ones passes only at a tie:
+  // walking the stored codes level by level, each must be as near the
+  // residual as the nearest code up to float rounding of the distances.
+  template <class S, class Row, class CodeRow, class IdRow, class Fail>
+  static void check_tie(const TokenizerModelT<S>& t, const Embodiment& e, const Row& action, const CodeRow& codes,
+                        const IdRow& got, const IdRow& stored, Fail fail) {
+    const TokenizerConfig& c = t.config();
+    RowMatrix<S> x = RowMatrix<S>::Zero(1, c.padded_dim);
+    x.leftCols(e.dim) = e.normalizer.normalize(action);
+    RowMatrix<S> residual = t.encoder().predict(x);
+    const Index k = c.rvq.codebook_size, d = c.rvq.dim;
+    for (Index level = 0; level < c.rvq.levels; ++level) {
+      const Eigen::Map<const RowMatrix<S>> book(t.rvq().codebooks().data() + level * k * d, k, d);
+      const Vector<S> dist = (book.rowwise() - residual.row(0)).rowwise().squaredNorm();
+      const S nearest = dist.minCoeff();
+      const Index code = codes(0, level);
+      const double scale = double(residual.squaredNorm()) + double(book.row(code).squaredNorm());
+      if (double(dist(code)) - double(nearest) > self_check_tie * scale)
+        fail("token ", level, " is ", got(0, level), ", expected ", stored(0, level), " (squared distance ",
+             double(nearest), " against ", double(dist(code)), " for the stored code; tie tolerance 1e-4)");
+      residual.row(0) -= book.row(code);
+    }
   }
 
   // gea.train and the AdamW moments of a training checkpoint, every value

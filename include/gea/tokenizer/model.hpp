@@ -55,35 +55,58 @@ constexpr void require_tokenizer_io() {
                 "gea: saving or loading a tokenizer needs #include <gea/tokenizer/io.hpp> (or <gea/tokenizer.hpp>)");
 }
 
-/// The four load() overloads of a tokenizer type, written once: from a path
-/// or a SafetensorsFile already in memory, with gea.config from the file or
-/// with the caller's config (a plain state_dict; a gea.config in the file is
-/// then ignored, and every tensor's shape is checked against it).
+/// The load() overloads of a tokenizer type, written once: from a path or a
+/// SafetensorsFile already in memory, with gea.config from the file or with
+/// the caller's config (a plain state_dict; a gea.config in the file is then
+/// ignored, and every tensor's shape is checked against it), with default
+/// TokenizerLoadOptions or the caller's.
 template <class Model>
 struct TokenizerLoaders {
   template <class Io = TokenizerIo>
   static Model load(const std::string& path, TokenizerLoadReport* report = nullptr) {
-    return read<Io>(path, nullptr, report);
+    return read<Io>(path, nullptr, TokenizerLoadOptions{}, report);
   }
   template <class Io = TokenizerIo>
   static Model load(const std::string& path, const TokenizerConfig& config, TokenizerLoadReport* report = nullptr) {
-    return read<Io>(path, &config, report);
+    return read<Io>(path, &config, TokenizerLoadOptions{}, report);
   }
   template <class Io = TokenizerIo>
   static Model load(const SafetensorsFile& file, TokenizerLoadReport* report = nullptr) {
-    return read<Io>(file, nullptr, report);
+    return read<Io>(file, nullptr, TokenizerLoadOptions{}, report);
   }
   template <class Io = TokenizerIo>
   static Model load(const SafetensorsFile& file, const TokenizerConfig& config,
                     TokenizerLoadReport* report = nullptr) {
-    return read<Io>(file, &config, report);
+    return read<Io>(file, &config, TokenizerLoadOptions{}, report);
+  }
+  template <class Io = TokenizerIo>
+  static Model load(const std::string& path, const TokenizerLoadOptions& options,
+                    TokenizerLoadReport* report = nullptr) {
+    return read<Io>(path, nullptr, options, report);
+  }
+  template <class Io = TokenizerIo>
+  static Model load(const std::string& path, const TokenizerConfig& config, const TokenizerLoadOptions& options,
+                    TokenizerLoadReport* report = nullptr) {
+    return read<Io>(path, &config, options, report);
+  }
+  template <class Io = TokenizerIo>
+  static Model load(const SafetensorsFile& file, const TokenizerLoadOptions& options,
+                    TokenizerLoadReport* report = nullptr) {
+    return read<Io>(file, nullptr, options, report);
+  }
+  template <class Io = TokenizerIo>
+  static Model load(const SafetensorsFile& file, const TokenizerConfig& config, const TokenizerLoadOptions& options,
+                    TokenizerLoadReport* report = nullptr) {
+    return read<Io>(file, &config, options, report);
   }
 
  private:
   template <class Io, class Source>
-  static Model read(const Source& source, const TokenizerConfig* config, TokenizerLoadReport* report) {
+  static Model read(const Source& source, const TokenizerConfig* config, const TokenizerLoadOptions& options,
+                    TokenizerLoadReport* report) {
     require_tokenizer_io<Io>();
-    if constexpr (is_complete<Io>::value) return Io::template load<Model>(source, Model::load_entry, config, report);
+    if constexpr (is_complete<Io>::value)
+      return Io::template load<Model>(source, Model::load_entry, config, options, report);
   }
 };
 
@@ -344,11 +367,13 @@ class TokenizerModelT : public detail::TokenizerLoaders<TokenizerModelT<Scalar>>
     detail::require_tokenizer_io<Io>();
     if constexpr (detail::is_complete<Io>::value) Io::save(*this, path);
   }
-  // load(path), load(path, config), load(file), load(file, config): reads
+  // load(path), load(path, config), load(file), load(file, config), each
+  // also with TokenizerLoadOptions after the config: reads
   // weights or a training checkpoint for inference, with no gradient or
   // optimiser memory and no random initialisation of weights that are then
   // overwritten. A gea.config field missing from the file takes GEA's default
-  // and `report` lists it; a file without EMA tensors gets a fresh EMA state.
+  // and `report` lists it; a file without EMA tensors gets a fresh EMA state;
+  // a file with gea.self_check is verified against it (gea/tokenizer/io.hpp).
   using detail::TokenizerLoaders<TokenizerModelT>::load;
   static constexpr const char* load_entry = "gea::TokenizerModel::load()";
 
