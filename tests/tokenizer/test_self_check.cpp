@@ -7,6 +7,7 @@
 #include <functional>
 #include <gea/tokenizer.hpp>
 #include <map>
+#include <set>
 #include <nlohmann/json.hpp>
 #include <string>
 
@@ -56,13 +57,15 @@ std::string rewrite(const gea::ActionTokenizer& t, const std::string& name,
   for (const auto& n : f.names()) {
     const auto shape = f.shape(n);
     const auto v = f.tensor<float>(n);
-    if (shape.size() == 2) values[n] = Eigen::Map<const Mat>(v.data(), shape[0], shape[1]);
+    // Matrices as they are, the codebooks [Q, K, D] as Q*K rows of D.
+    if (shape.size() >= 2)
+      values[n] = Eigen::Map<const Mat>(v.data(), gea::Index(v.size()) / shape.back(), shape.back());
   }
   tensors(values);
   gea::SafetensorsWriter w;
   for (const auto& n : f.names()) {
     if (values.count(n)) {
-      w.add(n, values[n]);
+      w.add_tensor<float>(n, f.shape(n), values[n].data());
     } else {
       const auto v = f.tensor<float>(n);
       w.add_tensor<float>(n, f.shape(n), v.data());
@@ -132,6 +135,41 @@ TEST_CASE("a transposed encoder weight fails the self-check", "[tokenizer][self_
                           Contains("; the weights may be transposed or misordered"));
   REQUIRE_THROWS_WITH(gea::ActionTokenizer::load(path), Contains("gea::ActionTokenizer::load()") &&
                                                             Contains("self-check failed"));
+  std::remove(path.c_str());
+}
+
+TEST_CASE("ids that differ from the stored ones only at a tie pass the self-check", "[tokenizer][self_check]") {
+  // A copy of a stored level-0 code at a lower unused index: encode now picks
+  // the copy (ties go to the lowest index) where the file says the original.
+  const gea::ActionTokenizer t = trained();
+  const nlohmann::json j = self_check_of(t);
+  const std::int32_t offset = t.config().token_offset;
+  std::set<std::int32_t> used;
+  for (const auto& e : j["embodiments"])
+    for (const auto& row : e["ids"]) used.insert(row[0].get<std::int32_t>() - offset);
+  const std::int32_t original = *used.rbegin();
+  std::int32_t copy = 0;
+  while (used.count(copy)) ++copy;
+  REQUIRE(copy < original);
+  const std::string path = rewrite(t, "tie.safetensors", [&](std::map<std::string, Mat>& v) {
+    Mat& books = v.at("rvq.codebooks");  // level 0 holds rows [0, K)
+    books.row(copy) = books.row(original);
+  });
+  gea::TokenizerLoadReport report;
+  const auto back = gea::TokenizerModel::load(path, &report);
+  REQUIRE(report.self_checked);
+  // The check did meet ids that differ: an example stored with the original now encodes to the copy.
+  bool differs = false;
+  for (const auto& e : j["embodiments"]) {
+    const auto& rows = e["actions"];
+    Mat actions(gea::Index(rows.size()), gea::Index(rows[0].size()));
+    for (gea::Index r = 0; r < actions.rows(); ++r)
+      for (gea::Index c = 0; c < actions.cols(); ++c) actions(r, c) = rows[std::size_t(r)][std::size_t(c)];
+    const gea::IndexMatrix ids = back.encode(actions, e["name"].get<std::string>());
+    for (gea::Index r = 0; r < ids.rows(); ++r)
+      differs = differs || (e["ids"][std::size_t(r)][0] == original + offset && ids(r, 0) == copy + offset);
+  }
+  REQUIRE(differs);
   std::remove(path.c_str());
 }
 

@@ -21,10 +21,10 @@
 // Both formats carry a self-check in the metadata key "gea.self_check", so that
 // weights transposed or misordered on their way from another framework fail
 // at load instead of decoding nonsense: for the first 4 embodiments by name
-// (byte order, as gea.config lists them), 4 actions in raw units (the normaliser's inverse of the
-// centre 0, the corners -1 and +1, and 0.5, -0.5, 0.5, ... in normalised
-// units), their token ids and the actions decoded from those ids, as computed
-// by the model that was saved:
+// (byte order, as gea.config lists them), 4 actions in raw units (the
+// normaliser's inverse of the centre 0, the corners -1 and +1, and 0.5, -0.5,
+// 0.5, ... in normalised units), their token ids and the actions decoded from
+// those ids, as computed by the model that was saved:
 //   {"version": 1, "embodiments": [{"name": "arm7", "actions": [[...] x 4],
 //    "ids": [[...] x 4], "decoded": [[...] x 4]}]}
 // load() re-encodes the actions and decodes the stored ids: ids must match
@@ -558,7 +558,9 @@ struct TokenizerIo {
       };
       const IndexMatrix got = t.encode(actions, name);
       for (Index row = 0; row < actions.rows(); ++row)
-        if (got.row(row) != ids.row(row)) check_tie(t, e, actions.row(row), codes.row(row), got.row(row), ids.row(row), [&](auto&&... what) { fail(row, what...); });
+        if (got.row(row) != ids.row(row))
+          check_tie(t, e, actions.row(row), codes.row(row), got.row(row), ids.row(row),
+                    [&](auto&&... what) { fail(row, what...); });
       const RowMatrix<S> out = t.decode_codes(codes, name);
       for (Index row = 0; row < actions.rows(); ++row) {
         double worst = 0;
