@@ -221,3 +221,11 @@ TEST_CASE("gradients are allocated when training first needs them", "[mlp]") {
   GEA_REQUIRE_THROWS(m.backward(gea::RowMatrix<float>::Ones(2, 4)), gea::shape_error,
                      Catch::Contains("gradient buffer"));
 }
+
+TEST_CASE("an MLP without layers refuses inference with a logic_error", "[mlp][errors]") {
+  const gea::Mlp empty;
+  REQUIRE(empty.in_features() == 0);
+  REQUIRE(empty.out_features() == 0);
+  GEA_REQUIRE_THROWS(empty.predict(gea::RowMatrix<float>::Zero(2, 3)), gea::logic_error,
+                     Catch::Contains("gea::Mlp::predict_into(): the MLP has no layers"));
+}

@@ -182,8 +182,8 @@ class MlpT {
  public:
   Index num_layers() const { return widths_.empty() ? 0 : static_cast<Index>(widths_.size()) - 1; }
   const std::vector<Index>& widths() const { return widths_; }
-  Index in_features() const { return widths_.front(); }
-  Index out_features() const { return widths_.back(); }
+  Index in_features() const { return widths_.empty() ? 0 : widths_.front(); }
+  Index out_features() const { return widths_.empty() ? 0 : widths_.back(); }
   Activation activation() const { return activation_; }
 
   /// All parameters, flat: layer 0 weight [out x in] row-major, layer 0 bias, layer 1 ...

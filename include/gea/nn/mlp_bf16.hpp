@@ -63,8 +63,8 @@ class MlpBf16 {
 
   Index num_layers() const { return widths_.empty() ? 0 : static_cast<Index>(widths_.size()) - 1; }
   const std::vector<Index>& widths() const { return widths_; }
-  Index in_features() const { return widths_.front(); }
-  Index out_features() const { return widths_.back(); }
+  Index in_features() const { return widths_.empty() ? 0 : widths_.front(); }
+  Index out_features() const { return widths_.empty() ? 0 : widths_.back(); }
   Activation activation() const { return activation_; }
 
   /// Bytes of bfloat16 weights held, the zero padding of each row to a
