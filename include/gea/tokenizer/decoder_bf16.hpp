@@ -3,11 +3,11 @@
 // precision for the decoder).
 //
 // At batch 1, decoding is a chain of matrix-vector products bound by the
-// weight bytes read: 151 MB in float32 for GEA's decoder, 76 MB in bfloat16.
+// weight bytes read, which bfloat16 halves.
 // The decoder is gea::MlpBf16 (gea/nn/mlp_bf16.hpp): weights rounded to nearest
-// even, biases, activations and sums in float32. Measured on GEA's decoder
-// with torch-default weights, the outputs are within about 0.4% of the
-// largest float32 output (tests/core/test_bf16.cpp bounds it).
+// even, biases, activations and sums in float32. The outputs differ from
+// float32's by the weights' rounding alone: tests/core/test_bf16.cpp bounds it
+// layer by layer, and docs/tokenizer.md gives the figure at GEA's size.
 //
 // The object copies what decoding needs from a TokenizerModel (codebooks,
 // token map, embodiments and the rounded decoder), so it does not refer to the
