@@ -22,7 +22,10 @@
 #include <cstdlib>
 #include <cstring>
 #include <initializer_list>
+#include <exception>
 #include <string>
+#include <string_view>
+#include <vector>
 
 #include "gea/error.hpp"
 #include "gea/matrix.hpp"
@@ -47,58 +50,62 @@ class Communicator {
   virtual int size() const = 0;
   bool is_root() const { return rank() == 0; }
 
-  /// data[i] <- sum over ranks of data[i].
-  void all_reduce_sum(float* data, std::size_t count) {
+  /// data[i] <- sum over ranks of data[i]. `tag` names what is reduced
+  /// ("policy.gradients"): every rank passes the same tag to the same call,
+  /// and an implementation that checks calls (MpiCommunicator) refuses ranks
+  /// whose tags differ, which a count alone cannot tell apart (two buffers of
+  /// the same size). gea's own collectives all pass one.
+  void all_reduce_sum(float* data, std::size_t count, std::string_view tag = {}) {
     check_buffer(data, count, "all_reduce_sum");
-    if (count > 0) do_all_reduce_sum(data, count);
+    if (count > 0) do_all_reduce_sum(data, count, tag);
   }
-  void all_reduce_sum(double* data, std::size_t count) {
+  void all_reduce_sum(double* data, std::size_t count, std::string_view tag = {}) {
     check_buffer(data, count, "all_reduce_sum");
-    if (count > 0) do_all_reduce_sum(data, count);
+    if (count > 0) do_all_reduce_sum(data, count, tag);
   }
   /// data[i] <- mean over ranks of data[i] (the sum divided by size()).
-  void all_reduce_mean(float* data, std::size_t count) {
-    all_reduce_sum(data, count);
+  void all_reduce_mean(float* data, std::size_t count, std::string_view tag = {}) {
+    all_reduce_sum(data, count, tag);
     divide(data, count);
   }
-  void all_reduce_mean(double* data, std::size_t count) {
-    all_reduce_sum(data, count);
+  void all_reduce_mean(double* data, std::size_t count, std::string_view tag = {}) {
+    all_reduce_sum(data, count, tag);
     divide(data, count);
   }
 
   /// data <- root's data.
-  void broadcast(float* data, std::size_t count, int root = 0) {
+  void broadcast(float* data, std::size_t count, int root = 0, std::string_view tag = {}) {
     check_buffer(data, count, "broadcast");
     check_root(root, "broadcast");
-    if (count > 0) do_broadcast(data, count, root);
+    if (count > 0) do_broadcast(data, count, root, tag);
   }
-  void broadcast(double* data, std::size_t count, int root = 0) {
+  void broadcast(double* data, std::size_t count, int root = 0, std::string_view tag = {}) {
     check_buffer(data, count, "broadcast");
     check_root(root, "broadcast");
-    if (count > 0) do_broadcast(data, count, root);
+    if (count > 0) do_broadcast(data, count, root, tag);
   }
-  void broadcast_bytes(void* data, std::size_t bytes, int root = 0) {
+  void broadcast_bytes(void* data, std::size_t bytes, int root = 0, std::string_view tag = {}) {
     check_buffer(data, bytes, "broadcast_bytes");
     check_root(root, "broadcast_bytes");
-    if (bytes > 0) do_broadcast_bytes(data, bytes, root);
+    if (bytes > 0) do_broadcast_bytes(data, bytes, root, tag);
   }
 
   /// The same on a whole Eigen vector or matrix (contiguous by construction).
   template <class Derived>
-  void all_reduce_sum(Eigen::PlainObjectBase<Derived>& x) {
-    all_reduce_sum(x.data(), std::size_t(x.size()));
+  void all_reduce_sum(Eigen::PlainObjectBase<Derived>& x, std::string_view tag = {}) {
+    all_reduce_sum(x.data(), std::size_t(x.size()), tag);
   }
   template <class Derived>
-  void all_reduce_mean(Eigen::PlainObjectBase<Derived>& x) {
-    all_reduce_mean(x.data(), std::size_t(x.size()));
+  void all_reduce_mean(Eigen::PlainObjectBase<Derived>& x, std::string_view tag = {}) {
+    all_reduce_mean(x.data(), std::size_t(x.size()), tag);
   }
   template <class Derived>
-  void broadcast(Eigen::PlainObjectBase<Derived>& x, int root = 0) {
-    broadcast(x.data(), std::size_t(x.size()), root);
+  void broadcast(Eigen::PlainObjectBase<Derived>& x, int root = 0, std::string_view tag = {}) {
+    broadcast(x.data(), std::size_t(x.size()), root, tag);
   }
 
   /// Returns once every rank has called it.
-  void barrier() { do_barrier(); }
+  void barrier(std::string_view tag = {}) { do_barrier(tag); }
 
   /// Ends every process of the group with exit status `code`, after printing
   /// `message` on this rank's stderr. For a rank that cannot go on (an
@@ -113,12 +120,12 @@ class Communicator {
   }
 
  protected:
-  virtual void do_all_reduce_sum(float* data, std::size_t count) = 0;
-  virtual void do_all_reduce_sum(double* data, std::size_t count) = 0;
-  virtual void do_broadcast(float* data, std::size_t count, int root) = 0;
-  virtual void do_broadcast(double* data, std::size_t count, int root) = 0;
-  virtual void do_broadcast_bytes(void* data, std::size_t bytes, int root) = 0;
-  virtual void do_barrier() = 0;
+  virtual void do_all_reduce_sum(float* data, std::size_t count, std::string_view tag) = 0;
+  virtual void do_all_reduce_sum(double* data, std::size_t count, std::string_view tag) = 0;
+  virtual void do_broadcast(float* data, std::size_t count, int root, std::string_view tag) = 0;
+  virtual void do_broadcast(double* data, std::size_t count, int root, std::string_view tag) = 0;
+  virtual void do_broadcast_bytes(void* data, std::size_t bytes, int root, std::string_view tag) = 0;
+  virtual void do_barrier(std::string_view tag) = 0;
   /// Must not return.
   [[noreturn]] virtual void do_abort(int code) = 0;
 
@@ -148,14 +155,47 @@ class SingleProcess final : public Communicator {
   int size() const override { return 1; }
 
  protected:
-  void do_all_reduce_sum(float*, std::size_t) override {}
-  void do_all_reduce_sum(double*, std::size_t) override {}
-  void do_broadcast(float*, std::size_t, int) override {}
-  void do_broadcast(double*, std::size_t, int) override {}
-  void do_broadcast_bytes(void*, std::size_t, int) override {}
-  void do_barrier() override {}
+  void do_all_reduce_sum(float*, std::size_t, std::string_view) override {}
+  void do_all_reduce_sum(double*, std::size_t, std::string_view) override {}
+  void do_broadcast(float*, std::size_t, int, std::string_view) override {}
+  void do_broadcast(double*, std::size_t, int, std::string_view) override {}
+  void do_broadcast_bytes(void*, std::size_t, int, std::string_view) override {}
+  void do_barrier(std::string_view) override {}
   [[noreturn]] void do_abort(int code) override { std::_Exit(code); }
 };
+
+/// Runs `f` and returns what it threw (null if nothing): how a rank holds its
+/// error back until agree_across_ranks(), instead of throwing it past the
+/// collectives the other ranks are about to make.
+template <class F>
+std::exception_ptr capture_error(F&& f) {
+  try {
+    f();
+  } catch (...) {
+    return std::current_exception();
+  }
+  return nullptr;
+}
+
+/// gea's one rank-failure protocol, collective: every rank calls it at the
+/// same point with `failure` (what capture_error() caught since the last such
+/// point, or null) and `count` values to be summed over the ranks alongside
+/// (one all-reduce for both). A rank that failed rethrows its own error; the
+/// others throw a value_error naming `where` and `when` ("at step 12"), so
+/// every rank leaves together and none waits in a collective that a failed
+/// rank never makes. Otherwise values[i] <- their sum over the ranks.
+inline void agree_across_ranks(Communicator& comm, double* values, std::size_t count, std::exception_ptr failure,
+                               const char* where, const std::string& when = {}, std::string_view tag = {}) {
+  if (values == nullptr && count > 0)
+    detail::fail<value_error>("gea::agree_across_ranks(): null buffer for ", count, " values");
+  std::vector<double> totals(values, values + count);
+  totals.push_back(failure ? 1.0 : 0.0);
+  comm.all_reduce_sum(totals.data(), totals.size(), tag.empty() ? std::string_view(where) : tag);
+  if (failure) std::rethrow_exception(failure);
+  if (totals.back() > 0)
+    detail::fail<value_error>(where, ": ", totals.back(), " other rank(s) failed", when, " (their errors say why)");
+  for (std::size_t i = 0; i < count; ++i) values[i] = totals[i];
+}
 
 /// Every buffer <- root's, in order: how training starts every rank from
 /// rank 0's parameters.

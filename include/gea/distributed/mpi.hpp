@@ -35,6 +35,7 @@
 #include <cstdint>
 #include <exception>
 #include <string>
+#include <string_view>
 #include <thread>
 
 #include "gea/distributed/communicator.hpp"
@@ -105,22 +106,22 @@ class MpiCommunicator final : public Communicator {
   bool failed() const { return failed_; }
 
  protected:
-  void do_all_reduce_sum(float* data, std::size_t count) override {
+  void do_all_reduce_sum(float* data, std::size_t count, std::string_view) override {
     reduce(data, count, MPI_FLOAT, sizeof(float), kReduceFloat, "all_reduce_sum(float)");
   }
-  void do_all_reduce_sum(double* data, std::size_t count) override {
+  void do_all_reduce_sum(double* data, std::size_t count, std::string_view) override {
     reduce(data, count, MPI_DOUBLE, sizeof(double), kReduceDouble, "all_reduce_sum(double)");
   }
-  void do_broadcast(float* data, std::size_t count, int root) override {
+  void do_broadcast(float* data, std::size_t count, int root, std::string_view) override {
     bcast(data, count, MPI_FLOAT, sizeof(float), root, kBroadcastFloat, "broadcast(float)");
   }
-  void do_broadcast(double* data, std::size_t count, int root) override {
+  void do_broadcast(double* data, std::size_t count, int root, std::string_view) override {
     bcast(data, count, MPI_DOUBLE, sizeof(double), root, kBroadcastDouble, "broadcast(double)");
   }
-  void do_broadcast_bytes(void* data, std::size_t bytes, int root) override {
+  void do_broadcast_bytes(void* data, std::size_t bytes, int root, std::string_view) override {
     bcast(data, bytes, MPI_BYTE, 1, root, kBroadcastBytes, "broadcast_bytes()");
   }
-  void do_barrier() override {
+  void do_barrier(std::string_view) override {
     static constexpr const char* what = "barrier()";
     agree(kBarrier, 0, -1, what);
     run([&] { return MPI_Barrier(comm_); }, [&](MPI_Request* r) { return MPI_Ibarrier(comm_, r); }, what);

@@ -400,27 +400,12 @@ class ActionTokenizerT : public TokenizerModelT<Scalar>, public detail::Tokenize
       f();
       return nullptr;
     }
-    try {
-      f();
-    } catch (...) {
-      return std::current_exception();
-    }
-    return nullptr;
+    return capture_error(std::forward<F>(f));
   }
 
-  // The one rank-failure protocol: `values` are summed over the ranks along
-  // with the count of ranks that failed; a rank that failed rethrows its own
-  // error and the others throw a value_error naming `where` and `when`, so
-  // that all of them leave the call together.
   void agree_across_ranks(double* values, std::size_t n, std::exception_ptr failure, const char* where,
                           const std::string& when) const {
-    std::vector<double> totals(values, values + n);
-    totals.push_back(failure ? 1.0 : 0.0);
-    comm_->all_reduce_sum(totals.data(), totals.size());
-    if (failure) std::rethrow_exception(failure);
-    if (totals.back() > 0)
-      detail::fail<value_error>(where, ": ", totals.back(), " other rank(s) failed", when, " (their errors say why)");
-    for (std::size_t i = 0; i < n; ++i) values[i] = totals[i];
+    gea::agree_across_ranks(*comm_, values, n, std::move(failure), where, when);
   }
 
   // What a refused step restores: the quantiser (Q*K*D values, small next to
