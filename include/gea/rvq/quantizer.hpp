@@ -114,7 +114,7 @@ class ResidualVQT {
   /// Codebooks from elsewhere (a checkpoint, another framework): Q*K*D values,
   /// flat [Q, K, D] row-major, all finite; the quantiser is then initialised.
   /// The EMA state is left as it is (set_ema_state() sets it).
-  void set_codebooks(const Eigen::Ref<const VectorType>& codebooks) {
+  void set_codebooks(const ConstVectorRef<Scalar>& codebooks) {
     static constexpr const char* where = "gea::ResidualVQ::set_codebooks()";
     check_buffers(where);
     if (codebooks.size() != codebooks_.size())
@@ -127,7 +127,7 @@ class ResidualVQT {
   }
 
   /// EMA counts (Q*K values, finite and >= 0) and sums (Q*K*D, finite).
-  void set_ema_state(const Eigen::Ref<const VectorType>& counts, const Eigen::Ref<const VectorType>& sums) {
+  void set_ema_state(const ConstVectorRef<Scalar>& counts, const ConstVectorRef<Scalar>& sums) {
     static constexpr const char* where = "gea::ResidualVQ::set_ema_state()";
     check_buffers(where);
     if (counts.size() != ema_counts_.size() || sums.size() != ema_sums_.size())

@@ -179,12 +179,12 @@ class TokenizerModelT : public detail::TokenizerLoaders<TokenizerModelT<Scalar>>
   /// Replaces the codebooks (Q*K*D finite values, flat [Q, K, D]) and marks
   /// them initialised; drops the compiled tables. The EMA state is kept
   /// unless set_ema_state() replaces it.
-  void set_codebooks(const Eigen::Ref<const Vector<Scalar>>& codebooks) {
+  void set_codebooks(const ConstVectorRef<Scalar>& codebooks) {
     rvq_.set_codebooks(codebooks);
     clear_detokenizer();
   }
   /// Replaces the EMA counts [Q, K] and sums [Q, K, D] (ResidualVQ::set_ema_state()).
-  void set_ema_state(const Eigen::Ref<const Vector<Scalar>>& counts, const Eigen::Ref<const Vector<Scalar>>& sums) {
+  void set_ema_state(const ConstVectorRef<Scalar>& counts, const ConstVectorRef<Scalar>& sums) {
     rvq_.set_ema_state(counts, sums);
   }
 
