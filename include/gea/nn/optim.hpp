@@ -157,7 +157,7 @@ class AdamWT {
   // infinity if one would be non-finite. The dry run writes nothing (the
   // const_cast above never reaches a store).
   template <bool Write, class Params>
-  double update(Params& params, const Eigen::Ref<const VectorType>& grads, double lr, const char* where) {
+  double update(Params& params, const ConstVectorRef<Scalar>& grads, double lr, const char* where) {
     if (params.size() != size() || grads.size() != size())
       detail::fail<shape_error>(where, ": expected ", size(), " parameters and gradients, got ",
                                 params.size(), " and ", grads.size());
