@@ -159,8 +159,6 @@ RunResult train(std::uint64_t seed, const Config& cfg, gea::Communicator& comm) 
   gea::PpoOptions ppo;
   ppo.value_loss = gea::ValueLoss::clipped_max;
   ppo.entropy_coef = 0.01;
-  gea::PpoOptions local_ppo = ppo;
-  local_ppo.normalize_advantages = false;
   gea::MinibatchSampler sampler(kSteps, kEnvs, {kEpochs, kMinibatches, gea::MinibatchOver::samples});
   // The generator the sampler used to seed itself with: the same minibatches,
   // and the same on every rank, so that rank minibatches j make one.
@@ -221,8 +219,7 @@ RunResult train(std::uint64_t seed, const Config& cfg, gea::Communicator& comm) 
         batch.entropies = head.entropies();
         batch.values = value.forward(x).col(0);
         gea::gather_ppo_batch_into(rollout, idx, batch, buffers);
-        if (ranks > 1) gea::normalize_advantages(comm, buffers.advantages);  // over every rank's share
-        gea::ppo_loss_into(batch, ranks > 1 ? local_ppo : ppo, last, loss_workspace);
+        gea::ppo_loss_into(comm, batch, ppo, last, loss_workspace);  // advantages normalised over every rank's share
         kl += last.approx_kl_k3;
         clipfrac += last.clip_fraction;
         ++minibatches;

@@ -27,6 +27,12 @@ gea_mpi_program(equivalence_ppo)
 add_test(NAME mpi_equivalence_ppo COMMAND ${gea_mpirun} $<TARGET_FILE:mpi_equivalence_ppo> ${MPIEXEC_POSTFLAGS})
 set_tests_properties(mpi_equivalence_ppo PROPERTIES ENVIRONMENT "${gea_mpi_env}" TIMEOUT 300)
 
+# NaN on one rank in the RL collectives: every rank leaves with an error, none
+# hangs (a Catch2 session on every rank that checks both ranks' errors).
+gea_mpi_program(rl_failure)
+add_test(NAME mpi_rl_failure COMMAND ${gea_mpirun} $<TARGET_FILE:mpi_rl_failure> ${MPIEXEC_POSTFLAGS})
+set_tests_properties(mpi_rl_failure PROPERTIES ENVIRONMENT "${gea_mpi_env}" TIMEOUT 30)
+
 # A rank that fails makes the whole job stop with an error, well within
 # WITHIN seconds (the CTest timeout is the backstop against a hang).
 gea_mpi_program(failure)

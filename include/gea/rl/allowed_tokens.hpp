@@ -103,8 +103,9 @@ class AllowedTokens {
 class RowSets {
  public:
   RowSets(std::int32_t all_rows) : all_(all_rows) {}  // NOLINT: implicit on purpose
+  /// A vector of one set index per row (a matrix is a shape_error).
   template <class Derived>
-  RowSets(const Eigen::MatrixBase<Derived>& per_row) : per_row_(per_row), all_(-1) {}  // NOLINT
+  RowSets(const Eigen::MatrixBase<Derived>& per_row) : per_row_(checked(per_row)), all_(-1) {}  // NOLINT
   RowSets(const std::vector<std::int32_t>& per_row)  // NOLINT
       : per_row_(Eigen::Map<const TokenIdVector>(per_row.data(), Index(per_row.size()))), all_(-1) {}
 
@@ -113,6 +114,14 @@ class RowSets {
   std::int32_t operator[](Index row) const { return all_ >= 0 ? all_ : per_row_(row); }
 
  private:
+  template <class Derived>
+  static TokenIdVector checked(const Eigen::MatrixBase<Derived>& per_row) {
+    detail::require_vector(per_row, "gea::RowSets::RowSets()", "per_row");
+    TokenIdVector v(per_row.size());
+    for (Index i = 0; i < v.size(); ++i) v(i) = std::int32_t(per_row.derived()(i));
+    return v;
+  }
+
   TokenIdVector per_row_;
   std::int32_t all_;
 };

@@ -7,13 +7,16 @@
 #include <Eigen/Core>
 #include <algorithm>
 #include <cmath>
+#include <cstdint>
 #include <limits>
 #include <string_view>
+#include <vector>
 
 #include "gea/detail/enum_names.hpp"
 #include "gea/error.hpp"
 #include "gea/matrix.hpp"
 #include "gea/rl/ppo_batch.hpp"
+#include "gea/rl/types.hpp"
 
 namespace gea {
 
@@ -60,6 +63,12 @@ struct PpoOptions {
   double entropy_coef = 0.0;  // gea's default; GEA's 1e-4 is in RlPreset::gea() (gea/rl/preset.hpp)
   EntropyNormalization entropy_normalization = EntropyNormalization::none;
   bool normalize_advantages = true;
+  /// 0: the advantages of a minibatch are normalised as one pool. K > 0: the
+  /// batch's task_ids (each in [0, K)) say which task each step belongs to,
+  /// and each task is normalised with its own mean and standard deviation, so
+  /// a benchmark with small rewards keeps advantages of size 1 beside one with
+  /// large rewards (gea's choice for multi-task RL; docs/rl.md).
+  std::int32_t num_tasks = 0;
 
   void validate() const {
     static constexpr const char* where = "gea::PpoOptions::validate()";
@@ -70,6 +79,7 @@ struct PpoOptions {
     non_negative("clip", clip);
     non_negative("value_clip", value_clip);
     non_negative("value_coef", value_coef);
+    if (num_tasks < 0) detail::fail<value_error>(where, ": num_tasks must be >= 0, got ", num_tasks);
     if (!std::isfinite(entropy_coef))
       detail::fail<value_error>(where, ": entropy_coef must be finite, got ", entropy_coef);
     if (value_loss != ValueLoss::none && value_loss != ValueLoss::mse && value_loss != ValueLoss::clipped_max &&
@@ -100,17 +110,14 @@ struct PpoResultT {
 using PpoResult = PpoResultT<float>;
 using PpoResultD = PpoResultT<double>;
 
-namespace detail {
-// Every entry of `m` in double into `out`, in row-major order (t * E + e for a
-// T x E matrix); a vector in its own order.
-template <class Derived>
-void flat_row_major_into(const Eigen::MatrixBase<Derived>& m, Eigen::ArrayXd& out) {
-  if (m.rows() == 1 || m.cols() == 1)
-    out = m.derived().reshaped().template cast<double>().array();
-  else
-    out = m.derived().template reshaped<Eigen::RowMajor>().template cast<double>().array();
-}
-}  // namespace detail
+/// The mean and unbiased standard deviation (N - 1) of some advantages, and
+/// how many there were. A task with one step has std 0; one with none, count 0.
+struct AdvantageMoments {
+  double mean = 0;
+  double std = 0;
+  double count = 0;
+};
+
 
 namespace detail {
 // explained_variance() with its two double arrays in the caller's storage.
@@ -148,13 +155,16 @@ double explained_variance(const Eigen::MatrixBase<DA>& prediction, const Eigen::
 /// nothing is allocated.
 struct PpoLossWorkspace {
   Eigen::ArrayXd target, residual, max_entropies;
+  Eigen::ArrayXd sums, squares, normalized;  // the advantages' moments, per task
 };
 
 /// The clipped PPO objective of one minibatch, its parts, diagnostics and
 /// gradients, as CleanRL / Stable-Baselines3 compute them with autograd
 /// (including torch's halving of a gradient at a tie of max()). Advantages are
 /// normalised per minibatch when asked: (A - mean) / (std + 1e-8), std with
-/// N - 1, which needs at least 2 steps.
+/// N - 1, which needs at least 2 steps; with PpoOptions::num_tasks, per task.
+/// One process: data-parallel training calls ppo_loss(comm, ...)
+/// (gea/rl/distributed.hpp).
 template <class Scalar>
 void ppo_loss_into(const PpoBatchT<Scalar>& batch, const PpoOptions& options, PpoResultT<Scalar>& out,
                    PpoLossWorkspace& workspace);
@@ -203,6 +213,17 @@ PpoTerms check_ppo_batch(const PpoBatchT<Scalar>& b, const PpoOptions& o, const 
   t.returns_and_values = has_returns && has_values;
   check(b.old_values, "old_values", clipped);
   t.entropy = check(b.entropies, "entropies", o.entropy_coef != 0.0);
+  if (!b.task_ids.empty() || (o.num_tasks > 0 && o.normalize_advantages)) {
+    if (o.num_tasks == 0)
+      fail<value_error>(where, ": the minibatch has task_ids but PpoOptions::num_tasks is 0 (set it to the number of "
+                        "tasks to normalise per task)");
+    if (b.task_ids.size() != t.steps)
+      fail<shape_error>(where, ": task_ids has ", b.task_ids.size(), " entries, expected ", t.steps,
+                        " (one per step, as log_probs)");
+    for (Index i = 0; i < t.steps; ++i)
+      if (b.task_ids(i) < 0 || b.task_ids(i) >= o.num_tasks)
+        fail<value_error>(where, ": task id ", b.task_ids(i), " at step ", i, " is outside [0, ", o.num_tasks, ")");
+  }
   t.per_max = t.entropy && o.entropy_normalization == EntropyNormalization::max_entropy;
   if (t.per_max) {
     check(b.max_entropies, "max_entropies", true);
@@ -227,28 +248,91 @@ void reset_ppo_result(PpoResultT<Scalar>& r, const PpoTerms& t) {
   r.d_log_probs.resize(t.steps);
 }
 
-// (A - mean) / scale turns the advantages into the normalised ones.
-struct AdvantageNormalizer {
-  double mean = 0.0, scale = 1.0;
-};
+// The two passes of the advantages' moments, per task (one pool: task ids
+// null, `tasks` 1). First pass: sums[2k] the sum of task k's advantages,
+// sums[2k + 1] their count. Second, with the means of the (reduced) first
+// pass: squares[k] the sum of (A - mean_k)^2 over task k. One pool keeps the
+// Eigen reductions one process has always used, so its numbers do not move.
+template <class Scalar>
+void advantage_sums(const Eigen::Map<const Vector<Scalar>>& adv, const std::int32_t* task, Index tasks,
+                    double* sums) {
+  if (task == nullptr) {
+    sums[0] = adv.template cast<double>().sum();
+    sums[1] = double(adv.size());
+    return;
+  }
+  std::fill(sums, sums + 2 * tasks, 0.0);
+  for (Index i = 0; i < adv.size(); ++i) {
+    sums[2 * task[i]] += double(adv(i));
+    sums[2 * task[i] + 1] += 1.0;
+  }
+}
 
 template <class Scalar>
-AdvantageNormalizer advantage_normalizer(const PpoBatchT<Scalar>& b, const PpoOptions& o, const char* where) {
+void advantage_squares(const Eigen::Map<const Vector<Scalar>>& adv, const std::int32_t* task, Index tasks,
+                       const double* sums, double* squares) {
+  if (task == nullptr) {
+    squares[0] = (adv.template cast<double>().array() - sums[0] / sums[1]).square().sum();
+    return;
+  }
+  std::fill(squares, squares + tasks, 0.0);
+  for (Index i = 0; i < adv.size(); ++i) {
+    const Index k = task[i];
+    const double d = double(adv(i)) - sums[2 * k] / sums[2 * k + 1];
+    squares[k] += d * d;
+  }
+}
+
+inline AdvantageMoments moments_of(const double* sums, const double* squares, Index k) {
+  const double count = sums[2 * k + 1];
+  if (count == 0) return {};
+  return {sums[2 * k] / count, count > 1 ? std::sqrt(squares[k] / (count - 1)) : 0.0, count};
+}
+
+// (A - mean) / scale turns the advantages into the normalised ones; per task,
+// the normalised advantages are in the workspace's `normalized`.
+struct AdvantageNormalizer {
+  double mean = 0.0, scale = 1.0;
+  bool per_task = false;
+};
+
+// The tasks of a batch (null when it is one pool) and their number.
+template <class Scalar>
+const std::int32_t* task_ids_of(const PpoBatchT<Scalar>& b, const PpoOptions& o) {
+  return o.num_tasks > 0 ? b.task_ids.data() : nullptr;
+}
+inline Index task_count(const PpoOptions& o) { return o.num_tasks > 0 ? Index(o.num_tasks) : 1; }
+
+// The normaliser from the moments' sums and squares (reduced over the ranks
+// or not): one pool needs at least 2 steps; per task, a task with one step
+// has std 0, so its advantage becomes 0 (gea's choice, docs/rl.md).
+template <class Scalar>
+AdvantageNormalizer advantage_normalizer(const PpoBatchT<Scalar>& b, const PpoOptions& o, const double* sums,
+                                         const double* squares, Eigen::ArrayXd& normalized, const char* where,
+                                         const char* over) {
   AdvantageNormalizer a;
   if (!o.normalize_advantages) return a;
+  if (o.num_tasks == 0) {
+    if (sums[1] < 2) fail<value_error>(where, ": advantage normalisation needs at least 2 steps", over, ", got ", sums[1]);
+    const AdvantageMoments m = moments_of(sums, squares, 0);
+    a.mean = m.mean;
+    a.scale = m.std + advantage_norm_eps;
+    return a;
+  }
+  a.per_task = true;
   const Index n = b.advantages.size();
-  if (n < 2) fail<value_error>(where, ": advantage normalisation needs at least 2 steps, got 1");
-  const auto adv = b.advantages.map().template cast<double>().array();
-  a.mean = adv.mean();
-  const double std = std::sqrt((adv - a.mean).square().sum() / double(n - 1));
-  a.scale = std + advantage_norm_eps;
+  normalized.resize(n);
+  for (Index i = 0; i < n; ++i) {
+    const AdvantageMoments m = moments_of(sums, squares, b.task_ids(i));
+    normalized(i) = (double(b.advantages(i)) - m.mean) / (m.std + advantage_norm_eps);
+  }
   return a;
 }
 
 // The clipped surrogate, its gradient and the ratio diagnostics.
 template <class Scalar>
 void ppo_policy_terms(const PpoBatchT<Scalar>& b, const PpoOptions& o, const AdvantageNormalizer& norm,
-                      PpoResultT<Scalar>& r) {
+                      const Eigen::ArrayXd& normalized, PpoResultT<Scalar>& r) {
   const Index n = b.log_probs.size();
   const double inv_n = 1.0 / double(n);
   const auto lp = b.log_probs.map(), old_lp = b.old_log_probs.map(), adv = b.advantages.map();
@@ -263,7 +347,8 @@ void ppo_policy_terms(const PpoBatchT<Scalar>& b, const PpoOptions& o, const Adv
     const Block log_ratio = lp.segment(i0, len).template cast<double>().array() -
                             old_lp.segment(i0, len).template cast<double>().array();
     const Block ratio = log_ratio.exp();
-    const Block a = o.normalize_advantages
+    const Block a = norm.per_task ? Block(normalized.segment(i0, len))
+                    : o.normalize_advantages
                         ? Block((adv.segment(i0, len).template cast<double>().array() - norm.mean) / norm.scale)
                         : Block(adv.segment(i0, len).template cast<double>().array());
     const Block unclipped = -a * ratio;
@@ -340,25 +425,77 @@ void ppo_entropy_terms(const PpoBatchT<Scalar>& b, const PpoOptions& o, bool per
 
 }  // namespace detail
 
+namespace detail {
+
+// Everything after the advantages' normaliser, the same with or without a
+// communicator.
+template <class Scalar>
+void ppo_loss_terms(const PpoBatchT<Scalar>& batch, const PpoOptions& options, const PpoTerms& terms,
+                    const AdvantageNormalizer& norm, PpoResultT<Scalar>& out, PpoLossWorkspace& workspace) {
+  reset_ppo_result(out, terms);
+  ppo_policy_terms(batch, options, norm, workspace.normalized, out);
+  if (terms.value) ppo_value_terms(batch, options, out);
+  if (terms.entropy) ppo_entropy_terms(batch, options, terms.per_max, out, workspace);
+  if (terms.returns_and_values)
+    out.explained_variance =
+        explained_variance(batch.values.map(), batch.returns.map(), workspace.target, workspace.residual);
+  out.loss = out.policy_loss + options.value_coef * out.value_loss - options.entropy_coef * out.entropy;
+}
+
+// The first pass of the moments into the workspace's sums (2 per task).
+template <class Scalar>
+void local_advantage_sums(const PpoBatchT<Scalar>& b, const PpoOptions& o, PpoLossWorkspace& ws) {
+  ws.sums.resize(2 * task_count(o));
+  advantage_sums(b.advantages.map(), task_ids_of(b, o), task_count(o), ws.sums.data());
+}
+template <class Scalar>
+void local_advantage_squares(const PpoBatchT<Scalar>& b, const PpoOptions& o, PpoLossWorkspace& ws) {
+  ws.squares.resize(task_count(o));
+  advantage_squares(b.advantages.map(), task_ids_of(b, o), task_count(o), ws.sums.data(), ws.squares.data());
+}
+
+}  // namespace detail
+
 /// ppo_loss() into `out`, whose gradient buffers are reused, with the scratch
 /// in `workspace`: after the first call at a minibatch size nothing is
 /// allocated. Every field of `out` is overwritten; a buffer the options leave
-/// unused is emptied.
+/// unused is emptied. One process only: data-parallel training calls the
+/// collective ppo_loss_into(comm, ...) of gea/rl/distributed.hpp, which
+/// normalises with every rank's advantages.
 template <class Scalar>
 void ppo_loss_into(const PpoBatchT<Scalar>& batch, const PpoOptions& options, PpoResultT<Scalar>& out,
                    PpoLossWorkspace& workspace) {
   static constexpr const char* where = "gea::ppo_loss()";
   options.validate();
   const detail::PpoTerms terms = detail::check_ppo_batch(batch, options, where);
-  const detail::AdvantageNormalizer norm = detail::advantage_normalizer(batch, options, where);
-  detail::reset_ppo_result(out, terms);
-  detail::ppo_policy_terms(batch, options, norm, out);
-  if (terms.value) detail::ppo_value_terms(batch, options, out);
-  if (terms.entropy) detail::ppo_entropy_terms(batch, options, terms.per_max, out, workspace);
-  if (terms.returns_and_values)
-    out.explained_variance =
-        detail::explained_variance(batch.values.map(), batch.returns.map(), workspace.target, workspace.residual);
-  out.loss = out.policy_loss + options.value_coef * out.value_loss - options.entropy_coef * out.entropy;
+  detail::AdvantageNormalizer norm;
+  if (options.normalize_advantages) {
+    detail::local_advantage_sums(batch, options, workspace);
+    detail::local_advantage_squares(batch, options, workspace);
+    norm = detail::advantage_normalizer(batch, options, workspace.sums.data(), workspace.squares.data(),
+                                        workspace.normalized, where, "");
+  }
+  detail::ppo_loss_terms(batch, options, terms, norm, out, workspace);
+}
+
+/// The moments of each task's advantages (advantages and task_ids flat in
+/// t * E + e order, a T x E matrix read row by row; ids in [0, num_tasks)),
+/// computed as ppo_loss() normalises them with PpoOptions::num_tasks: entry k
+/// is task k's, count 0 for a task with no step.
+template <class DA, class DT>
+std::vector<AdvantageMoments> task_advantage_moments(const Eigen::MatrixBase<DA>& advantages,
+                                                     const Eigen::MatrixBase<DT>& task_ids, std::int32_t num_tasks) {
+  static constexpr const char* where = "gea::task_advantage_moments()";
+  Vector<double> adv;
+  Vector<std::int32_t> ids;
+  detail::task_lists(advantages, task_ids, num_tasks, adv, ids, where, "advantages");
+  Eigen::ArrayXd sums(2 * num_tasks), squares(num_tasks);
+  const Eigen::Map<const Vector<double>> a(adv.data(), adv.size());
+  detail::advantage_sums(a, ids.data(), num_tasks, sums.data());
+  detail::advantage_squares(a, ids.data(), num_tasks, sums.data(), squares.data());
+  std::vector<AdvantageMoments> out;
+  for (Index k = 0; k < num_tasks; ++k) out.push_back(detail::moments_of(sums.data(), squares.data(), k));
+  return out;
 }
 
 }  // namespace gea

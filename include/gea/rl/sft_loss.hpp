@@ -33,8 +33,11 @@ class SftLossT {
       : first_id_(first_id), ignore_(ignore_index) {}
 
   /// The mean cross-entropy; keeps what add_gradient() needs.
-  double forward(const Eigen::Ref<const Matrix>& logits, const Eigen::Ref<const TokenIdVector>& labels) {
+  /// `labels` is a vector of one id per row (a matrix is a shape_error).
+  template <class DL>
+  double forward(const Eigen::Ref<const Matrix>& logits, const Eigen::MatrixBase<DL>& labels) {
     static constexpr const char* where = "gea::SftLoss::forward()";
+    detail::require_vector(labels, where, "labels");
     const Index n = logits.rows(), v = logits.cols();
     if (labels.size() != n)
       detail::fail<shape_error>(where, ": ", labels.size(), " labels for ", n, " rows of logits");
@@ -42,7 +45,7 @@ class SftLossT {
     std::vector<Index>& rows = pending_rows_;  // kept, so repeated calls allocate nothing
     rows.clear();
     for (Index i = 0; i < n; ++i) {
-      const std::int32_t y = labels(i);
+      const std::int32_t y = std::int32_t(labels.derived()(i));
       if (y == ignore_) continue;
       if (y < first_id_ || std::int64_t(y) >= std::int64_t(first_id_) + v)
         detail::fail<value_error>(where, ": label ", y, " at row ", i, " is outside the logits' ids [",
@@ -61,7 +64,7 @@ class SftLossT {
       const double lse = double(s.max) + std::log(double(s.sum));
       if (!std::isfinite(lse) || !std::isfinite(double(s.max)))
         detail::fail<value_error>(where, ": logits row ", i, " has a NaN or infinite value");
-      cols_(k) = labels(i) - first_id_;
+      cols_(k) = std::int32_t(labels.derived()(i)) - first_id_;
       total += lse - double(logits(i, cols_(k)));
     }
     loss_ = total / double(m);

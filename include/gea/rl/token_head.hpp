@@ -52,14 +52,17 @@ class TokenPolicyHeadT {
 
   std::int32_t first_id() const { return first_id_; }
 
-  /// Masked log-softmax of `logits` (N x V) and the log-probs of the taken ids (N).
-  void evaluate(const Eigen::Ref<const Matrix>& logits, const AllowedTokens& allowed,
-                const RowSets& rows, const Eigen::Ref<const TokenIdVector>& taken) {
+  /// Masked log-softmax of `logits` (N x V) and the log-probs of the taken ids
+  /// (a vector of N; a matrix is a shape_error).
+  template <class DT>
+  void evaluate(const Eigen::Ref<const Matrix>& logits, const AllowedTokens& allowed, const RowSets& rows,
+                const Eigen::MatrixBase<DT>& taken) {
     static constexpr const char* where = "gea::TokenPolicyHead::evaluate()";
+    detail::require_vector(taken, where, "taken");
     compute(where, logits, allowed, rows);
     if (taken.size() != logits.rows())
       detail::fail<shape_error>(where, ": ", taken.size(), " taken ids for ", logits.rows(), " rows of logits");
-    for (Index i = 0; i < taken.size(); ++i) take(where, i, taken(i));
+    for (Index i = 0; i < taken.size(); ++i) take(where, i, std::int32_t(taken.derived()(i)));
   }
 
   /// Draws one id per row from the masked softmax with `rng`; log_probs() and
@@ -95,8 +98,9 @@ class TokenPolicyHeadT {
   // dangle. `const AllowedTokens&&` is the better match for every rvalue, const
   // (std::move of a const object, a function returning const AllowedTokens) or
   // not, so deleting it alone keeps each of them off the `const&` overloads.
+  template <class DT>
   void evaluate(const Eigen::Ref<const Matrix>&, const AllowedTokens&&, const RowSets&,
-                const Eigen::Ref<const TokenIdVector>&) = delete;
+                const Eigen::MatrixBase<DT>&) = delete;
   const TokenIdVector& sample(const Eigen::Ref<const Matrix>&, const AllowedTokens&&, const RowSets&,
                               Rng&) = delete;
   const TokenIdVector& greedy(const Eigen::Ref<const Matrix>&, const AllowedTokens&&, const RowSets&) = delete;
@@ -111,9 +115,30 @@ class TokenPolicyHeadT {
   const TokenIdVector& taken() const { return taken_; }
 
   /// d_logits += d(sum_i d_log_probs(i) * log_probs(i) + d_entropies(i) * entropies(i)) / d logits.
-  /// Either vector may be empty (no such term).
-  void add_gradient(const Eigen::Ref<const VectorType>& d_log_probs,
-                    const Eigen::Ref<const VectorType>& d_entropies, Eigen::Ref<Matrix> d_logits) const {
+  /// Either vector may be empty (no such term); a matrix is a shape_error.
+  template <class DL, class DE>
+  void add_gradient(const Eigen::MatrixBase<DL>& d_log_probs, const Eigen::MatrixBase<DE>& d_entropies,
+                    Eigen::Ref<Matrix> d_logits) const {
+    static constexpr const char* where = "gea::TokenPolicyHead::add_gradient()";
+    detail::require_vector(d_log_probs, where, "d_log_probs");
+    detail::require_vector(d_entropies, where, "d_entropies");
+    add_row_gradients(d_log_probs.derived(), d_entropies.derived(), d_logits);
+  }
+
+  /// The same with per-step gradients, each step's given to every one of its
+  /// tokens (the gradient of StepTokens::sum()); nothing is allocated.
+  template <class DL, class DE>
+  void add_gradient(const StepTokens& steps, const Eigen::MatrixBase<DL>& d_step_log_probs,
+                    const Eigen::MatrixBase<DE>& d_step_entropies, Eigen::Ref<Matrix> d_logits) const {
+    static constexpr const char* where = "gea::TokenPolicyHead::add_gradient()";
+    detail::require_vector(d_step_log_probs, where, "d_step_log_probs");
+    detail::require_vector(d_step_entropies, where, "d_step_entropies");
+    add_step_gradients(steps, d_step_log_probs.derived(), d_step_entropies.derived(), d_logits);
+  }
+
+ private:
+  void add_row_gradients(const Eigen::Ref<const VectorType>& d_log_probs,
+                         const Eigen::Ref<const VectorType>& d_entropies, Eigen::Ref<Matrix> d_logits) const {
     static constexpr const char* where = "gea::TokenPolicyHead::add_gradient()";
     require_evaluated(where);
     const Index n = rows();
@@ -124,10 +149,8 @@ class TokenPolicyHeadT {
                        d_entropies.size() ? d_entropies(i) : Scalar(0), d_logits);
   }
 
-  /// The same with per-step gradients, each step's given to every one of its
-  /// tokens (the gradient of StepTokens::sum()); nothing is allocated.
-  void add_gradient(const StepTokens& steps, const Eigen::Ref<const VectorType>& d_step_log_probs,
-                    const Eigen::Ref<const VectorType>& d_step_entropies, Eigen::Ref<Matrix> d_logits) const {
+  void add_step_gradients(const StepTokens& steps, const Eigen::Ref<const VectorType>& d_step_log_probs,
+                          const Eigen::Ref<const VectorType>& d_step_entropies, Eigen::Ref<Matrix> d_logits) const {
     static constexpr const char* where = "gea::TokenPolicyHead::add_gradient()";
     if (steps.tokens() != rows())
       detail::fail<shape_error>(where, ": the steps cover ", steps.tokens(), " tokens, the head holds ", rows(),
@@ -143,6 +166,7 @@ class TokenPolicyHeadT {
     }
   }
 
+ public:
   /// d_logits += the gradient through the log-softmax of an upstream
   /// gradient on log_softmax() (entries outside the allowed sets are ignored).
   void add_log_softmax_gradient(const Eigen::Ref<const Matrix>& d_log_softmax,
