@@ -5,6 +5,7 @@
 #include <catch2/catch.hpp>
 
 #include <gea/rl/allowed_tokens.hpp>
+#include <gea/rl/popart.hpp>
 #include <gea/rl/sft_loss.hpp>
 #include <gea/rl/step_tokens.hpp>
 #include <gea/rl/token_head.hpp>
@@ -59,4 +60,15 @@ TEST_CASE("SftLoss and RowSets refuse a matrix where they mean a list", "[rl][sf
   const gea::RowSets sets(flat.transpose());
   REQUIRE(sets.size() == 4);
   REQUIRE(sets[2] == 2);
+}
+
+TEST_CASE("PopArt refuses a matrix as the output layer's bias", "[rl][popart][errors]") {
+  gea::PopArt popart;
+  M<float> weight = M<float>::Ones(2, 3);
+  // Two bias columns of 2: Eigen::Ref would take the first one, which has the
+  // right size, and leave the second as it is.
+  Eigen::MatrixXf bias = Eigen::MatrixXf::Zero(2, 2);
+  const gea::Vector<float> returns = gea::Vector<float>::LinSpaced(8, 1, 8);
+  REQUIRE_THROWS_AS(popart.update(returns, weight, bias), gea::shape_error);
+  REQUIRE(popart.count() == 0);
 }

@@ -6,7 +6,8 @@
 #   - gea/gea.hpp includes exactly the foundation headers and the umbrellas,
 #     and the top level holds nothing else;
 #   - a folder includes only the folders it may depend on;
-#   - gea/version.hpp states the project's version.
+#   - gea/version.hpp states the project's version;
+#   - no parameter is a bare Eigen::Ref of a vector (docs/conventions.md).
 # Run as: cmake -DGEA_INCLUDE_DIR=<include> -DGEA_VERSION=<x.y.z> -P check_tree.cmake
 cmake_minimum_required(VERSION 3.21)
 
@@ -171,6 +172,18 @@ endforeach()
 if(NOT header_version STREQUAL GEA_VERSION OR NOT "${v_MAJOR}.${v_MINOR}.${v_PATCH}" STREQUAL GEA_VERSION)
   problem("gea/version.hpp says ${header_version} (${v_MAJOR}.${v_MINOR}.${v_PATCH}), project(VERSION) is ${GEA_VERSION}")
 endif()
+
+# The row-major rule (docs/conventions.md): a parameter that is a list of
+# values is a ConstVectorRef / VectorRef (gea/matrix.hpp), never a bare
+# Eigen::Ref of a vector, which binds a column-major matrix as its first column.
+set(bare_ref "(^|[(,]) *(const )?Eigen::Ref<(const )?(Vector<|VectorType|Eigen::VectorX|Eigen::Matrix<[^,]+, *Eigen::Dynamic, *1>|TokenIdVector)[^(]*> *&? *[A-Za-z_]+ *([,)=]|$)")
+foreach(h IN LISTS all_headers)
+  file(STRINGS "${root}/${h}" refs REGEX "${bare_ref}")
+  foreach(l IN LISTS refs)
+    string(STRIP "${l}" l)
+    problem("${h}: a vector parameter is a bare Eigen::Ref (use gea::ConstVectorRef / gea::VectorRef): ${l}")
+  endforeach()
+endforeach()
 
 if(errors)
   message(FATAL_ERROR "include/gea/ does not follow its layout rules:\n${errors}")

@@ -93,7 +93,7 @@ inline std::vector<AdvantageMoments> reduced_moments(Communicator& comm, const V
 
 // popart_update()'s shape check of the output layer.
 template <class Scalar>
-void require_output_layer(const Eigen::Ref<RowMatrix<Scalar>>& weight, const Eigen::Ref<Vector<Scalar>>& bias,
+void require_output_layer(const Eigen::Ref<RowMatrix<Scalar>>& weight, const VectorRef<Scalar>& bias,
                           Index outputs, const char* where) {
   if (bias.size() != weight.rows())
     fail<shape_error>(where, ": bias has ", bias.size(), " entries for a weight of ", weight.rows(), " rows");
@@ -104,7 +104,7 @@ void require_output_layer(const Eigen::Ref<RowMatrix<Scalar>>& weight, const Eig
 
 template <class Scalar, class Derived>
 void popart_update(Communicator& comm, PopArtT<Scalar>& popart, const Eigen::MatrixBase<Derived>& returns,
-                   Eigen::Ref<RowMatrix<Scalar>> weight, Eigen::Ref<Vector<Scalar>> bias) {
+                   Eigen::Ref<RowMatrix<Scalar>> weight, VectorRef<Scalar> bias) {
   static constexpr const char* where = "gea::popart_update()";
   double moments[3] = {0, 0, 0};
   const std::exception_ptr failure = capture_error([&] {
@@ -124,7 +124,7 @@ void popart_update(Communicator& comm, PopArtT<Scalar>& popart, const Eigen::Mat
 template <class Scalar, class DR, class DT>
 void popart_update(Communicator& comm, MultiTaskPopArtT<Scalar>& popart, const Eigen::MatrixBase<DR>& returns,
                    const Eigen::MatrixBase<DT>& task_ids, Eigen::Ref<RowMatrix<Scalar>> weight,
-                   Eigen::Ref<Vector<Scalar>> bias) {
+                   VectorRef<Scalar> bias) {
   static constexpr const char* where = "gea::popart_update()";
   const Index tasks = popart.num_tasks();
   std::vector<double> moments(std::size_t(3 * tasks), 0.0);  // per task: count, sum, sum of squares
@@ -188,12 +188,12 @@ std::vector<AdvantageMoments> task_advantage_moments(Communicator& comm, const E
 /// exactly what PopArt::update() does.
 template <class Derived>
 void popart_update(Communicator& comm, PopArt& popart, const Eigen::MatrixBase<Derived>& returns,
-                   Eigen::Ref<RowMatrix<float>> weight, Eigen::Ref<Vector<float>> bias) {
+                   Eigen::Ref<RowMatrix<float>> weight, VectorRef<float> bias) {
   detail::popart_update<float>(comm, popart, returns, weight, bias);
 }
 template <class Derived>
 void popart_update(Communicator& comm, PopArtD& popart, const Eigen::MatrixBase<Derived>& returns,
-                   Eigen::Ref<RowMatrix<double>> weight, Eigen::Ref<Vector<double>> bias) {
+                   Eigen::Ref<RowMatrix<double>> weight, VectorRef<double> bias) {
   detail::popart_update<double>(comm, popart, returns, weight, bias);
 }
 /// The same on an MLP value head's last layer.
@@ -211,13 +211,13 @@ void popart_update(Communicator& comm, PopArtT<Scalar>& popart, const Eigen::Mat
 template <class DR, class DT>
 void popart_update(Communicator& comm, MultiTaskPopArt& popart, const Eigen::MatrixBase<DR>& returns,
                    const Eigen::MatrixBase<DT>& task_ids, Eigen::Ref<RowMatrix<float>> weight,
-                   Eigen::Ref<Vector<float>> bias) {
+                   VectorRef<float> bias) {
   detail::popart_update<float>(comm, popart, returns, task_ids, weight, bias);
 }
 template <class DR, class DT>
 void popart_update(Communicator& comm, MultiTaskPopArtD& popart, const Eigen::MatrixBase<DR>& returns,
                    const Eigen::MatrixBase<DT>& task_ids, Eigen::Ref<RowMatrix<double>> weight,
-                   Eigen::Ref<Vector<double>> bias) {
+                   VectorRef<double> bias) {
   detail::popart_update<double>(comm, popart, returns, task_ids, weight, bias);
 }
 template <class Scalar, class DR, class DT>

@@ -120,7 +120,7 @@ class PopArtT {
   /// Updates the statistics and rescales the output layer (weight [K x in], bias [K]).
   template <class Derived>
   void update(const Eigen::MatrixBase<Derived>& returns, Eigen::Ref<RowMatrix<Scalar>> weight,
-              Eigen::Ref<Vector<Scalar>> bias) {
+              VectorRef<Scalar> bias) {
     static constexpr const char* where = "gea::PopArt::update()";
     if (bias.size() != weight.rows())
       detail::fail<shape_error>(where, ": bias has ", bias.size(), " entries for a weight of ", weight.rows(),
@@ -131,7 +131,7 @@ class PopArtT {
 
   /// The same from a batch's moments (see update_statistics()).
   void update(double mean, double mean_square, std::int64_t count, Eigen::Ref<RowMatrix<Scalar>> weight,
-              Eigen::Ref<Vector<Scalar>> bias) {
+              VectorRef<Scalar> bias) {
     static constexpr const char* where = "gea::PopArt::update()";
     if (bias.size() != weight.rows())
       detail::fail<shape_error>(where, ": bias has ", bias.size(), " entries for a weight of ", weight.rows(),
@@ -183,7 +183,7 @@ class PopArtT {
     sigma_ = std::clamp(std::sqrt(std::max(nu_ - mu_ * mu_, 0.0)), options_.min_std, options_.max_std);
   }
 
-  void rescale(Eigen::Ref<RowMatrix<Scalar>> weight, Eigen::Ref<Vector<Scalar>> bias) const {
+  void rescale(Eigen::Ref<RowMatrix<Scalar>> weight, VectorRef<Scalar> bias) const {
     weight *= Scalar(sigma_prev_ / sigma_);
     for (Index k = 0; k < bias.size(); ++k)
       bias(k) = Scalar((sigma_prev_ * double(bias(k)) + mu_prev_ - mu_) / sigma_);
@@ -345,7 +345,7 @@ class MultiTaskPopArtT {
   /// output layer (weight [K x in], bias [K]).
   template <class DR, class DT>
   void update(const Eigen::MatrixBase<DR>& returns, const Eigen::MatrixBase<DT>& task_ids,
-              Eigen::Ref<RowMatrix<Scalar>> weight, Eigen::Ref<Vector<Scalar>> bias) {
+              Eigen::Ref<RowMatrix<Scalar>> weight, VectorRef<Scalar> bias) {
     static constexpr const char* where = "gea::MultiTaskPopArt::update()";
     check_layer(weight, bias, where);
     update(moments(returns, task_ids, where), weight, bias);
@@ -353,7 +353,7 @@ class MultiTaskPopArtT {
   /// The same from each task's moments (data-parallel training reduces them
   /// over the ranks: gea/rl/distributed.hpp); count 0 leaves a task alone.
   void update(const std::vector<ReturnMoments>& per_task, Eigen::Ref<RowMatrix<Scalar>> weight,
-              Eigen::Ref<Vector<Scalar>> bias) {
+              VectorRef<Scalar> bias) {
     static constexpr const char* where = "gea::MultiTaskPopArt::update()";
     check_layer(weight, bias, where);
     if (Index(per_task.size()) != num_tasks())
@@ -386,7 +386,7 @@ class MultiTaskPopArtT {
     return k;
   }
 
-  void check_layer(const Eigen::Ref<RowMatrix<Scalar>>& weight, const Eigen::Ref<Vector<Scalar>>& bias,
+  void check_layer(const Eigen::Ref<RowMatrix<Scalar>>& weight, const VectorRef<Scalar>& bias,
                    const char* where) const {
     if (weight.rows() != num_tasks() || bias.size() != num_tasks())
       detail::fail<shape_error>(where, ": the output layer must have one output per task (", num_tasks(),

@@ -137,8 +137,8 @@ class TokenPolicyHeadT {
   }
 
  private:
-  void add_row_gradients(const Eigen::Ref<const VectorType>& d_log_probs,
-                         const Eigen::Ref<const VectorType>& d_entropies, Eigen::Ref<Matrix> d_logits) const {
+  void add_row_gradients(const ConstVectorRef<Scalar>& d_log_probs,
+                         const ConstVectorRef<Scalar>& d_entropies, Eigen::Ref<Matrix> d_logits) const {
     static constexpr const char* where = "gea::TokenPolicyHead::add_gradient()";
     require_evaluated(where);
     const Index n = rows();
@@ -149,8 +149,8 @@ class TokenPolicyHeadT {
                        d_entropies.size() ? d_entropies(i) : Scalar(0), d_logits);
   }
 
-  void add_step_gradients(const StepTokens& steps, const Eigen::Ref<const VectorType>& d_step_log_probs,
-                          const Eigen::Ref<const VectorType>& d_step_entropies, Eigen::Ref<Matrix> d_logits) const {
+  void add_step_gradients(const StepTokens& steps, const ConstVectorRef<Scalar>& d_step_log_probs,
+                          const ConstVectorRef<Scalar>& d_step_entropies, Eigen::Ref<Matrix> d_logits) const {
     static constexpr const char* where = "gea::TokenPolicyHead::add_gradient()";
     if (steps.tokens() != rows())
       detail::fail<shape_error>(where, ": the steps cover ", steps.tokens(), " tokens, the head holds ", rows(),
@@ -190,8 +190,8 @@ class TokenPolicyHeadT {
   }
 
   // Each of the two gradients is empty (no such term) or has n entries.
-  static void check_gradient_sizes(const char* where, const char* what, const Eigen::Ref<const VectorType>& a,
-                                   const Eigen::Ref<const VectorType>& b, Index n) {
+  static void check_gradient_sizes(const char* where, const char* what, const ConstVectorRef<Scalar>& a,
+                                   const ConstVectorRef<Scalar>& b, Index n) {
     for (const auto* v : {&a, &b})
       if (v->size() != 0 && v->size() != n)
         detail::fail<shape_error>(where, ": a ", what, " gradient has ", v->size(), " entries, expected ", n,
