@@ -150,3 +150,41 @@ TEST_CASE("TFRecordReader rejects damaged files with the file and the record", "
     GEA_REQUIRE_THROWS(gea::TFRecordReader(gea_test::data("openx_toy")), gea::io_error, Contains("it is a directory"));
   }
 }
+
+TEST_CASE("TFRecordReader tells plain from GZIP by the length checksum, not by the first two bytes", "[tfrecord]") {
+  // A first record of 35,615 = 0x8b1f bytes starts the plain file with 1f 8b, GZIP's magic.
+  const std::vector<std::string> records = {std::string(0x8b1f, 'r'), "second"};
+  for (auto c : {gea::TFRecordWriter::Compression::none, gea::TFRecordWriter::Compression::gzip}) {
+    const std::string path = gea_test::temp_path("magic_length.tfrecord");
+    gea::TFRecordWriter w(path, c);
+    for (const auto& r : records) w.write(r);
+    w.close();
+    const std::string bytes = data_test::read_bytes(path);
+    REQUIRE(static_cast<unsigned char>(bytes[0]) == 0x1f);
+    REQUIRE(static_cast<unsigned char>(bytes[1]) == 0x8b);
+    gea::TFRecordReader reader(path);
+    REQUIRE(reader.compressed() == (c == gea::TFRecordWriter::Compression::gzip));
+    REQUIRE(gea::read_tfrecords(path) == records);
+    std::remove(path.c_str());
+  }
+  SECTION("a file that is neither keeps the plain reader's error") {
+    const std::string p = data_test::write_bytes("neither.tfrecord", "this is not a TFRecord file at all");
+    REQUIRE_FALSE(gea::TFRecordReader(p).compressed());
+    GEA_REQUIRE_THROWS(gea::read_tfrecords(p), gea::format_error, Contains("record 0") && Contains("corrupt length"));
+    std::remove(p.c_str());
+  }
+  SECTION("1f 8b without a valid length checksum is read as GZIP") {
+    const std::string p = data_test::write_bytes("fake.tfrecord.gz", std::string("\x1f\x8b", 2) + "not deflate data");
+    REQUIRE(gea::TFRecordReader(p).compressed());
+    GEA_REQUIRE_THROWS(gea::read_tfrecords(p), gea::format_error, Contains(p) && Contains("GZIP"));
+    std::remove(p.c_str());
+  }
+  SECTION("short files: empty has no records, a few plain bytes are truncated") {
+    const std::string e = data_test::write_bytes("empty.tfrecord", "");
+    REQUIRE(gea::read_tfrecords(e).empty());
+    const std::string s = data_test::write_bytes("short.tfrecord", "abc");
+    GEA_REQUIRE_THROWS(gea::read_tfrecords(s), gea::format_error, Contains("truncated: 3 of the 12 header bytes"));
+    std::remove(e.c_str());
+    std::remove(s.c_str());
+  }
+}

@@ -7,7 +7,11 @@
 //   length bytes of data          | uint32 masked CRC32C of the data
 // where masked(c) = ((c >> 15) | (c << 17)) + 0xa282ead8 (TensorFlow's
 // record_writer). TFRecordReader checks both checksums of every record and
-// reads GZIP files through zlib (Android Control's shards are GZIP). A record
+// reads GZIP files through zlib (Android Control's shards are GZIP). A file is
+// plain when its first 12 bytes are a length and its valid checksum, GZIP
+// when it does not start so and starts with GZIP's magic 1f 8b: the magic
+// alone would misread one plain file in 65,536, those whose first record's
+// length has 1f 8b as its low bytes (35,615 bytes, for one). A record
 // never allocates more than the bytes that actually arrive: a huge length
 // field ends in a format_error at the end of the data (or at
 // TFRecordOptions::max_record_bytes), not in a huge allocation.
@@ -20,6 +24,7 @@
 #include <algorithm>
 #include <array>
 #include <cstdint>
+#include <cstdio>
 #include <limits>
 #include <memory>
 #include <string>
@@ -72,6 +77,20 @@ inline void store_le(unsigned char* p, std::uint64_t v, std::size_t n) {
   for (std::size_t i = 0; i < n; ++i) p[i] = static_cast<unsigned char>(v >> (8 * i));
 }
 
+/// Whether a TFRecord file whose first n (at most 12) bytes are `head` is
+/// GZIP: a valid length checksum settles "plain" before the magic is looked at.
+inline bool tfrecord_is_gzip(const unsigned char* head, std::size_t n) {
+  if (n >= 12 && masked_crc32c(head, 8) == std::uint32_t(load_le(head + 8, 4))) return false;
+  return n >= 2 && head[0] == 0x1f && head[1] == 0x8b;
+}
+
+struct FileCloser {
+  void operator()(std::FILE* f) const {
+    if (f) std::fclose(f);
+  }
+};
+using FileHandle = std::unique_ptr<std::FILE, FileCloser>;
+
 struct GzCloser {
   void operator()(gzFile f) const {
     if (f) gzclose(f);
@@ -93,17 +112,26 @@ struct TFRecordOptions {
   }
 };
 
-/// Reads the records of one TFRecord file in order, plain or GZIP (detected
-/// from the file). Every error names the file and the record's index and byte
-/// offset (in the uncompressed stream).
+/// Reads the records of one TFRecord file in order, plain or GZIP (told apart
+/// by the first 12 bytes, see the top of this header). Every error names the
+/// file and the record's index and byte offset (in the uncompressed stream).
 class TFRecordReader {
  public:
   explicit TFRecordReader(std::string path, TFRecordOptions options = {})
       : path_(std::move(path)), options_(detail::validated(options)) {
     static constexpr const char* where = "gea::TFRecordReader";
     detail::require_regular_file(path_, where);
-    file_.reset(gzopen(path_.c_str(), "rb"));
-    if (!file_) detail::fail<io_error>(where, ": cannot open '", path_, "'");
+    // zlib would decide by the magic alone, so plain files bypass it.
+    plain_.reset(std::fopen(path_.c_str(), "rb"));
+    if (!plain_) detail::fail<io_error>(where, ": cannot open '", path_, "'");
+    unsigned char head[12];
+    const std::size_t n = std::fread(head, 1, sizeof head, plain_.get());
+    if (std::ferror(plain_.get()) || std::fseek(plain_.get(), 0, SEEK_SET) != 0)
+      detail::fail<io_error>(where, ": cannot read '", path_, "'");
+    if (!detail::tfrecord_is_gzip(head, n)) return;
+    plain_.reset();
+    gz_.reset(gzopen(path_.c_str(), "rb"));
+    if (!gz_) detail::fail<io_error>(where, ": cannot open '", path_, "'");
   }
 
   /// The next record into `record`; false at the end of the file (after the
@@ -151,8 +179,8 @@ class TFRecordReader {
   /// Index (from 0) and byte offset of the record last read.
   std::int64_t index() const { return index_; }
   std::uint64_t offset() const { return offset_; }
-  /// Whether the file is GZIP-compressed (known after the first next()).
-  bool compressed() const { return file_ && gzdirect(file_.get()) == 0; }
+  /// Whether the file is GZIP-compressed.
+  bool compressed() const { return gz_ != nullptr; }
 
   /// "'PATH' record I (byte OFFSET)": the context gea's TFRecord errors give.
   std::string describe_record() const {
@@ -168,32 +196,45 @@ class TFRecordReader {
 
   // Up to n bytes; fewer only at the end of the file.
   std::size_t read(unsigned char* out, std::size_t n, const char* what) {
+    const std::size_t total = plain_ ? read_plain(out, n, what) : read_gzip(out, n, what);
+    position_ += total;
+    return total;
+  }
+
+  std::size_t read_plain(unsigned char* out, std::size_t n, const char* what) {
+    const std::size_t total = std::fread(out, 1, n, plain_.get());
+    if (total < n && std::ferror(plain_.get()))
+      detail::fail<io_error>("gea::TFRecordReader::next(): ", describe_record(), " cannot be read (", what, ")");
+    return total;
+  }
+
+  std::size_t read_gzip(unsigned char* out, std::size_t n, const char* what) {
     std::size_t total = 0;
     while (total < n) {
       const unsigned want = unsigned(std::min<std::size_t>(n - total, std::numeric_limits<int>::max()));
-      const int r = gzread(file_.get(), out + total, want);
+      const int r = gzread(gz_.get(), out + total, want);
       if (r < 0) {
         int code = 0;
-        const char* msg = gzerror(file_.get(), &code);
+        const char* msg = gzerror(gz_.get(), &code);
         bad("cannot be read (", what, "): corrupt or truncated GZIP stream (zlib: ",
             msg ? msg : "unknown error", ")");
       }
       if (r == 0) {
         // zlib reports a GZIP stream cut short as Z_BUF_ERROR after the data it could inflate.
         int code = 0;
-        gzerror(file_.get(), &code);
+        gzerror(gz_.get(), &code);
         if (code == Z_BUF_ERROR) bad("cannot be read (", what, "): the GZIP stream is truncated");
         break;
       }
       total += std::size_t(r);
     }
-    position_ += total;
     return total;
   }
 
   std::string path_;
   TFRecordOptions options_;
-  detail::GzHandle file_;
+  detail::FileHandle plain_;  // a plain file, read directly
+  detail::GzHandle gz_;       // a GZIP file, read through zlib
   std::int64_t next_index_ = 0, index_ = -1;
   std::uint64_t position_ = 0, offset_ = 0;
 };
