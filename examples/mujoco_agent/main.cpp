@@ -907,7 +907,7 @@ int main(int argc, char** argv) try {
   config.rvq.codebook_size = o.tok_codes;
   config.rvq.dead_code_threshold = o.dead_code_threshold;
   config.rvq.ema_decay = o.ema_decay;
-  gea::Normalizer norm = gea::Normalizer::fit_min_max(train_actions, 1.0, 99.0);
+  gea::Normalizer norm = gea::Normalizer::fit_min_max(train_actions);  // 1st / 99th percentiles
   norm.set_passthrough(3);  // the gripper is already +-1
   config.embodiments.add({kEmbodiment, kActionDim, norm});
   gea::ActionTokenizer tok(config, o.seed);

@@ -12,6 +12,18 @@
 // OpenVLA's layout, which LeRobot's "action" entry is a subset of. Statistics
 // computed by gea use numpy's conventions: the population std and linearly
 // interpolated quantiles (the same as Normalizer::fit_min_max).
+//
+// ActionStatistics::normalizer() evaluates OpenVLA's own formulas by default
+// (NormFormula::openvla; normalize_action_and_proprio in
+// prismatic/vla/datasets/rlds/utils/data_utils.py, the inverse of
+// predict_action), so that OpenVLA's statistics reproduce OpenVLA's actions:
+//   bounds (q01_q99, min_max): y = clip(2 (x - low) / (high - low + 1e-8) - 1, -1, 1)
+//     where mask is true, x where it is false; then y = 0 on every dim whose
+//     min == max, masked or not. Inverse: 0.5 (y + 1) (q99 - q01) + q01 where
+//     mask is true, unclipped.
+//   mean_std: (x - mean) / (std + 1e-8) where mask is true, no zeroing.
+// NormFormula::gea (gea's choice) maps a dim whose bounds coincide to 0 and
+// back to its bound, and zeroes nothing else.
 #pragma once
 
 #include <Eigen/Core>
@@ -57,7 +69,9 @@ struct ActionStatistics {
   static ActionStatistics compute(const Eigen::MatrixBase<Derived>& actions, std::int64_t trajectories = -1) {
     ActionStatistics s;
     // True percentiles, binary dims included (fit_min_max's default would give them min and max).
-    const Normalizer q = Normalizer::fit_min_max(actions, 1.0, 99.0, OutOfRange::clip, false);  // checks the data too
+    MinMaxFitOptions percentiles;
+    percentiles.keep_binary = false;
+    const Normalizer q = Normalizer::fit_min_max(actions, percentiles);  // checks the data too
     const Normalizer m = Normalizer::fit_mean_std(actions);
     const Eigen::MatrixXd x = actions.template cast<double>();
     s.q01 = q.first();
@@ -71,29 +85,47 @@ struct ActionStatistics {
     return s;
   }
 
-  /// The normaliser these statistics give; dims whose mask is false pass through.
-  Normalizer normalizer(StatisticsNorm how = StatisticsNorm::q01_q99, OutOfRange policy = OutOfRange::clip) const {
+  /// The normaliser these statistics give; dims whose mask is false pass
+  /// through. NormFormula::openvla (the default) is OpenVLA's formula, its
+  /// zeroing of dims whose min == max included (the bounds then need min and
+  /// max); NormFormula::gea is gea's choice (see the top of this header).
+  Normalizer normalizer(StatisticsNorm how = StatisticsNorm::q01_q99, OutOfRange policy = OutOfRange::clip,
+                        NormFormula formula = NormFormula::openvla) const {
     static constexpr const char* where = "gea::ActionStatistics::normalizer()";
     const auto need = [&](const Vector<double>& v, const char* name) {
       if (v.size() == 0) detail::fail<value_error>(where, ": the statistics have no '", name, "'");
+    };
+    const auto need_for_zeroing = [&](const Vector<double>& v, const char* name, Index dim) {
+      if (v.size() == 0)
+        detail::fail<value_error>(where, ": the statistics have no '", name,
+                                  "', which OpenVLA's formula needs to zero dims whose min == max (NormFormula::gea "
+                                  "does without)");
+      if (v.size() != dim)
+        detail::fail<shape_error>(where, ": '", name, "' has ", v.size(), " dims, the bounds ", dim);
     };
     Normalizer n;
     switch (how) {
       case StatisticsNorm::q01_q99:
         need(q01, "q01");
         need(q99, "q99");
-        n = Normalizer::min_max(q01, q99, policy);
+        n = Normalizer::min_max(q01, q99, policy, formula);
         break;
       case StatisticsNorm::min_max:
         need(min, "min");
         need(max, "max");
-        n = Normalizer::min_max(min, max, policy);
+        n = Normalizer::min_max(min, max, policy, formula);
         break;
       case StatisticsNorm::mean_std:
         need(mean, "mean");
         need(std, "std");
-        n = Normalizer::mean_std(mean, std);
+        n = Normalizer::mean_std(mean, std, formula);
         break;
+    }
+    if (formula == NormFormula::openvla && how != StatisticsNorm::mean_std) {
+      need_for_zeroing(min, "min", n.dim());
+      need_for_zeroing(max, "max", n.dim());
+      for (Index j = 0; j < n.dim(); ++j)
+        if (min(j) == max(j)) n.set_zero(j);
     }
     if (!mask.empty() && Index(mask.size()) != n.dim())
       detail::fail<shape_error>(where, ": the mask has ", mask.size(), " dims, the statistics ", n.dim());

@@ -6,7 +6,8 @@
 // way back (docs/paper.md, "Action tokenizer" and "Native action dims"). The
 // paper does not say how actions are normalised first; gea offers none,
 // min-max to [-1, 1] from given bounds or from percentiles of data (OpenVLA
-// uses the 1st/99th), and mean/std, chosen per embodiment.
+// uses the 1st/99th), and mean/std, chosen per embodiment, each with gea's
+// formula or OpenVLA's (NormFormula).
 #pragma once
 
 #include <Eigen/Core>
@@ -70,13 +71,66 @@ struct enum_names<OutOfRange> {
   };
 };
 
+/// Which formula a min_max or mean_std Normalizer evaluates.
+enum class NormFormula {
+  /// gea's choice: y = 2 (x - low) / (high - low) - 1 (clipped or not, per
+  /// OutOfRange), a dim with low == high maps to 0; y = (x - mean) / std, a
+  /// dim of std 0 maps to 0; denormalize() clips y to [-1, 1] first under
+  /// OutOfRange::clip.
+  gea,
+  /// OpenVLA's normalize_action_and_proprio (prismatic/vla/datasets/rlds/utils/
+  /// data_utils.py) and predict_action, exactly: y = 2 (x - low) / (high - low
+  /// + 1e-8) - 1 (clipped per OutOfRange; OpenVLA clips), so a dim with
+  /// low == high maps to -1 at low and +1 above it; y = (x - mean) /
+  /// (std + 1e-8); denormalize() evaluates 0.5 (y + 1) (high - low) + low
+  /// without clipping, and mean + y (std + 1e-8).
+  openvla
+};
+
+template <>
+struct enum_names<NormFormula> {
+  static constexpr const char* type = "gea::NormFormula";
+  static constexpr detail::EnumName<NormFormula> table[] = {
+      {NormFormula::gea, "gea"}, {NormFormula::openvla, "openvla"}
+  };
+};
+
+/// How Normalizer::fit_min_max() takes its bounds from data.
+struct MinMaxFitOptions {
+  /// The bounds are these percentiles of each dim (OpenVLA's q01 / q99).
+  double lo_pct = 1.0;
+  double hi_pct = 99.0;
+  OutOfRange out_of_range = OutOfRange::clip;
+  /// A binary dim (a gripper) takes its two values as bounds instead of the
+  /// percentiles; false takes percentiles for every dim.
+  bool keep_binary = true;
+  /// A dim is binary when its two most frequent values hold at least this
+  /// fraction of the rows and the second of them is strictly more frequent
+  /// than any third value. gea's choice: 0.99, so that a glitch or two in a
+  /// thousand rows keeps a gripper binary while a dim whose other values hold
+  /// more than 1% of the rows (a gripper that also moves) takes percentiles.
+  double binary_mass = 0.99;
+
+  void validate() const {
+    static constexpr const char* where = "gea::MinMaxFitOptions::validate(): ";
+    if (!(lo_pct >= 0.0 && lo_pct < 100.0))
+      detail::fail<value_error>(where, "lo_pct must be in [0, 100), got ", lo_pct);
+    if (!(hi_pct > lo_pct && hi_pct <= 100.0))
+      detail::fail<value_error>(where, "hi_pct must be in (lo_pct = ", lo_pct, ", 100], got ", hi_pct);
+    if (!(binary_mass > 0.0 && binary_mass <= 1.0))
+      detail::fail<value_error>(where, "binary_mass must be in (0, 1], got ", binary_mass);
+  }
+};
+
 /// Per-dimension affine normalisation of one embodiment's actions.
 ///
-/// min_max: y = 2 (x - low) / (high - low) - 1, so [low, high] -> [-1, 1];
-///   outside it, clipped to [-1, 1] or extrapolated (OutOfRange). A dim whose
-///   bounds coincide (a constant dim) maps to 0 and back to low.
-/// mean_std: y = (x - mean) / std; a dim of std 0 maps to 0 and back to mean.
-/// Dims with `passthrough` set are left as they are (e.g. a +-1 gripper).
+/// min_max: [low, high] -> [-1, 1]; outside it, clipped to [-1, 1] or
+///   extrapolated (OutOfRange). mean_std: (x - mean) / std. NormFormula says
+///   what a degenerate dim (low == high, std 0) gives: gea's formula maps it
+///   to 0 and back to low (mean); OpenVLA's adds 1e-8 to the denominator.
+/// Dims with `passthrough` set are left as they are (e.g. a +-1 gripper);
+/// dims with `zero` set normalise to 0 whatever the input, passthrough or not
+/// (OpenVLA's rule for dims whose min == max), and denormalize() ignores it.
 /// denormalize() inverts normalize() wherever no clipping happened.
 class Normalizer {
  public:
@@ -84,18 +138,22 @@ class Normalizer {
 
   /// No normalisation for a d-dim action.
   static Normalizer none(Index dim) {
-    Normalizer n;
-    n.kind_ = NormKind::none;
+    Normalizer n = with_dim(NormKind::none, dim, NormFormula::gea);
     n.a_ = Vector<double>::Zero(dim);
     n.b_ = Vector<double>::Ones(dim);
-    n.passthrough_.assign(std::size_t(dim), false);
     return n;
   }
 
-  /// [low, high] -> [-1, 1] per dim.
-  static Normalizer min_max(const Vector<double>& low, const Vector<double>& high,
-                            OutOfRange policy = OutOfRange::clip) {
+  /// The 1e-8 OpenVLA adds to a denominator (NormFormula::openvla).
+  static constexpr double openvla_epsilon = 1e-8;
+
+  /// [low, high] -> [-1, 1] per dim; low and high are vectors (one row or
+  /// one column), a matrix is a shape_error.
+  template <class DLow, class DHigh>
+  static Normalizer min_max(const Eigen::MatrixBase<DLow>& low_in, const Eigen::MatrixBase<DHigh>& high_in,
+                            OutOfRange policy = OutOfRange::clip, NormFormula formula = NormFormula::gea) {
     static constexpr const char* where = "gea::Normalizer::min_max()";
+    const Vector<double> low = as_list(low_in, where, "low"), high = as_list(high_in, where, "high");
     if (low.size() != high.size())
       detail::fail<shape_error>(where, ": ", low.size(), " lower bounds but ", high.size(), " upper bounds");
     detail::require_finite(low.transpose(), where, "low");
@@ -103,59 +161,55 @@ class Normalizer {
     for (Index j = 0; j < low.size(); ++j)
       if (high(j) < low(j))
         detail::fail<value_error>(where, ": dim ", j, " has high ", high(j), " below low ", low(j));
-    Normalizer n;
-    n.kind_ = NormKind::min_max;
+    Normalizer n = with_dim(NormKind::min_max, low.size(), formula);
     n.policy_ = policy;
     n.a_ = low;
     n.b_ = high;
-    n.passthrough_.assign(std::size_t(low.size()), false);
     return n;
   }
 
   /// Bounds from the lo_pct-th and hi_pct-th percentiles of `data` (N x d),
   /// linear interpolation between order statistics (numpy's default).
   ///
-  /// A binary dim (exactly two distinct values in `data`, e.g. a +-1 gripper)
-  /// takes its two values as bounds instead, so that they map to -1 and +1
-  /// and decode back exactly: with percentiles, a value held by fewer than
+  /// A binary dim (MinMaxFitOptions::binary_mass: its two most frequent
+  /// values hold at least that fraction of the rows, e.g. a +-1 gripper with
+  /// a stray 0) takes those two values as bounds instead, so that they map to
+  /// -1 and +1 and decode back exactly; any other value of the dim maps inside
+  /// (or is clipped to) them. With percentiles, a value held by fewer than
   /// lo_pct% (or 100 - hi_pct%) of the rows would fall outside the bounds, and
   /// a minority under 1% would make the dim constant, decoding always to the
-  /// majority side. keep_binary = false takes percentiles for every dim. (gea's
-  /// choice; OpenVLA's statistics have no such rule.)
+  /// majority side. (gea's choice; OpenVLA's statistics have no such rule.)
   template <class Derived>
-  static Normalizer fit_min_max(const Eigen::MatrixBase<Derived>& data, double lo_pct = 1.0,
-                                double hi_pct = 99.0, OutOfRange policy = OutOfRange::clip,
-                                bool keep_binary = true) {
+  static Normalizer fit_min_max(const Eigen::MatrixBase<Derived>& data, const MinMaxFitOptions& options = {}) {
     static constexpr const char* where = "gea::Normalizer::fit_min_max()";
-    if (!(lo_pct >= 0.0 && lo_pct < hi_pct && hi_pct <= 100.0))
-      detail::fail<value_error>(where, ": need 0 <= lo_pct < hi_pct <= 100, got ", lo_pct, " and ", hi_pct);
+    options.validate();
     check_fit_data(data, where);
     Vector<double> low(data.cols()), high(data.cols());
     std::vector<double> col(std::size_t(data.rows()));
     for (Index j = 0; j < data.cols(); ++j) {
       for (Index i = 0; i < data.rows(); ++i) col[std::size_t(i)] = double(data(i, j));
       std::sort(col.begin(), col.end());
-      const auto second = std::upper_bound(col.begin(), col.end(), col.front());
-      const bool binary = second != col.end() && *second == col.back();
-      low(j) = keep_binary && binary ? col.front() : percentile(col, lo_pct);
-      high(j) = keep_binary && binary ? col.back() : percentile(col, hi_pct);
+      const BinaryPair pair = options.keep_binary ? binary_pair(col, options.binary_mass) : BinaryPair{};
+      low(j) = pair.binary ? pair.low : percentile(col, options.lo_pct);
+      high(j) = pair.binary ? pair.high : percentile(col, options.hi_pct);
     }
-    return min_max(low, high, policy);
+    return min_max(low, high, options.out_of_range);
   }
 
-  /// y = (x - mean) / std with given statistics.
-  static Normalizer mean_std(const Vector<double>& mean, const Vector<double>& stddev) {
+  /// y = (x - mean) / std with given statistics (vectors, as in min_max()).
+  template <class DMean, class DStd>
+  static Normalizer mean_std(const Eigen::MatrixBase<DMean>& mean_in, const Eigen::MatrixBase<DStd>& stddev_in,
+                             NormFormula formula = NormFormula::gea) {
     static constexpr const char* where = "gea::Normalizer::mean_std()";
+    const Vector<double> mean = as_list(mean_in, where, "mean"), stddev = as_list(stddev_in, where, "std");
     if (mean.size() != stddev.size())
       detail::fail<shape_error>(where, ": ", mean.size(), " means but ", stddev.size(), " deviations");
     detail::require_finite(mean.transpose(), where, "mean");
     detail::require_finite(stddev.transpose(), where, "std");
     if ((stddev.array() < 0).any()) detail::fail<value_error>(where, ": a std is negative");
-    Normalizer n;
-    n.kind_ = NormKind::mean_std;
+    Normalizer n = with_dim(NormKind::mean_std, mean.size(), formula);
     n.a_ = mean;
     n.b_ = stddev;
-    n.passthrough_.assign(std::size_t(mean.size()), false);
     return n;
   }
 
@@ -171,15 +225,24 @@ class Normalizer {
 
   /// Leaves dim j untouched (true) or normalises it (false).
   Normalizer& set_passthrough(Index j, bool on = true) {
-    if (j < 0 || j >= dim())
-      detail::fail<value_error>("gea::Normalizer::set_passthrough(): dim ", j, " is outside [0, ", dim(), ")");
+    check_dim(j, "gea::Normalizer::set_passthrough()");
     passthrough_[std::size_t(j)] = on;
     return *this;
   }
   bool passthrough(Index j) const { return passthrough_[std::size_t(j)]; }
 
+  /// Normalises dim j to 0 whatever the input (true), as OpenVLA does with a
+  /// dim whose min == max; denormalize() is unaffected.
+  Normalizer& set_zero(Index j, bool on = true) {
+    check_dim(j, "gea::Normalizer::set_zero()");
+    zero_[std::size_t(j)] = on;
+    return *this;
+  }
+  bool zero(Index j) const { return zero_[std::size_t(j)]; }
+
   NormKind kind() const { return kind_; }
   OutOfRange policy() const { return policy_; }
+  NormFormula formula() const { return formula_; }
   Index dim() const { return a_.size(); }
   /// min_max: the bounds (low, high); mean_std: (mean, std); none: (0, 1).
   const Vector<double>& first() const { return a_; }
@@ -230,6 +293,57 @@ class Normalizer {
       }
   }
 
+  static Normalizer with_dim(NormKind kind, Index dim, NormFormula formula) {
+    Normalizer n;
+    n.kind_ = kind;
+    n.formula_ = formula;
+    n.passthrough_.assign(std::size_t(dim), false);
+    n.zero_.assign(std::size_t(dim), false);
+    return n;
+  }
+
+  // A list of values as a column of doubles; a matrix is a shape_error, not its first column.
+  template <class Derived>
+  static Vector<double> as_list(const Eigen::MatrixBase<Derived>& v, const char* where, const char* what) {
+    detail::require_vector(v, where, what);
+    Vector<double> out(v.size());
+    for (Index i = 0; i < v.size(); ++i) out(i) = double(v.rows() == 1 ? v(0, i) : v(i, 0));
+    return out;
+  }
+
+  void check_dim(Index j, const char* where) const {
+    if (j < 0 || j >= dim()) detail::fail<value_error>(where, ": dim ", j, " is outside [0, ", dim(), ")");
+  }
+
+  struct BinaryPair {
+    bool binary = false;
+    double low = 0, high = 0;
+  };
+
+  // The binary rule of MinMaxFitOptions::binary_mass on one sorted column.
+  static BinaryPair binary_pair(const std::vector<double>& sorted, double mass) {
+    double v1 = 0, v2 = 0;
+    std::size_t c1 = 0, c2 = 0, c3 = 0;  // the three largest run lengths, v1 and v2 the values of the first two
+    for (auto run = sorted.begin(); run != sorted.end();) {
+      const auto end = std::upper_bound(run, sorted.end(), *run);
+      const auto c = std::size_t(end - run);
+      if (c > c1) {
+        c3 = c2;
+        c2 = c1, v2 = v1;
+        c1 = c, v1 = *run;
+      } else if (c > c2) {
+        c3 = c2;
+        c2 = c, v2 = *run;
+      } else if (c > c3) {
+        c3 = c;
+      }
+      run = end;
+    }
+    // A tie for second place leaves no pair to keep (a mostly constant dim with scattered other values).
+    if (c2 == 0 || c2 == c3 || double(c1 + c2) / double(sorted.size()) < mass) return {};
+    return {true, std::min(v1, v2), std::max(v1, v2)};
+  }
+
   template <class Derived>
   static void check_fit_data(const Eigen::MatrixBase<Derived>& data, const char* where) {
     if (data.rows() == 0 || data.cols() == 0)
@@ -245,39 +359,47 @@ class Normalizer {
   }
 
   double forward(Index j, double x) const {
+    if (zero_[std::size_t(j)]) return 0.0;
     if (passthrough_[std::size_t(j)]) return x;
+    const double eps = formula_ == NormFormula::openvla ? openvla_epsilon : 0.0;
     switch (kind_) {
       case NormKind::none: return x;
       case NormKind::min_max: {
-        const double span = b_(j) - a_(j);
+        const double span = b_(j) - a_(j) + eps;
         if (span <= 0) return 0.0;
         const double y = 2.0 * (x - a_(j)) / span - 1.0;
         return policy_ == OutOfRange::clip ? std::clamp(y, -1.0, 1.0) : y;
       }
-      case NormKind::mean_std: return b_(j) > 0 ? (x - a_(j)) / b_(j) : 0.0;
+      case NormKind::mean_std: {
+        const double scale = b_(j) + eps;
+        return scale > 0 ? (x - a_(j)) / scale : 0.0;
+      }
     }
     return x;
   }
 
   double inverse(Index j, double y) const {
     if (passthrough_[std::size_t(j)]) return y;
+    const bool openvla = formula_ == NormFormula::openvla;
     switch (kind_) {
       case NormKind::none: return y;
       case NormKind::min_max: {
+        // OpenVLA's predict_action does not clip; its 0.5 * (y + 1) is (y + 1) * 0.5 exactly.
         const double span = b_(j) - a_(j);
         if (span <= 0) return a_(j);
-        const double v = policy_ == OutOfRange::clip ? std::clamp(y, -1.0, 1.0) : y;
+        const double v = policy_ == OutOfRange::clip && !openvla ? std::clamp(y, -1.0, 1.0) : y;
         return a_(j) + (v + 1.0) * 0.5 * span;
       }
-      case NormKind::mean_std: return a_(j) + y * b_(j);
+      case NormKind::mean_std: return a_(j) + y * (b_(j) + (openvla ? openvla_epsilon : 0.0));
     }
     return y;
   }
 
   NormKind kind_ = NormKind::none;
   OutOfRange policy_ = OutOfRange::clip;
+  NormFormula formula_ = NormFormula::gea;
   Vector<double> a_, b_;
-  std::vector<bool> passthrough_;
+  std::vector<bool> passthrough_, zero_;
 };
 
 /// One continuous embodiment: its name, native action dim and normaliser.
