@@ -25,12 +25,14 @@ inline cv::Mat decode_screenshot(const AndroidControlEpisode& episode, std::size
   if (i >= episode.screenshots.size())
     detail::fail<value_error>(where, ": the episode holds ", episode.screenshots.size(),
                               " screenshots (kept only with AndroidControlOptions::keep_screenshots)");
+  if (i >= episode.screens.size())  // the fields are public: a built episode may disagree with itself
+    detail::fail<value_error>(where, ": the episode holds ", episode.screens.size(), " screen sizes");
   const std::string& bytes = episode.screenshots[i];
   if (bytes.empty()) detail::fail<format_error>(where, ": the image is empty");
   const cv::Mat raw(1, int(bytes.size()), CV_8U, const_cast<char*>(bytes.data()));
   const cv::Mat image = detail::with_opencv<format_error>(where, [&] { return cv::imdecode(raw, cv::IMREAD_COLOR); });
   if (image.empty()) detail::fail<format_error>(where, ": the bytes are not an image OpenCV can decode");
-  const TapGrid& s = episode.screens.at(i);
+  const TapGrid& s = episode.screens[i];
   if (image.cols != s.width || image.rows != s.height)
     detail::fail<format_error>(where, ": the image is ", image.cols, " x ", image.rows, ", the record says ", s.width,
                                " x ", s.height);

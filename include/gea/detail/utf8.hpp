@@ -1,10 +1,14 @@
 // gea/detail/utf8.hpp: UTF-8 validation for text gea writes into JSON (tensor
-// names, metadata): nlohmann/json would throw its own exception on invalid
-// UTF-8 at dump(), after the caller's data was accepted.
+// names, metadata, embodiment and task names): nlohmann/json would throw its
+// own exception on invalid UTF-8 at dump(), after the caller's data was
+// accepted, and JSON written by hand would be invalid.
 #pragma once
 
 #include <cstddef>
 #include <string_view>
+
+#include "gea/detail/quote.hpp"
+#include "gea/error.hpp"
 
 namespace gea::detail {
 
@@ -38,6 +42,14 @@ inline std::size_t invalid_utf8_at(std::string_view s) {
     i += len;
   }
   return std::string_view::npos;
+}
+
+/// Fails with value_error unless `text` is valid UTF-8; `what` names it
+/// ("embodiment name", "metadata key").
+inline void require_utf8(std::string_view text, std::string_view where, std::string_view what) {
+  const std::size_t at = invalid_utf8_at(text);
+  if (at != std::string_view::npos)
+    fail<value_error>(where, ": the ", what, " ", quote_excerpt(text, '\''), " is not valid UTF-8 (byte ", at, ")");
 }
 
 }  // namespace gea::detail

@@ -28,6 +28,7 @@
 #include "gea/detail/enum_names.hpp"
 #include "gea/detail/file.hpp"
 #include "gea/detail/quote.hpp"
+#include "gea/detail/utf8.hpp"
 #include "gea/error.hpp"
 #include "gea/matrix.hpp"
 
@@ -337,8 +338,13 @@ class BenchmarkEvaluation {
   }
 
   /// {"benchmark": ..., "metric": ..., "mean": ..., "tasks": [{"task", "episodes", "mean_value", "score", "ci95"}]}
-  /// with scores as fractions; non-finite numbers are written as null.
+  /// with scores as fractions; non-finite numbers are written as null. A
+  /// benchmark or task name that is not valid UTF-8 is a value_error, as JSON
+  /// text must be UTF-8.
   std::string json() const {
+    static constexpr const char* where = "gea::BenchmarkEvaluation::json()";
+    detail::require_utf8(benchmark_, where, "benchmark name");
+    for (const auto& task : order_) detail::require_utf8(task, where, "task name");
     std::string s = "{\"benchmark\": " + quote(benchmark_) + ", \"metric\": " + quote(to_string(metric_)) +
                     ", \"mean\": " + (order_.empty() ? std::string("null") : number(mean())) + ", \"tasks\": [";
     bool first = true;

@@ -18,6 +18,7 @@
 #include <string_view>
 
 #include "gea/detail/json_reader.hpp"
+#include "gea/detail/json_writer.hpp"
 #include "gea/error.hpp"
 #include "gea/gui/tap_grid.hpp"
 #include "gea/gui/ui_action.hpp"
@@ -111,7 +112,8 @@ inline UiAction parse_android_control_action(std::string_view json_text, const T
 
 /// `action` as an Android Control JSON object; a tap goes to its patch's
 /// centre rounded to whole pixels, which stays in the patch whenever patches
-/// are wider than a pixel.
+/// are wider than a pixel. A text or app name that is not valid UTF-8 is a
+/// value_error here rather than nlohmann's type_error at the caller's dump().
 inline nlohmann::json action_to_android_control(const UiAction& action, const TapGrid& grid) {
   static constexpr const char* where = "gea::action_to_android_control()";
   grid.validate(where);
@@ -132,9 +134,13 @@ inline nlohmann::json action_to_android_control(const UiAction& action, const Ta
     case UiActionType::scroll: j["direction"] = to_string(action.direction); break;
     case UiActionType::open_app:
       if (action.text.empty()) detail::fail<value_error>(where, ": open_app has an empty app name");
+      detail::require_utf8(action.text, where, "app name");
       j["app_name"] = action.text;
       break;
-    case UiActionType::input_text: j["text"] = action.text; break;
+    case UiActionType::input_text:
+      detail::require_utf8(action.text, where, "text");
+      j["text"] = action.text;
+      break;
     default: break;
   }
   return j;

@@ -60,15 +60,19 @@ inline NpyHeader parse_npy_header(const std::string& h, const std::string& path,
   };
   NpyHeader out;
   const std::string descr = value_of("descr");
-  if (descr.size() < 3) bad("unsupported dtype '" + descr + "'");
+  // The item size is one or two digits ("<f4"); std::atoi would take "<f4x"
+  // as f4.
+  if (descr.size() < 3 || descr.size() > 4 || descr.find_first_not_of("0123456789", 2) != std::string::npos)
+    bad("unsupported dtype " + quote_excerpt(descr, '\'') + " (gea reads f4, f8, i4, i8)");
   out.byte_order = descr[0];
   out.kind = descr[1];
-  out.item = std::size_t(std::atoi(descr.c_str() + 2));
+  out.item = 0;
+  for (std::size_t k = 2; k < descr.size(); ++k) out.item = out.item * 10 + std::size_t(descr[k] - '0');
   const bool ok = (out.byte_order == '<' || out.byte_order == '>' || out.byte_order == '|' ||
                    out.byte_order == '=') &&
                   ((out.kind == 'f' && (out.item == 4 || out.item == 8)) ||
                    (out.kind == 'i' && (out.item == 4 || out.item == 8)));
-  if (!ok) bad("unsupported dtype '" + descr + "' (gea reads f4, f8, i4, i8)");
+  if (!ok) bad("unsupported dtype " + quote_excerpt(descr, '\'') + " (gea reads f4, f8, i4, i8)");
   std::string fortran = value_of("fortran_order");
   while (!fortran.empty() && std::isspace(static_cast<unsigned char>(fortran.back()))) fortran.pop_back();
   if (fortran == "True") out.fortran = true;
@@ -148,12 +152,15 @@ RowMatrix<S> load_npy(const std::string& path) {
   return parse_npy<S>(detail::read_file(path, "gea::load_npy()"), path, "gea::load_npy()");
 }
 
-/// Writes an N x d matrix as a little-endian C-order .npy file (version 1.0) of f4 or f8.
+/// Writes an N x d matrix as a C-order .npy file (version 1.0) of f4 or f8 in
+/// the host's byte order, which the header states. NaN and Inf are written as
+/// they are: .npy holds any IEEE value.
 template <class Derived>
 void save_npy(const std::string& path, const Eigen::MatrixBase<Derived>& m) {
   using S = typename Derived::Scalar;
   static_assert(std::is_same_v<S, float> || std::is_same_v<S, double>, "gea::save_npy(): float or double only");
-  std::string header = std::string("{'descr': '<") + (sizeof(S) == 4 ? "f4" : "f8") +
+  const char order = detail::host_is_little_endian() ? '<' : '>';
+  std::string header = std::string("{'descr': '") + order + (sizeof(S) == 4 ? "f4" : "f8") +
                        "', 'fortran_order': False, 'shape': (" + std::to_string(m.rows()) + ", " +
                        std::to_string(m.cols()) + "), }";
   const std::size_t total = 10 + header.size() + 1;

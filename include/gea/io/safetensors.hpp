@@ -29,8 +29,8 @@
 #include "gea/detail/bytes.hpp"
 #include "gea/detail/file.hpp"
 #include "gea/detail/json_reader.hpp"
+#include "gea/detail/json_writer.hpp"
 #include "gea/detail/quote.hpp"
-#include "gea/detail/utf8.hpp"
 #include "gea/error.hpp"
 #include "gea/limits.hpp"
 #include "gea/matrix.hpp"
@@ -417,13 +417,21 @@ class SafetensorsWriter {
     static constexpr const char* where = "gea::SafetensorsWriter::add_tensor()";
     if (name.empty() || name == "__metadata__")
       detail::fail<value_error>(where, ": '", name, "' is not a valid tensor name");
-    require_utf8(name, where, "tensor name");
+    detail::require_utf8(name, where, "tensor name");
     if (names_.count(name)) detail::fail<value_error>(where, ": tensor '", name, "' was already added");
-    std::size_t count = 1;
+    if (names_.size() >= max_safetensors_tensors)
+      detail::fail<value_error>(where, ": a file holds at most gea::max_safetensors_tensors (",
+                                max_safetensors_tensors, ") tensors, as the reader requires");
+    // The reader refuses a shape whose byte count does not fit in 64 bits
+    // with room to spare; refuse it here, before the multiplication wraps.
+    std::uint64_t count = 1;
     for (auto d : shape) {
       if (d < 0) detail::fail<shape_error>(where, ": '", name, "' has a negative dimension");
-      count *= std::size_t(d);
+      if (d != 0 && count > std::numeric_limits<std::uint64_t>::max() / 16 / std::uint64_t(d))
+        detail::fail<shape_error>(where, ": '", name, "' has a shape too large to address");
+      count *= std::uint64_t(d);
     }
+    if (count > 0 && data == nullptr) detail::fail<value_error>(where, ": '", name, "' has no data (a null pointer)");
     Entry e{name, detail::dtype_of<S>(), std::move(shape), {}};
     e.bytes.resize(count * sizeof(S));
     if (count) std::memcpy(e.bytes.data(), data, e.bytes.size());
@@ -431,9 +439,11 @@ class SafetensorsWriter {
     entries_.push_back(std::move(e));
   }
 
+  /// Metadata entry `key` (replaced when set again); both must be valid
+  /// UTF-8, as the header is JSON.
   void set_metadata(const std::string& key, const std::string& value) {
-    require_utf8(key, "gea::SafetensorsWriter::set_metadata()", "key");
-    require_utf8(value, "gea::SafetensorsWriter::set_metadata()", "value");
+    detail::require_utf8(key, "gea::SafetensorsWriter::set_metadata()", "key");
+    detail::require_utf8(value, "gea::SafetensorsWriter::set_metadata()", "value");
     metadata_[key] = value;
   }
 
@@ -448,7 +458,11 @@ class SafetensorsWriter {
       offset += e.bytes.size();
     }
     if (!metadata_.empty()) header["__metadata__"] = metadata_;
-    std::string text = header.dump();
+    std::string text = detail::json_text(header, "gea::SafetensorsWriter::serialize()", "header");
+    if (text.size() > max_safetensors_header_bytes)
+      detail::fail<value_error>("gea::SafetensorsWriter::serialize(): the header of ", text.size(),
+                                " bytes is larger than gea::max_safetensors_header_bytes (",
+                                max_safetensors_header_bytes, "), which the reader refuses");
     text.append((8 - text.size() % 8) % 8, ' ');  // keep the data 8-byte aligned
     std::vector<unsigned char> out(8 + text.size() + offset);
     const std::uint64_t n = text.size();
@@ -470,13 +484,6 @@ class SafetensorsWriter {
   }
 
  private:
-  static void require_utf8(const std::string& text, const char* where, const char* what) {
-    const std::size_t at = detail::invalid_utf8_at(text);
-    if (at != std::string::npos)
-      detail::fail<value_error>(where, ": the ", what, " ", detail::quote_excerpt(text, '\''),
-                                " is not valid UTF-8 (byte ", at, ")");
-  }
-
   struct Entry {
     std::string name, dtype;
     std::vector<std::int64_t> shape;

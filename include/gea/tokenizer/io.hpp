@@ -47,6 +47,8 @@
 #include <vector>
 
 #include "gea/detail/json_reader.hpp"
+#include "gea/detail/json_writer.hpp"
+#include "gea/detail/quote.hpp"
 #include "gea/error.hpp"
 #include "gea/matrix.hpp"
 #include "gea/nn/mlp.hpp"
@@ -284,14 +286,19 @@ struct TokenizerTrainState {
 struct TokenizerIo {
   template <class Model>
   static void save(const Model& m, const std::string& path) {
-    SafetensorsWriter w = weights(m, m.config().rvq.update == CodebookUpdate::ema);
+    static constexpr const char* where = "gea::TokenizerModel::save()";
+    const bool ema = m.config().rvq.update == CodebookUpdate::ema;
+    check_savable(m, ema, where);
+    SafetensorsWriter w = weights(m, ema, where);
     w.set_metadata("format", tokenizer_weights_format);
     w.save(path);
   }
 
   template <class S>
   static void save_checkpoint(const ActionTokenizerT<S>& t, const std::string& path) {
-    SafetensorsWriter w = weights(t, true);
+    static constexpr const char* where = "gea::ActionTokenizer::save_checkpoint()";
+    check_savable(t, true, where);
+    SafetensorsWriter w = weights(t, true, where);
     const AdamWT<S>* opts[3] = {&t.opt_encoder_, &t.opt_decoder_, &t.opt_codebooks_};
     nlohmann::json adamw = {{"ready", t.optimizers_ready_}};
     for (int i = 0; i < 3; ++i) {
@@ -299,6 +306,11 @@ struct TokenizerIo {
       adamw[std::string(optimizer_names[i]) + "_steps"] = opts[i]->steps();
       if (opts[i]->size() == 0) continue;
       const std::string p = std::string("train.") + optimizer_names[i];
+      // The loader refuses moments that are not finite, or negative second moments.
+      if (!opts[i]->first_moment().allFinite() || !opts[i]->second_moment().allFinite() ||
+          (opts[i]->second_moment().array() < S(0)).any())
+        detail::fail<value_error>(where, ": the AdamW moments of the ", optimizer_names[i],
+                                  " hold a non-finite or negative value");
       w.add_vector(p + ".exp_avg", opts[i]->first_moment());
       w.add_vector(p + ".exp_avg_sq", opts[i]->second_moment());
     }
@@ -309,7 +321,7 @@ struct TokenizerIo {
                                   {"options", to_json(t.train_)},
                                   {"adamw", adamw},
                                   {"rng", {{"words", words}, {"has_spare", rng.has_spare}, {"spare", rng.spare}}}};
-    w.set_metadata("gea.train", train.dump());
+    w.set_metadata("gea.train", json_text(train, where, "gea.train"));
     w.set_metadata("format", tokenizer_checkpoint_format);
     w.save(path);
   }
@@ -436,9 +448,44 @@ struct TokenizerIo {
     return out;
   }
 
+  // What save() writes must load again: whatever the loader would refuse, or
+  // JSON cannot hold, is a value_error here, before anything is written. The
+  // embodiments are checked one by one because they are mutable in place
+  // (TokenizerModel::embodiments().get(name)), after the registry checked them.
+  template <class Model>
+  static void check_savable(const Model& m, bool ema, const char* where) {
+    using S = typename Model::Matrix::Scalar;
+    const TokenizerConfig& c = m.config();
+    c.validate(where);
+    for (const std::string& key : c.embodiments.names()) {
+      const Embodiment& e = c.embodiments.get(key);
+      require_utf8(key, where, "embodiment name");
+      const std::string name = quote_excerpt(key, '\'');
+      if (e.name != key)
+        detail::fail<value_error>(where, ": embodiment ", name, " holds the name ", quote_excerpt(e.name, '\''),
+                                  " (renamed in place; add it again under the new name)");
+      if (e.dim < 1 || e.dim > c.padded_dim || e.normalizer.dim() != e.dim)
+        detail::fail<value_error>(where, ": embodiment ", name, " has dim ", e.dim, " and a normaliser of ",
+                                  e.normalizer.dim(), " dims; expected both in [1, ", c.padded_dim, "]");
+      if (!e.normalizer.first().allFinite() || !e.normalizer.second().allFinite())
+        detail::fail<value_error>(where, ": embodiment ", name, "'s normaliser holds a non-finite value");
+    }
+    const auto finite_mlp = [&](const MlpT<S>& mlp, const char* what) {
+      for (Index l = 0; l < mlp.num_layers(); ++l)
+        if (!mlp.weight(l).allFinite() || !mlp.bias(l).allFinite())
+          detail::fail<value_error>(where, ": ", what, " layer ", l, " holds a non-finite value");
+    };
+    finite_mlp(m.encoder(), "the encoder");
+    finite_mlp(m.decoder(), "the decoder");
+    if (!m.rvq().codebooks().allFinite()) detail::fail<value_error>(where, ": the codebooks hold a non-finite value");
+    if (ema && (!m.rvq().ema_counts().allFinite() || !m.rvq().ema_sums().allFinite() ||
+                (m.rvq().ema_counts().array() < S(0)).any()))
+      detail::fail<value_error>(where, ": the EMA state holds a non-finite value or a negative count");
+  }
+
   // The tensors and gea.config of save(); the EMA state when `ema`.
   template <class Model>
-  static SafetensorsWriter weights(const Model& m, bool ema) {
+  static SafetensorsWriter weights(const Model& m, bool ema, const char* where) {
     using S = typename Model::Matrix::Scalar;
     const TokenizerConfig& config = m.config();
     SafetensorsWriter w;
@@ -450,9 +497,9 @@ struct TokenizerIo {
       w.add_tensor<S>("rvq.ema_counts", {q, k}, m.rvq().ema_counts().data());
       w.add_tensor<S>("rvq.ema_sums", {q, k, d}, m.rvq().ema_sums().data());
     }
-    w.set_metadata("gea.config", to_json(config).dump());
+    w.set_metadata("gea.config", json_text(to_json(config), where, "gea.config"));
     if (m.rvq().initialized() && !config.embodiments.names().empty())
-      w.set_metadata(tokenizer_self_check_key, self_check<S>(m).dump());
+      w.set_metadata(tokenizer_self_check_key, json_text(self_check<S>(m), where, tokenizer_self_check_key));
     return w;
   }
 
