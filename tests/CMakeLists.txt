@@ -120,6 +120,9 @@ target_link_libraries(test_headers_alone PRIVATE gea::gea ${header_targets})
 target_compile_options(test_headers_alone PRIVATE -Wall -Wextra -Wpedantic)
 add_test(NAME headers_alone COMMAND test_headers_alone)
 
+# The fuzz targets replay their seed corpora (tests/fuzz/replay.cmake).
+include(fuzz/replay.cmake)
+
 # The tree follows its layout rules (tests/tree/check_tree.cmake): umbrellas,
 # gea.hpp, the folders' dependencies, the committed version header.
 add_test(NAME tree_layout COMMAND ${CMAKE_COMMAND} -DGEA_INCLUDE_DIR=${gea_include_dir}

@@ -67,6 +67,9 @@ TEST_CASE("Android Control screenshots decode to the recorded sizes", "[android_
   broken.screens[0].width = 121;
   GEA_REQUIRE_THROWS(gea::decode_screenshot(broken, 0), gea::format_error,
                      Contains("the image is 120 x 200, the record says 121 x 200"));
+  broken = ep;
+  broken.screens.resize(2);  // fewer screen sizes than screenshots: was std::out_of_range from .at()
+  GEA_REQUIRE_THROWS(gea::decode_screenshot(broken, 3), gea::value_error, Contains("holds 2 screen sizes"));
   REQUIRE(reader.next(ep));
   REQUIRE_FALSE(reader.next(ep));
 }

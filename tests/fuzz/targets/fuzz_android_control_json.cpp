@@ -1,5 +1,6 @@
 // One Android Control action (JSON text) on a screen whose size the first
-// bytes choose, the action written back and read again.
+// bytes choose, the action written back (as a JSON object and as text) and
+// read again.
 #include <gea/gui/android_control_json.hpp>
 
 #include "../fuzz.hpp"
@@ -13,5 +14,7 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
     const gea::UiAction a = gea::parse_android_control_action(gea_fuzz::text(data + 4, size - 4), grid, mode);
     const gea::UiAction back = gea::action_from_android_control(gea::action_to_android_control(a, grid), grid);
     if (!(back == a)) std::abort();  // the JSON round trip must be exact
+    const std::string json = gea::action_to_android_control(a, grid).dump();
+    gea_fuzz::must("fuzz_android_control_json", [&] { return gea::parse_android_control_action(json, grid) == a; });
   });
 }
