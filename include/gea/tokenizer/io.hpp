@@ -69,10 +69,16 @@ inline nlohmann::json to_json(const Normalizer& n) {
     j["mean"] = std::vector<double>(n.first().data(), n.first().data() + n.dim());
     j["std"] = std::vector<double>(n.second().data(), n.second().data() + n.dim());
   }
-  std::vector<Index> pass;
-  for (Index i = 0; i < n.dim(); ++i)
+  // gea's formula is the one a file without "formula" means, so files that
+  // use it read as they did before the key existed.
+  if (n.kind() != NormKind::none && n.formula() != NormFormula::gea) j["formula"] = to_string(n.formula());
+  std::vector<Index> pass, zero;
+  for (Index i = 0; i < n.dim(); ++i) {
     if (n.passthrough(i)) pass.push_back(i);
+    if (n.zero(i)) zero.push_back(i);
+  }
   j["passthrough"] = pass;
+  if (!zero.empty()) j["zero"] = zero;
   return j;
 }
 
@@ -186,27 +192,42 @@ class TokenizerConfigReader {
   Normalizer read_normalizer(const nlohmann::json& nj, const std::string& np, Index dim) const {
     const NormKind kind = r_.convert(json_child(np, "kind"), [&] { return from_string<NormKind>(r_.string(nj, np, "kind")); });
     if (kind == NormKind::min_max)
-      r_.only_keys(nj, np, {"kind", "low", "high", "out_of_range", "passthrough"});
+      r_.only_keys(nj, np, {"kind", "low", "high", "out_of_range", "formula", "passthrough", "zero"});
     else if (kind == NormKind::mean_std)
-      r_.only_keys(nj, np, {"kind", "mean", "std", "passthrough"});
+      r_.only_keys(nj, np, {"kind", "mean", "std", "formula", "passthrough", "zero"});
     else
-      r_.only_keys(nj, np, {"kind", "passthrough"});
+      r_.only_keys(nj, np, {"kind", "passthrough", "zero"});
+    const NormFormula formula =
+        nj.contains("formula")
+            ? r_.convert(json_child(np, "formula"), [&] { return from_string<NormFormula>(r_.string(nj, np, "formula")); })
+            : NormFormula::gea;
     Normalizer norm = r_.convert(np, [&] {
       if (kind == NormKind::min_max)
         return Normalizer::min_max(r_.numbers(nj, np, "low"), r_.numbers(nj, np, "high"),
                                    defaults(nj, np, "out_of_range")
                                        ? OutOfRange::clip
-                                       : from_string<OutOfRange>(r_.string(nj, np, "out_of_range")));
-      if (kind == NormKind::mean_std) return Normalizer::mean_std(r_.numbers(nj, np, "mean"), r_.numbers(nj, np, "std"));
+                                       : from_string<OutOfRange>(r_.string(nj, np, "out_of_range")),
+                                   formula);
+      if (kind == NormKind::mean_std)
+        return Normalizer::mean_std(r_.numbers(nj, np, "mean"), r_.numbers(nj, np, "std"), formula);
       return Normalizer::none(dim);
     });
     if (norm.dim() != dim) r_.fail(np, "has ", norm.dim(), " dims, expected ", dim);
-    static const nlohmann::json no_passthrough = nlohmann::json::array();
-    const auto& pass = member_or(nj, np, "passthrough", no_passthrough);
-    const std::string pp = json_child(np, "passthrough");
-    if (!pass.is_array()) r_.fail(pp, "expected an array of dims, got ", describe_json(pass));
-    for (std::size_t k = 0; k < pass.size(); ++k)
-      norm.set_passthrough(Index(r_.integer_value(pass[k], json_child(pp, k), 0, std::int64_t(dim) - 1)));
+    static const nlohmann::json no_dims = nlohmann::json::array();
+    for (const char* key : {"passthrough", "zero"}) {
+      // "zero" (dims that normalise to 0) and "formula" are written only when
+      // they say something, so a file without them is complete, not defaulted.
+      const auto& dims = key[0] == 'z' ? (nj.contains(key) ? nj[key] : no_dims) : member_or(nj, np, key, no_dims);
+      const std::string pp = json_child(np, key);
+      if (!dims.is_array()) r_.fail(pp, "expected an array of dims, got ", describe_json(dims));
+      for (std::size_t k = 0; k < dims.size(); ++k) {
+        const Index d = Index(r_.integer_value(dims[k], json_child(pp, k), 0, std::int64_t(dim) - 1));
+        if (key[0] == 'p')
+          norm.set_passthrough(d);
+        else
+          norm.set_zero(d);
+      }
+    }
     return norm;
   }
 
