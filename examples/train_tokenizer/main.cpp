@@ -278,7 +278,7 @@ int main(int argc, char** argv) {
       const gea::Index from = s.val.rows() * comm.rank() / comm.size(), to = s.val.rows() * (comm.rank() + 1) / comm.size();
       val.add(s.name, s.val.middleRows(from, to - from));
     }
-    const auto mse = tok.validation_mse(val);
+    const auto mse = tok.validation_mse(comm, val);  // collective: every rank's share
     if (!root) return 0;
     std::printf("trained %ld steps of %ld actions in %.1f s; reconstruction MSE %.5f -> %.5f\n", long(steps),
                 long(batch * comm.size()), secs, first_mse, st.reconstruction_mse);

@@ -7,8 +7,10 @@
 //   - gea::set_num_threads(n) sets it (n >= 1; 1 means every product runs in
 //     the calling thread and no worker is started);
 //   - otherwise the environment variable GEA_NUM_THREADS, read once;
-//   - otherwise std::thread::hardware_concurrency() (gea's choice, as
-//     libtorch and OpenBLAS default to the machine's cores).
+//   - otherwise the CPUs the process may run on: its affinity mask on Linux
+//     (so a rank that mpirun --bind-to core or taskset gives one core runs
+//     one thread), std::thread::hardware_concurrency() elsewhere (gea's
+//     choice, as libtorch and OpenBLAS default to the cores they may use).
 // Products too small to gain from a second thread run in the caller. A call
 // made while another thread's product holds the pool, or from inside a
 // worker, runs in its own thread: several threads may share one model, each

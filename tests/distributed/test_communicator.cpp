@@ -110,3 +110,28 @@ TEST_CASE("check_replicas and ReplicaCheck on one process", "[distributed]") {
   REQUIRE(p == q);
   REQUIRE_THROWS_AS(gea::broadcast_buffers<float>(comm, {&p, nullptr}), gea::value_error);
 }
+
+TEST_CASE("Fnv1a is FNV-1a over 64 bits, fed in a fixed order", "[distributed]") {
+  // The reference values of the FNV-1a specification.
+  REQUIRE(gea::detail::fnv1a64("") == 0xcbf29ce484222325ull);
+  REQUIRE(gea::detail::fnv1a64("a") == 0xaf63dc4c8601ec8cull);
+  REQUIRE(gea::detail::fnv1a64("foobar") == 0x85944171f73967e8ull);
+  REQUIRE(gea::detail::Fnv1a().f64(0.0).value() == gea::detail::Fnv1a().f64(-0.0).value());
+  REQUIRE(gea::detail::Fnv1a().u64(1).value() == gea::detail::Fnv1a().bytes("\x01\0\0\0\0\0\0\0", 8).value());
+  REQUIRE(gea::detail::Fnv1a().text("ab").text("c").value() != gea::detail::Fnv1a().text("a").text("bc").value());
+}
+
+TEST_CASE("One process: average_gradients, broadcast_buffers and ranks_differing_from_root", "[distributed]") {
+  gea::SingleProcess one;
+  gea::Vector<float> g = gea::Vector<float>::Constant(3, 2.0f);
+  REQUIRE(gea::average_gradients<float>(one, {&g}, 4, "policy.gradients") == 4);
+  REQUIRE_THROWS_WITH(gea::average_gradients<float>(one, {&g, nullptr}, 4), Catch::Contains("a gradient buffer is null"));
+  REQUIRE_THROWS_WITH(gea::average_gradients<float>(one, {&g}, std::nan("")), Catch::Contains("got nan"));
+  const auto differ = gea::ranks_differing_from_root(one, {1, 2, 3});
+  REQUIRE(differ.size() == 3);
+  REQUIRE(differ[0].empty());
+  double v[2] = {1, 2};
+  REQUIRE_THROWS_WITH(gea::agree_across_ranks(one, nullptr, 2, nullptr, "test"), Catch::Contains("null buffer for 2 values"));
+  gea::agree_across_ranks(one, v, 2, nullptr, "test");
+  REQUIRE(v[1] == 2);
+}

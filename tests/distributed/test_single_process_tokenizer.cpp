@@ -55,6 +55,24 @@ TEST_CASE("A tokenizer on a SingleProcess trains bit for bit as one without", "[
   REQUIRE(plain.rvq().ema_sums() == with.rvq().ema_sums());
   const gea::ActionBatch val = batch(r1, 30);
   REQUIRE(plain.validation_mse(val) == with.validation_mse(val));
+  // The collective forms over one process are the local ones.
+  REQUIRE(with.validation_mse(one, val) == plain.validation_mse(val));
+  const gea::EvalStats local = plain.evaluate(val), all = with.evaluate(one, val);
+  REQUIRE(all.reconstruction_mse == Approx(local.reconstruction_mse).epsilon(1e-12));
+  REQUIRE(all.commitment_loss == Approx(local.commitment_loss).epsilon(1e-12));
+  REQUIRE(all.mse_per_embodiment == local.mse_per_embodiment);
+  gea::ActionBatch bad;
+  bad.add("arm3", gea::RowMatrix<float>::Zero(2, 4));
+  REQUIRE_THROWS_AS(with.validation_mse(one, bad), gea::shape_error);
+  REQUIRE_THROWS_AS(with.evaluate(one, bad), gea::shape_error);
+}
+
+TEST_CASE("set_communicator on one process checks its interval and stays plain", "[distributed][tokenizer]") {
+  gea::SingleProcess one;
+  gea::ActionTokenizer tok(small_config(), 5);
+  REQUIRE_THROWS_WITH(tok.set_communicator(&one, -1), Catch::Contains("interval must be >= 0, got -1"));
+  tok.set_communicator(&one, 0);
+  REQUIRE(tok.communicator() == &one);
 }
 
 TEST_CASE("ResidualVQ::update_codebooks from its own batch statistics is update_codebooks()", "[distributed][rvq]") {

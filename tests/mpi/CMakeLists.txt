@@ -27,6 +27,19 @@ gea_mpi_program(equivalence_ppo)
 add_test(NAME mpi_equivalence_ppo COMMAND ${gea_mpirun} $<TARGET_FILE:mpi_equivalence_ppo> ${MPIEXEC_POSTFLAGS})
 set_tests_properties(mpi_equivalence_ppo PROPERTIES ENVIRONMENT "${gea_mpi_env}" TIMEOUT 300)
 
+# MPI's thread level and gea's threads per rank: under taskset -c 0 every
+# rank may use one CPU, so gea's pool must default to one thread.
+gea_mpi_program(threads)
+add_test(NAME mpi_threads COMMAND ${gea_mpirun} $<TARGET_FILE:mpi_threads> ${MPIEXEC_POSTFLAGS})
+add_test(NAME mpi_threads_single COMMAND ${gea_mpirun} $<TARGET_FILE:mpi_threads> single ${MPIEXEC_POSTFLAGS})
+set_tests_properties(mpi_threads mpi_threads_single PROPERTIES ENVIRONMENT "${gea_mpi_env}" TIMEOUT 60)
+find_program(GEA_TASKSET taskset)
+if(GEA_TASKSET)
+  add_test(NAME mpi_threads_one_cpu
+           COMMAND ${GEA_TASKSET} -c 0 ${gea_mpirun} --bind-to none $<TARGET_FILE:mpi_threads> ${MPIEXEC_POSTFLAGS})
+  set_tests_properties(mpi_threads_one_cpu PROPERTIES ENVIRONMENT "${gea_mpi_env};GEA_TEST_EXPECT_THREADS=1" TIMEOUT 60)
+endif()
+
 # A rank that fails makes the whole job stop with an error, well within
 # WITHIN seconds (the CTest timeout is the backstop against a hang).
 gea_mpi_program(failure)
@@ -41,5 +54,8 @@ gea_mpi_failure(throw "rank 1 of 2 aborts the job: an exception left the MpiComm
 gea_mpi_failure(caught "rank 1 of 2 aborts the job: gea::test_failure.*rank 1 fails on purpose")
 gea_mpi_failure(kill "signal 9")
 gea_mpi_failure(stuck "no answer from the other ranks within 2 s")
-gea_mpi_failure(count "this rank passes [0-9]+ elements, the ranks pass 3 to 4")
-gea_mpi_failure(order "the ranks make different calls: this is call #[0-9]+ here")
+gea_mpi_failure(left "aborts the job: .*rank 0 reduces 'failure.step' .all_reduce_sum.float., 1000 elements., rank 1 left .destroyed its MpiCommunicator.")
+gea_mpi_failure(left_unchecked "rank 1 of 2 aborts the job: .*the other ranks did not reach their MpiCommunicator's end within 2 s")
+gea_mpi_failure(count "rank 0 reduces 'failure.wrong_count' .all_reduce_sum.float., 3 elements., rank 1 reduces 'failure.wrong_count' .all_reduce_sum.float., 4 elements.")
+gea_mpi_failure(order "rank 0 broadcasts 'failure.order' from rank 0 .broadcast.float., 1000 elements., rank 1 reduces 'failure.order'")
+gea_mpi_failure(tags "rank 0 reduces 'policy.gradients' .all_reduce_sum.float., 64 elements., rank 1 reduces 'value.gradients' .all_reduce_sum.float., 64 elements.")

@@ -24,9 +24,36 @@
 #if defined(__unix__)
 #include <unistd.h>
 #endif
+#if defined(__linux__)
+#include <sched.h>
+#endif
 
 namespace gea {
 namespace detail {
+
+/// How many CPUs this process may run on: the size of its affinity mask on
+/// Linux (what mpirun --bind-to core, taskset or a cpuset leave it), else
+/// std::thread::hardware_concurrency(). A rank bound to one core that started
+/// a worker per core of the machine would run them all on that core.
+inline int available_cpus() {
+#if defined(__linux__)
+  cpu_set_t set;
+  CPU_ZERO(&set);
+  if (sched_getaffinity(0, sizeof set, &set) == 0) return std::max(1, CPU_COUNT(&set));
+  // More CPUs than a cpu_set_t holds: ask with larger masks.
+  for (int cpus = 2 * CPU_SETSIZE; cpus <= (1 << 16); cpus *= 2) {
+    cpu_set_t* big = CPU_ALLOC(cpus);
+    if (big == nullptr) break;
+    const std::size_t bytes = CPU_ALLOC_SIZE(cpus);
+    CPU_ZERO_S(bytes, big);
+    const bool ok = sched_getaffinity(0, bytes, big) == 0;
+    const int n = ok ? CPU_COUNT_S(bytes, big) : 0;
+    CPU_FREE(big);
+    if (ok) return std::max(1, n);
+  }
+#endif
+  return int(std::max(1u, std::thread::hardware_concurrency()));
+}
 
 class ThreadPool {
  public:
@@ -102,7 +129,7 @@ class ThreadPool {
       if (end != env && *end == '\0' && n >= 1 && n <= 4096) return int(n);
       fail<value_error>("gea: GEA_NUM_THREADS must be a whole number in [1, 4096], got '", env, "'");
     }
-    return int(std::max(1u, std::thread::hardware_concurrency()));
+    return available_cpus();
   }
 
   // A child of fork() has none of its parent's workers: it runs every part

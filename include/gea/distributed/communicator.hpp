@@ -10,8 +10,12 @@
 // interface with MPI, and docs/distributed.md shows NCCL or Gloo behind it.
 //
 // check_replicas() all-reduces a cheap checksum of the parameters, to catch
-// ranks that drifted apart before they train on for hours. No dependency
-// beyond Eigen/Core.
+// ranks that drifted apart before they train on for hours;
+// ranks_differing_from_root() compares digests of what every rank must share
+// (a config, a normaliser) at the start. Every collective gea makes passes a
+// tag naming what it reduces, and none throws on one rank alone before a
+// collective the others enter: such errors travel to every rank through
+// agree_across_ranks(). No dependency beyond Eigen/Core.
 #pragma once
 
 #include <Eigen/Core>
@@ -21,8 +25,9 @@
 #include <cstdio>
 #include <cstdlib>
 #include <cstring>
-#include <initializer_list>
+#include <algorithm>
 #include <exception>
+#include <initializer_list>
 #include <string>
 #include <string_view>
 #include <vector>
@@ -31,6 +36,43 @@
 #include "gea/matrix.hpp"
 
 namespace gea {
+
+namespace detail {
+
+/// FNV-1a over 64 bits, fed in a fixed order (integers as 8 little-endian
+/// bytes, doubles by their bits with -0 as +0, text after its length): the
+/// same digest on every platform. gea's fingerprint of collective tags and of
+/// configs compared across ranks.
+class Fnv1a {
+ public:
+  Fnv1a& bytes(const void* data, std::size_t n) {
+    const auto* p = static_cast<const unsigned char*>(data);
+    for (std::size_t i = 0; i < n; ++i) h_ = (h_ ^ p[i]) * 0x100000001b3ull;
+    return *this;
+  }
+  Fnv1a& u64(std::uint64_t v) {
+    unsigned char b[8];
+    for (int i = 0; i < 8; ++i) b[i] = static_cast<unsigned char>(v >> (8 * i));
+    return bytes(b, 8);
+  }
+  Fnv1a& i64(std::int64_t v) { return u64(static_cast<std::uint64_t>(v)); }
+  Fnv1a& f64(double v) {
+    if (v == 0) v = 0;
+    std::uint64_t b;
+    std::memcpy(&b, &v, 8);
+    return u64(b);
+  }
+  Fnv1a& text(std::string_view s) { return u64(s.size()).bytes(s.data(), s.size()); }
+  std::uint64_t value() const { return h_; }
+
+ private:
+  std::uint64_t h_ = 0xcbf29ce484222325ull;
+};
+
+/// The digest of a tag's bytes alone.
+inline std::uint64_t fnv1a64(std::string_view s) { return Fnv1a().bytes(s.data(), s.size()).value(); }
+
+}  // namespace detail
 
 /// A group of `size()` processes that run the same program. Every call below
 /// is collective: each rank makes the same calls in the same order, with the
@@ -183,28 +225,67 @@ std::exception_ptr capture_error(F&& f) {
 /// (one all-reduce for both). A rank that failed rethrows its own error; the
 /// others throw a value_error naming `where` and `when` ("at step 12"), so
 /// every rank leaves together and none waits in a collective that a failed
-/// rank never makes. Otherwise values[i] <- their sum over the ranks.
+/// rank never makes. Otherwise values[i] <- their sum over the ranks. A null
+/// `values` with count > 0 is this rank's failure, shared the same way.
 inline void agree_across_ranks(Communicator& comm, double* values, std::size_t count, std::exception_ptr failure,
                                const char* where, const std::string& when = {}, std::string_view tag = {}) {
-  if (values == nullptr && count > 0)
-    detail::fail<value_error>("gea::agree_across_ranks(): null buffer for ", count, " values");
-  std::vector<double> totals(values, values + count);
-  totals.push_back(failure ? 1.0 : 0.0);
+  if (values == nullptr && count > 0 && !failure)
+    failure = capture_error([&] {
+      detail::fail<value_error>("gea::agree_across_ranks(): null buffer for ", count, " values");
+    });
+  std::vector<double> totals(count + 1, 0.0);
+  if (values != nullptr) std::copy(values, values + count, totals.begin());
+  totals.back() = failure ? 1.0 : 0.0;
   comm.all_reduce_sum(totals.data(), totals.size(), tag.empty() ? std::string_view(where) : tag);
   if (failure) std::rethrow_exception(failure);
   if (totals.back() > 0)
     detail::fail<value_error>(where, ": ", totals.back(), " other rank(s) failed", when, " (their errors say why)");
-  for (std::size_t i = 0; i < count; ++i) values[i] = totals[i];
+  if (values != nullptr) std::copy(totals.begin(), totals.end() - 1, values);
+}
+
+/// Collective: for each of `digests` (64-bit fingerprints of what every rank
+/// must share: a config, a normaliser), the ranks whose digest differs from
+/// rank 0's, ascending; empty where every rank holds rank 0's. One all-reduce
+/// of 2 size() digests.size() doubles: each rank writes its digests, as
+/// 32-bit halves (which a double holds exactly), into its own row of a table
+/// that is zero elsewhere, so the sum is every rank's digests.
+inline std::vector<std::vector<int>> ranks_differing_from_root(Communicator& comm,
+                                                               const std::vector<std::uint64_t>& digests,
+                                                               std::string_view tag = {}) {
+  const std::size_t n = digests.size(), ranks = std::size_t(comm.size()), rank = std::size_t(comm.rank());
+  std::vector<std::vector<int>> out(n);
+  if (ranks == 1) return out;
+  std::vector<double> table(2 * n * ranks, 0.0);
+  for (std::size_t i = 0; i < n; ++i) {
+    table[2 * (rank * n + i)] = double(digests[i] >> 32);
+    table[2 * (rank * n + i) + 1] = double(digests[i] & 0xffffffffu);
+  }
+  comm.all_reduce_sum(table.data(), table.size(), tag.empty() ? std::string_view("gea::ranks_differing_from_root()") : tag);
+  for (std::size_t r = 1; r < ranks; ++r)
+    for (std::size_t i = 0; i < n; ++i)
+      if (table[2 * (r * n + i)] != table[2 * i] || table[2 * (r * n + i) + 1] != table[2 * i + 1])
+        out[i].push_back(int(r));
+  return out;
 }
 
 /// Every buffer <- root's, in order: how training starts every rank from
-/// rank 0's parameters.
+/// rank 0's parameters. Buffer i is broadcast with the tag `name`[i]; a null
+/// buffer on any rank is every rank's value_error.
 template <class Scalar>
-void broadcast_buffers(Communicator& comm, std::initializer_list<Vector<Scalar>*> buffers, int root = 0) {
-  for (Vector<Scalar>* v : buffers) {
-    if (v == nullptr) detail::fail<value_error>("gea::broadcast_buffers(): a buffer is null");
-    comm.broadcast(*v, root);
+void broadcast_buffers(Communicator& comm, std::initializer_list<Vector<Scalar>*> buffers, int root = 0,
+                       std::string_view name = "buffers") {
+  static constexpr const char* where = "gea::broadcast_buffers()";
+  const std::exception_ptr failure = capture_error([&] {
+    for (const Vector<Scalar>* v : buffers)
+      if (v == nullptr) detail::fail<value_error>(where, ": a buffer is null");
+  });
+  if (comm.size() == 1) {
+    if (failure) std::rethrow_exception(failure);
+    return;
   }
+  agree_across_ranks(comm, nullptr, 0, failure, where, {}, detail::cat(name, ".buffers"));
+  std::size_t i = 0;
+  for (Vector<Scalar>* v : buffers) comm.broadcast(*v, root, detail::cat(name, "[", i++, "]"));
 }
 
 /// Averages a data-parallel step's gradients over the ranks so that every
@@ -212,26 +293,37 @@ void broadcast_buffers(Communicator& comm, std::initializer_list<Vector<Scalar>*
 /// rank's buffers hold the gradient of its mean loss over its `local_samples`
 /// samples, and they become sum_r n_r g_r / sum_r n_r. When every rank has
 /// the same count (one tiny all-reduce tells) that is a plain mean. One
-/// all-reduce per buffer; one process leaves them untouched. Returns the
+/// all-reduce per buffer, tagged `name`[i] (name.samples for the counts); one
+/// process leaves them untouched. A bad argument on any rank (a null buffer,
+/// a negative or non-finite count) is every rank's value_error. Returns the
 /// samples over all ranks.
 template <class Scalar>
-double average_gradients(Communicator& comm, std::initializer_list<Vector<Scalar>*> buffers, double local_samples) {
+double average_gradients(Communicator& comm, std::initializer_list<Vector<Scalar>*> buffers, double local_samples,
+                         std::string_view name = "gradients") {
   static constexpr const char* where = "gea::average_gradients()";
-  for (const Vector<Scalar>* g : buffers)
-    if (g == nullptr) detail::fail<value_error>(where, ": a gradient buffer is null");
-  if (!(local_samples >= 0) || !std::isfinite(local_samples))
-    detail::fail<value_error>(where, ": local_samples must be finite and >= 0, got ", local_samples);
-  if (comm.size() == 1) return local_samples;
-  double counts[2] = {local_samples, local_samples * local_samples};
-  comm.all_reduce_sum(counts, 2);
+  const std::exception_ptr failure = capture_error([&] {
+    for (const Vector<Scalar>* g : buffers)
+      if (g == nullptr) detail::fail<value_error>(where, ": a gradient buffer is null");
+    if (!(local_samples >= 0) || !std::isfinite(local_samples))
+      detail::fail<value_error>(where, ": local_samples must be finite and >= 0, got ", local_samples);
+  });
+  if (comm.size() == 1) {
+    if (failure) std::rethrow_exception(failure);
+    return local_samples;
+  }
+  const double n = failure ? 0.0 : local_samples;
+  double counts[2] = {n, n * n};
+  agree_across_ranks(comm, counts, 2, failure, where, {}, detail::cat(name, ".samples"));
   if (!(counts[0] > 0)) detail::fail<value_error>(where, ": no rank has samples");
   const bool equal = double(comm.size()) * counts[1] == counts[0] * counts[0];
+  std::size_t i = 0;
   for (Vector<Scalar>* g : buffers) {
+    const std::string tag = detail::cat(name, "[", i++, "]");
     if (equal) {
-      comm.all_reduce_mean(*g);
+      comm.all_reduce_mean(*g, tag);
     } else {
       *g *= Scalar(local_samples);
-      comm.all_reduce_sum(*g);
+      comm.all_reduce_sum(*g, tag);
       *g /= Scalar(counts[0]);
     }
   }
@@ -280,23 +372,27 @@ ReplicaChecksum replica_checksum(std::initializer_list<const Vector<Scalar>*> bu
 }
 
 /// Compares every rank's checksum of `buffers` with rank 0's (one broadcast
-/// and one all-reduce of a few doubles) and, if any differs, raises a
-/// logic_error on every rank, naming `what` and `step`. Ranks that run the
-/// same program on the same parameters and all-reduced gradients stay bit for
-/// bit equal; a difference means they drifted apart (a rank that skipped an
-/// update, ranks built with different instruction sets, a bug in the caller's
-/// reductions).
+/// and one all-reduce of a few doubles, tagged check_replicas.`what`) and, if
+/// any differs, raises a logic_error on every rank, naming `what` and `step`.
+/// Ranks that run the same program on the same parameters and all-reduced
+/// gradients stay bit for bit equal; a difference means they drifted apart (a
+/// rank that skipped an update, ranks built with different instruction sets,
+/// a bug in the caller's reductions). A null buffer on any rank is every
+/// rank's value_error.
 template <class Scalar>
 void check_replicas(Communicator& comm, std::initializer_list<const Vector<Scalar>*> buffers, const std::string& what,
                     std::int64_t step) {
-  const ReplicaChecksum mine = replica_checksum<Scalar>(buffers);
+  static constexpr const char* where = "gea::check_replicas()";
+  ReplicaChecksum mine;
+  const std::exception_ptr failure = capture_error([&] { mine = replica_checksum<Scalar>(buffers); });
+  const std::string tag = detail::cat("check_replicas.", what);
   double root[2] = {double(mine.bits), mine.sum};
-  comm.broadcast(root, 2, 0);
+  comm.broadcast(root, 2, 0, tag + ".root");
   const ReplicaChecksum theirs{std::uint32_t(root[0]), root[1]};
-  double differ[1] = {mine != theirs ? 1.0 : 0.0};
-  comm.all_reduce_sum(differ, 1);
+  double differ[1] = {!failure && mine != theirs ? 1.0 : 0.0};
+  agree_across_ranks(comm, differ, 1, failure, where, detail::cat(" to check ", what, " at step ", step), tag);
   if (differ[0] > 0)
-    detail::fail<logic_error>("gea::check_replicas(): ", what, " at step ", step, ": ", differ[0], " of ",
+    detail::fail<logic_error>(where, ": ", what, " at step ", step, ": ", differ[0], " of ",
                               comm.size(), " ranks differ from rank 0 (rank ", comm.rank(), " has checksum ",
                               mine.bits, " / sum ", mine.sum, ", rank 0 ", theirs.bits, " / sum ", theirs.sum,
                               "); the ranks drifted apart");

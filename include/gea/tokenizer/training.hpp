@@ -15,8 +15,12 @@
 // set_communicator() makes training data-parallel (gea/distributed/communicator.hpp): each
 // rank trains on its own shard of every batch, the gradients are averaged
 // before AdamW, the EMA codebook statistics are summed so the codebooks stay
-// identical, k-means and dead-code restarts are rank 0's and broadcast, and
-// validation_mse() reduces over the ranks.
+// identical, and k-means and dead-code restarts are rank 0's and broadcast.
+// Collectives follow gea's one rule (docs/conventions.md): the training calls
+// of an attached tokenizer (set_communicator(), init_codebooks(),
+// train_step()) are collective; every other call is local to this rank's
+// data, and the figures over every rank's data come from the forms that take
+// the Communicator& first: validation_mse(comm, shard), evaluate(comm, shard).
 #pragma once
 
 #include <Eigen/Core>
@@ -195,19 +199,34 @@ class ActionTokenizerT : public TokenizerModelT<Scalar>, public detail::Tokenize
   /// Trains data-parallel over `comm`'s ranks from now on (nullptr: one
   /// process, the default; so does a communicator of size 1, with the same
   /// numbers). Collective: every rank calls it before training, and then
-  /// train_step(), init_codebooks() and validation_mse() together, each with
-  /// its own shard of the data; a batch of b rows on each of p ranks trains
-  /// as one process would on the p b rows (gradients weighted by each rank's
-  /// rows). Rank 0's parameters, codebooks and EMA state are broadcast here;
-  /// every `check_interval` updates (0 never) check_replicas() compares the
-  /// ranks' parameters and stops all of them if they drifted apart. A rank
-  /// whose step fails (bad batch, non-finite loss) throws its error and the
-  /// others a value_error at the same step. `comm` must outlive training.
+  /// train_step() and init_codebooks() together, each with its own shard of
+  /// the data; a batch of b rows on each of p ranks trains as one process
+  /// would on the p b rows (gradients weighted by each rank's rows).
+  ///
+  /// First every rank's config, train options, step and each embodiment's
+  /// normaliser are compared with rank 0's (digests, one all-reduce): if any
+  /// differ, every rank throws a value_error naming what differs and on which
+  /// ranks (a rank that fitted its own normaliser statistics would train
+  /// another model), and the tokenizer stays as it was. Then rank 0's
+  /// parameters, codebooks and EMA state are broadcast. Every
+  /// `check_interval` updates (0 never) check_replicas() compares the ranks'
+  /// parameters and stops all of them if they drifted apart. A rank whose
+  /// step fails (bad batch, non-finite loss) throws its error and the others
+  /// a value_error at the same step. `comm` must outlive training.
   void set_communicator(Communicator* comm, std::int64_t check_interval = 100) {
-    replica_check_ = ReplicaCheck(check_interval);
+    static constexpr const char* where = "gea::ActionTokenizer::set_communicator()";
+    if (comm == nullptr || comm->size() == 1) {
+      replica_check_ = ReplicaCheck(check_interval);
+      comm_ = comm;
+      return;
+    }
+    ReplicaCheck check(0);
+    const std::exception_ptr failure = capture_error([&] { check = ReplicaCheck(check_interval); });
+    agree_across_ranks(*comm, nullptr, 0, failure, where, {}, "tokenizer.set_communicator");
+    require_same_setup(*comm, where);
+    replica_check_ = check;
     comm_ = comm;
-    if (!distributed()) return;
-    broadcast_buffers<Scalar>(*comm_, {&encoder_.parameters(), &decoder_.parameters()});
+    broadcast_buffers<Scalar>(*comm_, {&encoder_.parameters(), &decoder_.parameters()}, 0, "tokenizer.parameters");
     broadcast_codebooks();
     this->weights_changed();
   }
@@ -225,7 +244,7 @@ class ActionTokenizerT : public TokenizerModelT<Scalar>, public detail::Tokenize
     }
     std::exception_ptr failure;
     if (comm_->is_root()) failure = on_this_rank([&] { init_codebooks_here(batch); });
-    agree_across_ranks(nullptr, 0, failure, where, " to initialise the codebooks");
+    agree_across_ranks(*comm_, nullptr, 0, failure, where, " to initialise the codebooks", "tokenizer.init_codebooks");
     broadcast_codebooks();
   }
 
@@ -264,49 +283,29 @@ class ActionTokenizerT : public TokenizerModelT<Scalar>, public detail::Tokenize
     if (!bad.empty()) return refuse(before, std::move(stats), bad, where);
     this->weights_changed();
     ++step_;
-    if (distributed()) replica_check_(*comm_, step_, {&encoder_.parameters(), &decoder_.parameters(), &rvq_.codebooks()});
+    if (distributed())
+      replica_check_(*comm_, step_, {&encoder_.parameters(), &decoder_.parameters(), &rvq_.codebooks()},
+                     "tokenizer parameters");
     return stats;
   }
 
   /// Reconstruction MSE (normalised units, each sample over its own dims) of
-  /// encode -> decode, per embodiment in `batch`; data-parallel, over every
-  /// rank's batch (collective: every rank calls it).
+  /// encode -> decode, per embodiment in `batch`. Local: this rank's batch
+  /// only, even when data-parallel, so rank 0 may call it alone to log.
   std::map<std::string, double> validation_mse(const ActionBatchT<Scalar>& batch) const {
-    static constexpr const char* where = "gea::ActionTokenizer::validation_mse()";
-    std::map<std::string, double> sum;
-    std::map<std::string, Index> count;
-    const std::exception_ptr failure = on_this_rank([&] {
-      this->require_ready(where);
-      for (const auto& part : batch.parts()) {
-        const Embodiment& e = config_.embodiments.get(part.embodiment);
-        this->check_actions(part.actions, e, where);
-        if (part.actions.rows() == 0) continue;
-        const Matrix x = e.normalizer.normalize(part.actions);
-        const Matrix xhat = this->decode_padded(this->encode_codes(part.actions, part.embodiment));
-        sum[e.name] += double((xhat.leftCols(e.dim) - x).squaredNorm()) / double(e.dim);
-        count[e.name] += part.actions.rows();
-      }
-    });
-    if (distributed()) {
-      // Every rank knows every embodiment: sums and counts in the registry's order.
-      const std::vector<std::string> names = config_.embodiments.names();
-      std::vector<double> totals(2 * names.size(), 0.0);
-      for (std::size_t i = 0; i < names.size(); ++i) {
-        totals[2 * i] = sum.count(names[i]) ? sum[names[i]] : 0.0;
-        totals[2 * i + 1] = count.count(names[i]) ? double(count[names[i]]) : 0.0;
-      }
-      agree_across_ranks(totals.data(), totals.size(), failure, where, "");
-      sum.clear();
-      count.clear();
-      for (std::size_t i = 0; i < names.size(); ++i)
-        if (totals[2 * i + 1] > 0) {
-          sum[names[i]] = totals[2 * i];
-          count[names[i]] = Index(totals[2 * i + 1]);
-        }
-    }
-    std::map<std::string, double> out;
-    for (const auto& kv : sum) out[kv.first] = kv.second / double(count[kv.first]);
-    return out;
+    return mse_per_embodiment(mse_sums(batch, "gea::ActionTokenizer::validation_mse()"));
+  }
+
+  /// validation_mse() over every rank's batch (each rank passes its shard),
+  /// as one process computes it on the union. Collective over `comm`: every
+  /// rank calls it, and a rank whose batch is bad throws its error while the
+  /// others throw a value_error.
+  std::map<std::string, double> validation_mse(Communicator& comm, const ActionBatchT<Scalar>& batch) const {
+    static constexpr const char* where = "gea::ActionTokenizer::validation_mse(Communicator&)";
+    std::vector<double> sums(2 * config_.embodiments.size(), 0.0);
+    const std::exception_ptr failure = capture_error([&] { sums = mse_sums(batch, where); });
+    agree_across_ranks(comm, sums.data(), sums.size(), failure, where, {}, "tokenizer.validation_mse");
+    return mse_per_embodiment(sums);
   }
 
   // ---- mixed-embodiment batches -------------------------------------------
@@ -345,9 +344,49 @@ class ActionTokenizerT : public TokenizerModelT<Scalar>, public detail::Tokenize
   using Base::encode;
 
   /// Reconstruction MSE, commitment loss and per-embodiment MSE of `batch`
-  /// through encode -> decode, without training (weights and codebooks unchanged).
+  /// through encode -> decode, without training (weights and codebooks
+  /// unchanged). Local: this rank's batch only, even when data-parallel.
   EvalStats evaluate(const ActionBatchT<Scalar>& batch) {
-    static constexpr const char* where = "gea::ActionTokenizer::evaluate()";
+    std::vector<double> sums;
+    EvalStats st = evaluate_here(batch, "gea::ActionTokenizer::evaluate()", sums);
+    st.mse_per_embodiment = mse_per_embodiment(sums);
+    return st;
+  }
+
+  /// evaluate() over every rank's batch (each rank passes its shard): every
+  /// figure is the one one process computes on the union (means weighted by
+  /// each rank's rows). Collective over `comm`, with the failure handling of
+  /// validation_mse(comm, batch).
+  EvalStats evaluate(Communicator& comm, const ActionBatchT<Scalar>& batch) {
+    static constexpr const char* where = "gea::ActionTokenizer::evaluate(Communicator&)";
+    const std::size_t e = config_.embodiments.size();
+    std::vector<double> totals(3 + 2 * e, 0.0);
+    const std::exception_ptr failure = capture_error([&] {
+      std::vector<double> sums;
+      const EvalStats here = evaluate_here(batch, where, sums);
+      const double rows = double(x_.rows());
+      totals[0] = rows * here.reconstruction_mse;
+      totals[1] = rows * here.commitment_loss;
+      totals[2] = rows;
+      std::copy(sums.begin(), sums.end(), totals.begin() + 3);
+    });
+    agree_across_ranks(comm, totals.data(), totals.size(), failure, where, {}, "tokenizer.evaluate");
+    EvalStats st;
+    st.reconstruction_mse = totals[0] / totals[2];
+    st.commitment_loss = totals[1] / totals[2];
+    st.mse_per_embodiment = mse_per_embodiment(std::vector<double>(totals.begin() + 3, totals.end()));
+    return st;
+  }
+
+  /// The commitment loss of `batch` without training (evaluate().commitment_loss):
+  /// local; evaluate(comm, batch).commitment_loss is every rank's.
+  double commitment_loss(const ActionBatchT<Scalar>& batch) { return evaluate(batch).commitment_loss; }
+
+ private:
+  bool distributed() const { return comm_ != nullptr && comm_->size() > 1; }
+
+  // evaluate() on this rank's batch, the per-embodiment sums of mse_sums() into `sums`.
+  EvalStats evaluate_here(const ActionBatchT<Scalar>& batch, const char* where, std::vector<double>& sums) {
     this->require_ready(where);
     assemble(batch, where);
     const Matrix z = encoder_.forward(x_);
@@ -368,15 +407,106 @@ class ActionTokenizerT : public TokenizerModelT<Scalar>, public detail::Tokenize
     }
     st.commitment_loss = config_.rvq.beta * commit;
     st.reconstruction_mse = reconstruction(this->decode_padded(codes), &grad_out_);
-    st.mse_per_embodiment = validation_mse(batch);
+    sums = mse_sums(batch, where);
     return st;
   }
 
-  /// The commitment loss of `batch` without training (evaluate().commitment_loss).
-  double commitment_loss(const ActionBatchT<Scalar>& batch) { return evaluate(batch).commitment_loss; }
+  // Per embodiment of the registry, in its (sorted) order: the sum over the
+  // rows of `batch` of each row's squared error over its own dims, divided by
+  // the dim, then the row count; 2 values each, so that ranks add them up.
+  std::vector<double> mse_sums(const ActionBatchT<Scalar>& batch, const char* where) const {
+    this->require_ready(where);
+    const std::vector<std::string> names = config_.embodiments.names();
+    std::vector<double> sums(2 * names.size(), 0.0);
+    for (const auto& part : batch.parts()) {
+      const Embodiment& e = config_.embodiments.get(part.embodiment);
+      this->check_actions(part.actions, e, where);
+      if (part.actions.rows() == 0) continue;
+      const std::size_t i = std::size_t(std::lower_bound(names.begin(), names.end(), e.name) - names.begin());
+      const Matrix x = e.normalizer.normalize(part.actions);
+      const Matrix xhat = this->decode_padded(this->encode_codes(part.actions, part.embodiment));
+      sums[2 * i] += double((xhat.leftCols(e.dim) - x).squaredNorm()) / double(e.dim);
+      sums[2 * i + 1] += double(part.actions.rows());
+    }
+    return sums;
+  }
 
- private:
-  bool distributed() const { return comm_ != nullptr && comm_->size() > 1; }
+  // mse_sums() -> the MSE of each embodiment that has rows.
+  std::map<std::string, double> mse_per_embodiment(const std::vector<double>& sums) const {
+    const std::vector<std::string> names = config_.embodiments.names();
+    std::map<std::string, double> out;
+    for (std::size_t i = 0; i < names.size() && 2 * i + 1 < sums.size(); ++i)
+      if (sums[2 * i + 1] > 0) out[names[i]] = sums[2 * i] / sums[2 * i + 1];
+    return out;
+  }
+
+  // Digests of what every rank must share, field by field in a fixed order
+  // (a field added to TokenizerConfig, RvqOptions or the train options
+  // belongs here too).
+  static std::uint64_t config_digest(const TokenizerConfig& c) {
+    detail::Fnv1a h;
+    h.i64(c.padded_dim).i64(c.hidden).i64(c.layers).i64(c.latent).i64(std::int64_t(c.activation));
+    const RvqOptions& q = c.rvq;
+    h.i64(q.levels).i64(q.codebook_size).i64(q.dim).f64(q.beta).i64(std::int64_t(q.update)).f64(q.ema_decay);
+    h.f64(q.ema_eps).f64(q.dead_code_threshold).i64(std::int64_t(q.init)).i64(q.kmeans_iters);
+    h.i64(c.token_offset).i64(std::int64_t(c.token_layout)).i64(c.mse_includes_padding ? 1 : 0);
+    h.u64(c.embodiments.size());
+    for (const auto& name : c.embodiments.names()) h.text(name).i64(c.embodiments.get(name).dim);
+    return h.value();
+  }
+  static std::uint64_t normalizer_digest(const Normalizer& n) {
+    detail::Fnv1a h;
+    h.i64(std::int64_t(n.kind())).i64(std::int64_t(n.policy())).i64(n.dim());
+    for (Index j = 0; j < n.dim(); ++j) h.f64(n.first()(j)).f64(n.second()(j)).i64(n.passthrough(j) ? 1 : 0);
+    return h.value();
+  }
+  std::uint64_t train_options_digest() const {
+    const TokenizerTrainOptions& t = train_;
+    detail::Fnv1a h;
+    h.f64(t.peak_lr).i64(t.total_steps).f64(t.warmup_fraction).f64(t.adamw.beta1).f64(t.adamw.beta2);
+    h.f64(t.adamw.eps).f64(t.adamw.weight_decay).i64(t.decay_biases ? 1 : 0).f64(t.max_grad_norm);
+    h.i64(t.skip_bad_steps ? 1 : 0).f64(t.max_value);
+    return h.value();
+  }
+
+  // set_communicator()'s check that every rank holds rank 0's config, train
+  // options, step and normalisers. The ranks' digests are the same table on
+  // every rank, so every rank takes the same branches (and makes the second
+  // collective, naming the embodiments, together).
+  void require_same_setup(Communicator& comm, const char* where) const {
+    const std::vector<std::string> names = config_.embodiments.names();
+    std::vector<std::uint64_t> each;
+    detail::Fnv1a all_normalizers;
+    for (const auto& name : names) {
+      each.push_back(normalizer_digest(config_.embodiments.get(name).normalizer));
+      all_normalizers.u64(each.back());
+    }
+    const std::vector<std::vector<int>> differ = ranks_differing_from_root(
+        comm, {config_digest(config_), train_options_digest(), std::uint64_t(step_), all_normalizers.value()},
+        "tokenizer.setup_digests");
+    std::string text;
+    const auto add = [&](const std::vector<int>& ranks, const std::string& what) {
+      if (ranks.empty()) return;
+      text += text.empty() ? (ranks.size() > 1 ? "ranks " : "rank ") : (ranks.size() > 1 ? "; ranks " : "; rank ");
+      for (std::size_t i = 0; i < ranks.size(); ++i) text += detail::cat(i ? ", " : "", ranks[i]);
+      text += (ranks.size() > 1 ? " hold " : " holds ") + what;
+    };
+    add(differ[0], "another tokenizer config (sizes, codebooks, token ids, embodiments' names or dims)");
+    add(differ[1], "other train options (set_train_options())");
+    add(differ[2], "another step (steps_done(): a checkpoint resumed on some ranks only?)");
+    if (!differ[3].empty() && differ[0].empty()) {
+      const std::vector<std::vector<int>> by_embodiment =
+          ranks_differing_from_root(comm, each, "tokenizer.normalizer_digests");
+      for (std::size_t i = 0; i < names.size(); ++i)
+        add(by_embodiment[i], "another normaliser for embodiment '" + names[i] + "'");
+    } else {
+      add(differ[3], "other normalisers");
+    }
+    if (!text.empty())
+      detail::fail<value_error>(where, ": the ranks do not hold rank 0's tokenizer: ", text,
+                                " (every rank must build the same tokenizer: the same config, with normalisers "
+                                "fitted once, e.g. loaded from one file)");
+  }
 
   void init_codebooks_here(const ActionBatchT<Scalar>& batch) {
     static constexpr const char* where = "gea::ActionTokenizer::init_codebooks()";
@@ -401,11 +531,6 @@ class ActionTokenizerT : public TokenizerModelT<Scalar>, public detail::Tokenize
       return nullptr;
     }
     return capture_error(std::forward<F>(f));
-  }
-
-  void agree_across_ranks(double* values, std::size_t n, std::exception_ptr failure, const char* where,
-                          const std::string& when) const {
-    gea::agree_across_ranks(*comm_, values, n, std::move(failure), where, when);
   }
 
   // What a refused step restores: the quantiser (Q*K*D values, small next to
@@ -450,7 +575,7 @@ class ActionTokenizerT : public TokenizerModelT<Scalar>, public detail::Tokenize
     const bool fine = bad.empty() && !failure;
     double totals[5] = {fine ? rows * stats.reconstruction_mse : 0.0, fine ? rows * stats.commitment_loss : 0.0,
                         fine ? rows * stats.codebook_loss : 0.0, rows, fine ? 0.0 : 1.0};
-    agree_across_ranks(totals, 5, failure, where, detail::cat(" at step ", step_));
+    agree_across_ranks(*comm_, totals, 5, failure, where, detail::cat(" at step ", step_), "tokenizer.losses");
     if (totals[4] > 0 && bad.empty()) bad = detail::cat(totals[4], " other rank(s) had a non-finite loss or gradient");
     if (!bad.empty()) return;
     stats.reconstruction_mse = totals[0] / totals[3];
@@ -473,7 +598,7 @@ class ActionTokenizerT : public TokenizerModelT<Scalar>, public detail::Tokenize
     };
     if (distributed())
       over([&](std::initializer_list<Vector<Scalar>*> g) {
-        average_gradients<Scalar>(*comm_, g, double(x_.rows()));
+        average_gradients<Scalar>(*comm_, g, double(x_.rows()), "tokenizer.gradients");
         return 0.0;
       });
     const double bound = train_.max_grad_norm > 0 ? train_.max_grad_norm : std::numeric_limits<double>::infinity();
@@ -594,10 +719,10 @@ class ActionTokenizerT : public TokenizerModelT<Scalar>, public detail::Tokenize
   // restarts dead codes, from its rows, and sends the result.
   Index update_codebooks_together() {
     rvq_.batch_statistics(rvq_statistics_);
-    comm_->all_reduce_sum(rvq_statistics_);
+    comm_->all_reduce_sum(rvq_statistics_, "tokenizer.ema_statistics");
     double restarted = double(
         rvq_.update_codebooks(rvq_statistics_, rng_, comm_->is_root() ? DeadCodes::restart : DeadCodes::keep));
-    comm_->broadcast(&restarted, 1, 0);
+    comm_->broadcast(&restarted, 1, 0, "tokenizer.restarted_codes");
     if (restarted > 0) broadcast_codebooks();
     return Index(restarted);
   }
@@ -605,8 +730,8 @@ class ActionTokenizerT : public TokenizerModelT<Scalar>, public detail::Tokenize
   // Rank 0's codebooks, EMA state and whether they are initialised, to every rank.
   void broadcast_codebooks() {
     double initialized = rvq_.initialized() ? 1.0 : 0.0;
-    comm_->broadcast(&initialized, 1, 0);
-    broadcast_buffers<Scalar>(*comm_, {&rvq_.codebooks(), &rvq_.ema_counts(), &rvq_.ema_sums()});
+    comm_->broadcast(&initialized, 1, 0, "tokenizer.codebooks_initialized");
+    broadcast_buffers<Scalar>(*comm_, {&rvq_.codebooks(), &rvq_.ema_counts(), &rvq_.ema_sums()}, 0, "tokenizer.codebooks");
     rvq_.set_initialized(initialized != 0.0);
     this->weights_changed();
   }

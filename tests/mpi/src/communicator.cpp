@@ -9,6 +9,7 @@
 #include <cmath>
 #include <limits>
 #include <string>
+#include <vector>
 
 namespace {
 gea::MpiCommunicator* world = nullptr;
@@ -76,6 +77,71 @@ TEST_CASE("MpiCommunicator rejects a bad timeout", "[mpi]") {
   gea::MpiOptions bad;
   bad.timeout_seconds = -1;
   REQUIRE_THROWS_AS(gea::MpiCommunicator(MPI_COMM_WORLD, bad), gea::value_error);
+  gea::MpiOptions bad_finalize;
+  bad_finalize.finalize_timeout_seconds = std::numeric_limits<double>::quiet_NaN();
+  REQUIRE_THROWS_WITH(gea::MpiCommunicator(MPI_COMM_WORLD, bad_finalize),
+                      Catch::Contains("gea::MpiOptions::validate(): finalize_timeout_seconds must be finite and >= 0, got nan"));
+}
+
+TEST_CASE("Communicators attached and destroyed together agree to finalise, with or without the call check", "[mpi]") {
+  gea::MpiOptions unchecked;
+  unchecked.check_calls = false;
+  for (int i = 0; i < 3; ++i) {
+    gea::MpiCommunicator checked(MPI_COMM_WORLD), plain(MPI_COMM_WORLD, unchecked);
+    double x[1] = {1.0};
+    plain.all_reduce_sum(x, 1, "plain");
+    checked.all_reduce_sum(x, 1, "checked");
+    REQUIRE(x[0] == double(world->size() * world->size()));
+  }  // each destructor's finalize agreement meets the other ranks'
+  world->barrier("after the attached communicators");
+}
+
+TEST_CASE("A bad argument on one rank is every rank's error, before any reduction", "[mpi]") {
+  const int r = world->rank();
+  gea::Vector<float> g = gea::Vector<float>::Constant(10, 1.0f);
+  const double samples = r == 1 ? std::numeric_limits<double>::quiet_NaN() : 8.0;
+  if (r == 1)
+    REQUIRE_THROWS_WITH(gea::average_gradients<float>(*world, {&g}, samples, "test.gradients"),
+                        Catch::Contains("local_samples must be finite and >= 0, got nan"));
+  else
+    REQUIRE_THROWS_WITH(gea::average_gradients<float>(*world, {&g}, samples, "test.gradients"),
+                        Catch::Contains("gea::average_gradients(): 1 other rank(s) failed"));
+  REQUIRE((g.array() == 1.0f).all());  // nothing was reduced
+
+  gea::Vector<float> a = gea::Vector<float>::Constant(4, float(r));
+  gea::Vector<float>* second = r == 1 ? nullptr : &a;
+  if (r == 1)
+    REQUIRE_THROWS_WITH(gea::broadcast_buffers<float>(*world, {&a, second}), Catch::Contains("a buffer is null"));
+  else
+    REQUIRE_THROWS_WITH(gea::broadcast_buffers<float>(*world, {&a, second}), Catch::Contains("1 other rank(s) failed"));
+
+  const gea::Vector<float>* checked = r == 1 ? nullptr : &a;
+  if (r == 1)
+    REQUIRE_THROWS_WITH(gea::check_replicas<float>(*world, {checked}, "encoder", 4), Catch::Contains("a buffer is null"));
+  else
+    REQUIRE_THROWS_WITH(gea::check_replicas<float>(*world, {checked}, "encoder", 4),
+                        Catch::Contains("1 other rank(s) failed to check encoder at step 4"));
+
+  if (r == 1)
+    REQUIRE_THROWS_WITH(gea::agree_across_ranks(*world, nullptr, 2, nullptr, "test"), Catch::Contains("null buffer for 2 values"));
+  else {
+    double v[2] = {1, 2};
+    REQUIRE_THROWS_WITH(gea::agree_across_ranks(*world, v, 2, nullptr, "test"), Catch::Contains("test: 1 other rank(s) failed"));
+  }
+  REQUIRE_FALSE(world->failed());  // the ranks left together: the communicator goes on
+  world->barrier("after the bad arguments");
+}
+
+TEST_CASE("ranks_differing_from_root names the ranks whose digests are not rank 0's", "[mpi]") {
+  const int r = world->rank(), p = world->size();
+  const std::uint64_t big = 0xfedcba9876543210ull;
+  const std::vector<std::uint64_t> digests = {big, r == p - 1 ? big ^ 1u : big, std::uint64_t(r) << 40};
+  const auto differ = gea::ranks_differing_from_root(*world, digests, "test.digests");
+  REQUIRE(differ.size() == 3);
+  REQUIRE(differ[0].empty());
+  REQUIRE(differ[1] == std::vector<int>{p - 1});
+  REQUIRE(differ[2].size() == std::size_t(p - 1));
+  REQUIRE(differ[2].front() == 1);
 }
 
 int main(int argc, char** argv) {

@@ -117,7 +117,7 @@ TEST_CASE("2 ranks at batch b train the tokenizer as 1 process at batch 2b", "[m
 
   // Validation over the shards is the validation of the whole set.
   const Batches val = make_batch(data, 40, rank, ranks);
-  const auto mse_shards = many.validation_mse(val.shard);
+  const auto mse_shards = many.validation_mse(*world, val.shard);
   gea::SingleProcess self;
   gea::ActionTokenizer copy = many;
   copy.set_communicator(&self);
@@ -126,6 +126,69 @@ TEST_CASE("2 ranks at batch b train the tokenizer as 1 process at batch 2b", "[m
   // Float forward passes over 40 rows and over 80 need not round alike (the quantizer searches
   // small batches code by code, large ones by GEMM): the same within 1e-6.
   for (const auto& [name, value] : mse_full) REQUIRE(mse_shards.at(name) == Approx(value).epsilon(1e-6));
+
+  // evaluate(comm, shard): every figure is the one-process figure of the union.
+  const gea::EvalStats all = many.evaluate(*world, val.shard), one_process = copy.evaluate(val.full);
+  REQUIRE(all.reconstruction_mse == Approx(one_process.reconstruction_mse).epsilon(1e-6));
+  REQUIRE(all.commitment_loss == Approx(one_process.commitment_loss).epsilon(1e-6));
+  for (const auto& [name, value] : one_process.mse_per_embodiment)
+    REQUIRE(all.mse_per_embodiment.at(name) == Approx(value).epsilon(1e-6));
+
+  // The local forms read this rank's shard only and talk to no other rank:
+  // rank 0 may log them alone (a collective here would meet rank 1's barrier
+  // and fail the call check, or wait forever without it).
+  if (rank == 0) {
+    gea::ActionTokenizer shard_only = many;
+    shard_only.set_communicator(&self);
+    const auto local = many.validation_mse(val.shard);
+    REQUIRE(local == shard_only.validation_mse(val.shard));
+    const gea::EvalStats st = many.evaluate(val.shard);
+    REQUIRE(st.reconstruction_mse == shard_only.evaluate(val.shard).reconstruction_mse);
+    REQUIRE(st.mse_per_embodiment == local);
+    REQUIRE(many.commitment_loss(val.shard) == st.commitment_loss);
+  }
+  world->barrier("tokenizer.after_local_evaluation");
+}
+
+TEST_CASE("set_communicator refuses ranks whose tokenizers differ from rank 0's", "[mpi][tokenizer]") {
+  const int rank = world->rank();
+  gea::Rng data(31 + std::uint64_t(rank));  // each rank its own data
+  const Matrix mine = actions(data, 50, 4);
+
+  SECTION("a normaliser fitted on this rank's own data") {
+    gea::TokenizerConfig c = small_config(0.0);
+    c.embodiments.add({"arm4", 4, gea::Normalizer::fit_min_max(mine)});
+    gea::ActionTokenizer tok(c, 7);
+    REQUIRE_THROWS_WITH(tok.set_communicator(world),
+                        Catch::Contains("the ranks do not hold rank 0's tokenizer: rank 1 holds another normaliser "
+                                        "for embodiment 'arm4'") &&
+                            !Catch::Contains("arm7"));
+    REQUIRE(tok.communicator() == nullptr);  // left as it was
+  }
+  SECTION("another size") {
+    gea::TokenizerConfig c = small_config(0.0);
+    if (rank == 1) c.hidden = 32;
+    gea::ActionTokenizer tok(c, 7);
+    REQUIRE_THROWS_AS(tok.set_communicator(world), gea::value_error);
+    REQUIRE_THROWS_WITH(tok.set_communicator(world), Catch::Contains("rank 1 holds another tokenizer config (sizes, "
+                                                                     "codebooks, token ids, embodiments' names or dims)"));
+  }
+  SECTION("other train options") {
+    gea::ActionTokenizer tok(small_config(0.0), 7);
+    gea::TokenizerTrainOptions o = train_options();
+    if (rank == 1) o.peak_lr *= 2;
+    tok.set_train_options(o);
+    REQUIRE_THROWS_WITH(tok.set_communicator(world), Catch::Contains("rank 1 holds other train options"));
+  }
+  SECTION("the same tokenizer everywhere, normalisers fitted once") {
+    gea::Rng shared(77);
+    gea::TokenizerConfig c = small_config(0.0);
+    c.embodiments.add({"arm4", 4, gea::Normalizer::fit_min_max(actions(shared, 50, 4))});
+    gea::ActionTokenizer tok(c, 7);
+    tok.set_communicator(world);
+    REQUIRE(tok.communicator() == world);
+  }
+  REQUIRE_FALSE(world->failed());
 }
 
 TEST_CASE("Dead-code restarts are rank 0's and keep the codebooks equal", "[mpi][tokenizer]") {

@@ -2,7 +2,13 @@
 // 200 training-like steps (one all-reduce each). The job must end with a
 // non-zero status and a message instead of rank 0 waiting forever; a job
 // that completes exits 0, which the test counts as a failure.
-//   mpi_failure throw|caught|kill|stuck|count|order
+//   mpi_failure throw|caught|left|left_unchecked|kill|stuck|count|order|tags
+//
+// left: main's usual pattern, the communicator outside the try and a catch
+// that reports and returns 1, so that rank 1 destroys its communicator
+// normally while rank 0 waits in the next step's all-reduce.
+// left_unchecked: the same without the call check, where only the
+// destructor's finalize timeout (2 s here) ends the wait.
 #include <gea/distributed/communicator.hpp>
 #include <gea/distributed/mpi.hpp>
 
@@ -18,7 +24,7 @@ constexpr int kSteps = 200, kFailAt = 5;
 
 void step(gea::Communicator& comm, gea::Vector<float>& grads, int s) {
   grads.setConstant(float(comm.rank() + s));
-  comm.all_reduce_mean(grads);
+  comm.all_reduce_mean(grads, "failure.step");
 }
 
 [[noreturn]] void fail_on_purpose() {
@@ -36,6 +42,28 @@ int run_scoped(const std::string& mode) {
   return 0;
 }
 
+// The caught pattern: rank 1 reports its error and returns 1 from main.
+int run_and_leave(int argc, char** argv, const std::string& mode) {
+  gea::MpiOptions options;
+  if (mode == "left_unchecked") {
+    options.check_calls = false;
+    options.finalize_timeout_seconds = 2.0;
+  }
+  gea::MpiCommunicator comm(&argc, &argv, options);
+  try {
+    gea::Vector<float> grads(1000);
+    for (int s = 0; s < kSteps; ++s) {
+      if (comm.rank() == 1 && s == kFailAt) fail_on_purpose();
+      step(comm, grads, s);
+    }
+  } catch (const gea::error& e) {
+    std::fprintf(stderr, "rank %d: error: %s\n", comm.rank(), e.what());
+    return 1;
+  }
+  std::printf("rank %d completed %d steps\n", comm.rank(), kSteps);
+  return 0;
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -48,6 +76,7 @@ int main(int argc, char** argv) {
       return 1;
     }
   }
+  if (mode == "left" || mode == "left_unchecked") return run_and_leave(argc, argv, mode);
   gea::MpiOptions options;
   if (mode == "stuck") options.timeout_seconds = 2.0;
   gea::MpiCommunicator comm(&argc, &argv, options);
@@ -61,13 +90,18 @@ int main(int argc, char** argv) {
       }
       if (s == kFailAt && mode == "count") {
         gea::Vector<float> wrong(3 + comm.rank());
-        comm.all_reduce_sum(wrong);
+        comm.all_reduce_sum(wrong, "failure.wrong_count");
       }
       if (s == kFailAt && mode == "order") {
         if (comm.rank() == 0)
-          comm.broadcast(grads);
+          comm.broadcast(grads, 0, "failure.order");
         else
-          comm.all_reduce_sum(grads);
+          comm.all_reduce_sum(grads, "failure.order");
+      }
+      if (s == kFailAt && mode == "tags") {
+        // Same kind, same size: only the tags tell the two reductions apart.
+        gea::Vector<float> g = gea::Vector<float>::Ones(64);
+        comm.all_reduce_sum(g, comm.rank() == 0 ? "policy.gradients" : "value.gradients");
       }
       step(comm, grads, s);
     }
