@@ -299,11 +299,12 @@ class MpiCommunicator final : public Communicator {
     wait(request, what, timeout, patient);
   }
 
-  // Polls `request` until done or `timeout` seconds (0: no limit). A patient
-  // wait (the destructor's, which may last minutes while another rank
-  // computes) sleeps between polls so as not to take that rank's core; the
-  // others spin, since MPI's progress on a large buffer happens inside
-  // MPI_Test.
+  // Polls `request` until done or `timeout` seconds (0: no limit). The first
+  // 10 ms spin on MPI_Test alone, as MPI's blocking calls do (MPI's progress
+  // happens inside MPI_Test, and yielding on a busy machine can cost a whole
+  // time slice per poll); later polls yield, or, in a patient wait (the
+  // destructor's, which may last minutes while another rank computes), sleep
+  // a millisecond so as not to take that rank's core.
   void wait(MPI_Request& request, const char* what, double timeout, bool patient) {
     const auto start = std::chrono::steady_clock::now();
     const auto deadline = start + std::chrono::duration<double>(timeout);
@@ -322,7 +323,8 @@ class MpiCommunicator final : public Communicator {
         detail::fail<io_error>(where(what), ": no answer from the other ranks within ", timeout,
                                " s (a rank failed, is stuck, or makes other calls)");
       }
-      if (patient && now - start > std::chrono::milliseconds(10))
+      if (now - start < std::chrono::milliseconds(10)) continue;
+      if (patient)
         std::this_thread::sleep_for(std::chrono::milliseconds(1));
       else
         std::this_thread::yield();
