@@ -55,6 +55,7 @@ gea_mpi_failure(caught "rank 1 of 2 aborts the job: gea::test_failure.*rank 1 fa
 gea_mpi_failure(kill "signal 9")
 gea_mpi_failure(stuck "no answer from the other ranks within 2 s")
 gea_mpi_failure(left "aborts the job: .*rank 0 reduces 'failure.step' .all_reduce_sum.float., 1000 elements., rank 1 left .destroyed its MpiCommunicator.")
+gea_mpi_failure(left_while_computing "rank 1 of 2 aborts the job: .*the other ranks did not reach their MpiCommunicator's end within 2 s")
 gea_mpi_failure(left_unchecked "rank 1 of 2 aborts the job: .*the other ranks did not reach their MpiCommunicator's end within 2 s")
 gea_mpi_failure(count "rank 0 reduces 'failure.wrong_count' .all_reduce_sum.float., 3 elements., rank 1 reduces 'failure.wrong_count' .all_reduce_sum.float., 4 elements.")
 gea_mpi_failure(order "rank 0 broadcasts 'failure.order' from rank 0 .broadcast.float., 1000 elements., rank 1 reduces 'failure.order'")

@@ -45,11 +45,13 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <condition_variable>
 #include <cstddef>
 #include <cstdint>
 #include <cstdio>
 #include <cstring>
 #include <exception>
+#include <mutex>
 #include <string>
 #include <string_view>
 #include <thread>
@@ -275,23 +277,22 @@ class MpiCommunicator final : public Communicator {
     detail::fail<io_error>(where(what), ": ", error_string(rc));
   }
 
-  // Runs a data collective: the blocking call without a timeout (MPI's tuned
-  // algorithms), else the non-blocking one polled until the deadline. Every
-  // rank makes the same choice (the options are the same), which matters: a
-  // blocking collective never matches a non-blocking one.
+  // Runs a collective: the blocking call without a timeout (MPI's tuned
+  // algorithms), else the non-blocking one polled until `timeout` (the
+  // options' unless given). Every rank makes the same choice (MpiOptions
+  // must be the same on every rank), which matters: a blocking collective
+  // never matches a non-blocking one.
   template <class Blocking, class Start>
-  void run(Blocking blocking, Start start, const char* what) {
+  void run(Blocking blocking, Start start, const char* what, double timeout = -1, bool patient = false) {
     if (options_.timeout_seconds <= 0.0) {
       call(blocking(), what);
       return;
     }
-    poll(start, what, options_.timeout_seconds);
+    poll(start, what, timeout < 0 ? options_.timeout_seconds : timeout, patient);
   }
 
   // Runs a collective in its non-blocking form, polled until done or
-  // `timeout` seconds (0: no limit). The call check's collectives always go
-  // this way, so that the destructor's agreement, which has a timeout of its
-  // own, matches the agreements of ranks that have none.
+  // `timeout` seconds (0: no limit).
   template <class Start>
   void poll(Start start, const char* what, double timeout, bool patient = false) {
     MPI_Request request;
@@ -315,11 +316,7 @@ class MpiCommunicator final : public Communicator {
       const auto now = std::chrono::steady_clock::now();
       if (timeout > 0.0 && now > deadline) {
         failed_ = true;  // the request stays pending: the destructor aborts rather than finalises
-        if (patient)
-          detail::fail<io_error>(where(what), ": the other ranks did not reach their MpiCommunicator's end within ",
-                                 timeout, " s (MpiOptions::finalize_timeout_seconds: a rank is stuck, works on alone "
-                                 "for longer, or waits in a collective this rank left; raise it, or 0 waits as long "
-                                 "as MPI does)");
+        if (patient) detail::fail<io_error>(where(what), ": ", finalize_timeout_text(timeout));
         detail::fail<io_error>(where(what), ": no answer from the other ranks within ", timeout,
                                " s (a rank failed, is stuck, or makes other calls)");
       }
@@ -339,14 +336,14 @@ class MpiCommunicator final : public Communicator {
     const char* what = kind_name(kind);
     require_usable(what);
     if (!options_.check_calls) return;
-    if (timeout < 0) timeout = options_.timeout_seconds;
     const std::uint64_t hash = detail::fnv1a64(tag);
     const std::int64_t mine[5] = {kind, std::int64_t(count), root, std::int64_t(hash >> 32),
                                   std::int64_t(hash & 0xffffffffu)};
     std::int64_t range[10];
     for (int i = 0; i < 5; ++i) range[2 * i] = mine[i], range[2 * i + 1] = -mine[i];
-    poll([&](MPI_Request* r) { return MPI_Iallreduce(MPI_IN_PLACE, range, 10, MPI_INT64_T, MPI_MAX, comm_, r); },
-         what, timeout, patient);
+    run([&] { return MPI_Allreduce(MPI_IN_PLACE, range, 10, MPI_INT64_T, MPI_MAX, comm_); },
+        [&](MPI_Request* r) { return MPI_Iallreduce(MPI_IN_PLACE, range, 10, MPI_INT64_T, MPI_MAX, comm_, r); },
+        what, timeout, patient);
     const auto same = [&](int i) { return range[2 * i] == -range[2 * i + 1]; };
     if (same(0) && same(1) && same(2) && same(3) && same(4)) return;
     failed_ = true;
@@ -355,9 +352,11 @@ class MpiCommunicator final : public Communicator {
     if (!tag.empty()) std::memcpy(call_here.tag, tag.data(), std::min(tag.size(), kTagBytes));
     std::vector<Call> calls(static_cast<std::size_t>(size_));
     const int bytes = int(sizeof(Call));
-    poll([&](MPI_Request* r) {
-      return MPI_Iallgather(&call_here, bytes, MPI_BYTE, calls.data(), bytes, MPI_BYTE, comm_, r);
-    }, what, timeout, patient);
+    run([&] { return MPI_Allgather(&call_here, bytes, MPI_BYTE, calls.data(), bytes, MPI_BYTE, comm_); },
+        [&](MPI_Request* r) {
+          return MPI_Iallgather(&call_here, bytes, MPI_BYTE, calls.data(), bytes, MPI_BYTE, comm_, r);
+        },
+        what, timeout, patient);
     const std::string text = where(what) + ": the ranks make different calls: " + describe(calls);
     const bool left = std::any_of(calls.begin(), calls.end(), [](const Call& c) { return c.kind == kFinalize; });
     if (left)
@@ -418,14 +417,54 @@ class MpiCommunicator final : public Communicator {
   // The destructor's last collective. With the call check it is one more
   // agreement, which matches the other ranks' destructors or fails against
   // their next collective; without, a barrier on a communicator that only
-  // destructors use, bounded by the finalize timeout.
+  // destructors use. Either is bounded by the finalize timeout: a polled
+  // wait, or, where the agreements block (no timeout_seconds), a watchdog
+  // thread that ends this process (which makes mpirun end the job) without
+  // an MPI call of its own, as MPI_THREAD_FUNNELED requires.
   void agree_to_finalize() {
     const double timeout = options_.finalize_timeout_seconds;
-    if (options_.check_calls) {
+    const char* what = kind_name(kFinalize);
+    if (!options_.check_calls) {
+      poll([&](MPI_Request* r) { return MPI_Ibarrier(finalize_comm_, r); }, what, timeout, true);
+      return;
+    }
+    if (options_.timeout_seconds > 0.0 || timeout <= 0.0) {
       agree(kFinalize, 0, -1, {}, timeout, true);
       return;
     }
-    poll([&](MPI_Request* r) { return MPI_Ibarrier(finalize_comm_, r); }, kind_name(kFinalize), timeout, true);
+    std::mutex mutex;
+    std::condition_variable agreed;
+    bool done = false;
+    const std::string message = detail::cat("gea: rank ", rank_, " of ", size_, " aborts the job: ", where(what),
+                                            ": ", finalize_timeout_text(timeout), "\n");
+    std::thread watchdog([&] {
+      std::unique_lock<std::mutex> lock(mutex);
+      if (agreed.wait_for(lock, std::chrono::duration<double>(timeout), [&] { return done; })) return;
+      std::fputs(message.c_str(), stderr);
+      std::fflush(stderr);
+      std::_Exit(1);
+    });
+    const auto stop = [&] {
+      {
+        std::lock_guard<std::mutex> lock(mutex);
+        done = true;
+      }
+      agreed.notify_one();
+      watchdog.join();
+    };
+    try {
+      agree(kFinalize, 0, -1, {});
+    } catch (...) {
+      stop();
+      throw;
+    }
+    stop();
+  }
+
+  static std::string finalize_timeout_text(double timeout) {
+    return detail::cat("the other ranks did not reach their MpiCommunicator's end within ", timeout,
+                       " s (MpiOptions::finalize_timeout_seconds: a rank is stuck, works on alone for longer, or "
+                       "waits in a collective this rank left; raise it, or 0 waits as long as MPI does)");
   }
 
   void reduce(void* data, std::size_t count, MPI_Datatype type, std::size_t width, Kind kind, std::string_view tag) {

@@ -2,13 +2,15 @@
 // 200 training-like steps (one all-reduce each). The job must end with a
 // non-zero status and a message instead of rank 0 waiting forever; a job
 // that completes exits 0, which the test counts as a failure.
-//   mpi_failure throw|caught|left|left_unchecked|kill|stuck|count|order|tags
+//   mpi_failure throw|caught|left|left_unchecked|left_while_computing|kill|stuck|count|order|tags
 //
 // left: main's usual pattern, the communicator outside the try and a catch
 // that reports and returns 1, so that rank 1 destroys its communicator
 // normally while rank 0 waits in the next step's all-reduce.
 // left_unchecked: the same without the call check, where only the
 // destructor's finalize timeout (2 s here) ends the wait.
+// left_while_computing: rank 1 leaves while rank 0 computes for a minute
+// before its next collective: the finalize timeout (2 s) ends the job.
 #include <gea/distributed/communicator.hpp>
 #include <gea/distributed/mpi.hpp>
 
@@ -45,15 +47,15 @@ int run_scoped(const std::string& mode) {
 // The caught pattern: rank 1 reports its error and returns 1 from main.
 int run_and_leave(int argc, char** argv, const std::string& mode) {
   gea::MpiOptions options;
-  if (mode == "left_unchecked") {
-    options.check_calls = false;
-    options.finalize_timeout_seconds = 2.0;
-  }
+  if (mode == "left_unchecked") options.check_calls = false;
+  if (mode != "left") options.finalize_timeout_seconds = 2.0;
   gea::MpiCommunicator comm(&argc, &argv, options);
   try {
     gea::Vector<float> grads(1000);
     for (int s = 0; s < kSteps; ++s) {
       if (comm.rank() == 1 && s == kFailAt) fail_on_purpose();
+      if (comm.rank() == 0 && s == kFailAt && mode == "left_while_computing")
+        std::this_thread::sleep_for(std::chrono::seconds(60));
       step(comm, grads, s);
     }
   } catch (const gea::error& e) {
@@ -76,7 +78,8 @@ int main(int argc, char** argv) {
       return 1;
     }
   }
-  if (mode == "left" || mode == "left_unchecked") return run_and_leave(argc, argv, mode);
+  if (mode == "left" || mode == "left_unchecked" || mode == "left_while_computing")
+    return run_and_leave(argc, argv, mode);
   gea::MpiOptions options;
   if (mode == "stuck") options.timeout_seconds = 2.0;
   gea::MpiCommunicator comm(&argc, &argv, options);
