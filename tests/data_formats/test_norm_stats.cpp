@@ -3,6 +3,7 @@
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
+#include <limits>
 #include <gea/data/norm_stats.hpp>
 
 #include "gea_test.hpp"
@@ -203,4 +204,25 @@ TEST_CASE("OpenVLA's bounds formula needs min and max; mismatched sizes are name
   s = degenerate_statistics();
   s.max = gea::Vector<double>::Zero(3);
   GEA_REQUIRE_THROWS(s.normalizer(), gea::shape_error, Contains("'max' has 3 dims, the bounds 4"));
+}
+
+TEST_CASE("save_action_statistics refuses what JSON cannot hold and writes nothing", "[norm_stats][errors]") {
+  gea::RowMatrix<float> a(4, 2);
+  a << 1, 2, 3, 4, 5, 6, 7, 8;
+  const gea::ActionStatistics good = gea::ActionStatistics::compute(a);
+  const std::string path = gea_test::temp_path("stats_refused.json");
+  gea::save_action_statistics(path, {{"x", good}});
+  const auto before = gea::load_action_statistics(path);
+  // A dataset name that is not UTF-8 let nlohmann's type_error 316 out of dump().
+  GEA_REQUIRE_THROWS(gea::save_action_statistics(path, {{"bad\xff", good}}), gea::value_error,
+                     Contains("gea::save_action_statistics()"));
+  // NaN was written as null, which load_action_statistics() then refused.
+  gea::ActionStatistics nan = good;
+  nan.mean(1) = std::numeric_limits<double>::quiet_NaN();
+  GEA_REQUIRE_THROWS(gea::save_action_statistics(path, {{"x", nan}}), gea::value_error,
+                     Contains("gea::save_action_statistics()"));
+  const auto after = gea::load_action_statistics(path);
+  REQUIRE(after.size() == 1);
+  REQUIRE(after.at("x").mean == before.at("x").mean);
+  std::remove(path.c_str());
 }

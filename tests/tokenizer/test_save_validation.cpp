@@ -98,3 +98,33 @@ TEST_CASE("save_checkpoint() refuses train options JSON cannot hold", "[tokenize
   require_refused_atomically("inf_option.safetensors", good, [&](const std::string& p) { t.save_checkpoint(p); },
                              "gea.train /options/max_value: the number inf is not finite");
 }
+
+TEST_CASE("A normaliser's formula and zero dims survive save() and load()", "[tokenizer][save]") {
+  // OpenVLA's formula with a degenerate dim (q01 == q99), a dim it zeroes
+  // (min == max) and a passthrough dim: loaded back with gea's formula, the
+  // first would give 0 instead of -1 / +1 and the second x instead of 0.
+  gea::Vector<double> low(3), high(3);
+  low << -1.0, 0.5, 0.0;
+  high << 1.0, 0.5, 1.0;
+  gea::Normalizer norm = gea::Normalizer::min_max(low, high, gea::OutOfRange::clip, gea::NormFormula::openvla);
+  norm.set_zero(2).set_passthrough(0);
+  gea::TokenizerConfig c = tiny_config();
+  c.embodiments.add({"openvla3", 3, norm}, c.padded_dim);
+  const gea::TokenizerModel model(c, 1);
+  const std::string path = gea_test::temp_path("openvla_norm.safetensors");
+  model.save(path);
+  const gea::TokenizerModel back = gea::TokenizerModel::load(path);
+  const gea::Normalizer& got = back.embodiments().get("openvla3").normalizer;
+  REQUIRE(got.formula() == gea::NormFormula::openvla);
+  REQUIRE(got.zero(2));
+  REQUIRE_FALSE(got.zero(1));
+  REQUIRE(got.passthrough(0));
+  gea::RowMatrix<float> x(2, 3);
+  x << 0.25f, 0.4f, 0.7f, -3.0f, 0.6f, 0.1f;
+  REQUIRE(got.normalize(x) == norm.normalize(x));
+  REQUIRE(norm.normalize(x)(0, 1) == -1.0f);  // the degenerate dim below its bound
+  REQUIRE(norm.normalize(x)(0, 2) == 0.0f);   // the zeroed dim
+  // The arm3 embodiment, with gea's formula and no zero dims, is saved as before (no new keys).
+  REQUIRE(back.embodiments().get("arm3").normalizer.formula() == gea::NormFormula::gea);
+  std::remove(path.c_str());
+}

@@ -38,6 +38,7 @@
 #include "gea/detail/file.hpp"
 #include "gea/detail/read_text.hpp"
 #include "gea/detail/json_reader.hpp"
+#include "gea/detail/json_writer.hpp"
 #include "gea/error.hpp"
 #include "gea/matrix.hpp"
 
@@ -219,7 +220,10 @@ inline std::map<std::string, ActionStatistics> load_action_statistics(const std:
 inline void save_action_statistics(const std::string& path, const std::map<std::string, ActionStatistics>& stats) {
   const std::string where = "gea::save_action_statistics(): '" + path + "'";
   nlohmann::json j = nlohmann::json::object();
-  for (const auto& [name, s] : stats) {
+  for (const auto& entry : stats) {
+    // Named references, not a structured binding: C++17 lambdas cannot capture those.
+    const std::string& name = entry.first;
+    const ActionStatistics& s = entry.second;
     const Index d = s.dim();
     nlohmann::json a = nlohmann::json::object();
     const auto put = [&](const char* key, const Vector<double>& v) {
@@ -241,7 +245,8 @@ inline void save_action_statistics(const std::string& path, const std::map<std::
     if (s.num_trajectories >= 0) entry["num_trajectories"] = s.num_trajectories;
     j[name] = entry;
   }
-  detail::write_file_atomic(path, j.dump(2) + '\n', "gea::save_action_statistics()");
+  detail::write_file_atomic(path, detail::json_text(j, "gea::save_action_statistics()", "statistics", 2) + '\n',
+                            "gea::save_action_statistics()");
 }
 
 }  // namespace gea
