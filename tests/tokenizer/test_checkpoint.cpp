@@ -302,7 +302,7 @@ TEST_CASE("TokenizerTrainOptions::validate and max_value", "[tokenizer][errors]"
   gea::TokenizerTrainOptions o;
   o.max_value = 0;
   GEA_REQUIRE_THROWS(o.validate(), gea::value_error,
-                     Catch::Contains("gea::TokenizerTrainOptions::validate(): max_value must be > 0, got 0"));
+                     Catch::Contains("gea::TokenizerTrainOptions::validate(): max_value must be finite and > 0, got 0"));
   gea::ActionTokenizer t(small_config(gea::CodebookUpdate::ema), 2);
   REQUIRE_THROWS_AS(t.set_train_options(o), gea::value_error);
   o.max_value = 1e-3;  // every weight of a fresh MLP is larger

@@ -89,14 +89,16 @@ TEST_CASE("save() refuses a self-check that JSON cannot hold (decoded actions ov
                              "gea::TokenizerModel::save(): gea.self_check /embodiments/0/decoded/");
 }
 
-TEST_CASE("save_checkpoint() refuses train options JSON cannot hold", "[tokenizer][save][errors]") {
-  const gea::TokenizerModel good(tiny_config(), 1);
+TEST_CASE("Train options a checkpoint cannot hold are refused when set", "[tokenizer][save][errors]") {
   gea::ActionTokenizer t(tiny_config(), 1);
   gea::TokenizerTrainOptions o;
-  o.max_value = std::numeric_limits<double>::infinity();  // accepted by validate(), not writable as JSON
-  t.set_train_options(o);
-  require_refused_atomically("inf_option.safetensors", good, [&](const std::string& p) { t.save_checkpoint(p); },
-                             "gea.train /options/max_value: the number inf is not finite");
+  o.max_value = std::numeric_limits<double>::infinity();  // JSON holds no infinity
+  GEA_REQUIRE_THROWS(t.set_train_options(o), gea::value_error,
+                     Contains("gea::TokenizerTrainOptions::validate(): max_value must be finite and > 0, got inf"));
+  o = gea::TokenizerTrainOptions{};
+  o.max_grad_norm = std::numeric_limits<double>::infinity();
+  GEA_REQUIRE_THROWS(t.set_train_options(o), gea::value_error,
+                     Contains("max_grad_norm must be finite and >= 0 (0: no clipping), got inf"));
 }
 
 TEST_CASE("A normaliser's formula and zero dims survive save() and load()", "[tokenizer][save]") {

@@ -220,10 +220,10 @@ inline std::map<std::string, ActionStatistics> load_action_statistics(const std:
 inline void save_action_statistics(const std::string& path, const std::map<std::string, ActionStatistics>& stats) {
   const std::string where = "gea::save_action_statistics(): '" + path + "'";
   nlohmann::json j = nlohmann::json::object();
-  for (const auto& entry : stats) {
+  for (const auto& named : stats) {
     // Named references, not a structured binding: C++17 lambdas cannot capture those.
-    const std::string& name = entry.first;
-    const ActionStatistics& s = entry.second;
+    const std::string& name = named.first;
+    const ActionStatistics& s = named.second;
     const Index d = s.dim();
     nlohmann::json a = nlohmann::json::object();
     const auto put = [&](const char* key, const Vector<double>& v) {

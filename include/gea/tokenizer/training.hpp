@@ -73,8 +73,10 @@ struct TokenizerTrainOptions {
     if (!(peak_lr >= 0) || !std::isfinite(peak_lr)) bad("peak_lr", peak_lr, "finite and >= 0");
     if (total_steps < 1) bad("total_steps", double(total_steps), ">= 1");
     if (!(warmup_fraction >= 0 && warmup_fraction <= 1)) bad("warmup_fraction", warmup_fraction, "in [0, 1]");
-    if (!(max_grad_norm >= 0) || std::isnan(max_grad_norm)) bad("max_grad_norm", max_grad_norm, ">= 0");
-    if (!(max_value > 0) || std::isnan(max_value)) bad("max_value", max_value, "> 0");
+    // Finite: a checkpoint stores them as JSON, which holds no infinity (0 is "no clip").
+    if (!(max_grad_norm >= 0) || !std::isfinite(max_grad_norm))
+      bad("max_grad_norm", max_grad_norm, "finite and >= 0 (0: no clipping)");
+    if (!(max_value > 0) || !std::isfinite(max_value)) bad("max_value", max_value, "finite and > 0");
     AdamWOptions a = adamw;
     a.lr = peak_lr;
     a.validate();
