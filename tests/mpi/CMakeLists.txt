@@ -21,8 +21,11 @@ set_tests_properties(mpi_communicator PROPERTIES ENVIRONMENT "${gea_mpi_env}" TI
 
 # 2 ranks at per-rank batch b against 1 process at 2b on the same data.
 gea_mpi_program(equivalence_tokenizer)
-add_test(NAME mpi_equivalence_tokenizer COMMAND ${gea_mpirun} $<TARGET_FILE:mpi_equivalence_tokenizer> ${MPIEXEC_POSTFLAGS})
+add_test(NAME mpi_equivalence_tokenizer COMMAND ${gea_mpirun} $<TARGET_FILE:mpi_equivalence_tokenizer> "~[mismatch]" ${MPIEXEC_POSTFLAGS})
 set_tests_properties(mpi_equivalence_tokenizer PROPERTIES ENVIRONMENT "${gea_mpi_env}" TIMEOUT 300)
+# Ranks whose configs or normalisers differ are refused, within 30 s.
+add_test(NAME mpi_tokenizer_mismatch COMMAND ${gea_mpirun} $<TARGET_FILE:mpi_equivalence_tokenizer> "[mismatch]" ${MPIEXEC_POSTFLAGS})
+set_tests_properties(mpi_tokenizer_mismatch PROPERTIES ENVIRONMENT "${gea_mpi_env}" TIMEOUT 30)
 gea_mpi_program(equivalence_ppo)
 add_test(NAME mpi_equivalence_ppo COMMAND ${gea_mpirun} $<TARGET_FILE:mpi_equivalence_ppo> ${MPIEXEC_POSTFLAGS})
 set_tests_properties(mpi_equivalence_ppo PROPERTIES ENVIRONMENT "${gea_mpi_env}" TIMEOUT 300)

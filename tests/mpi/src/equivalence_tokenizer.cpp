@@ -150,7 +150,7 @@ TEST_CASE("2 ranks at batch b train the tokenizer as 1 process at batch 2b", "[m
   world->barrier("tokenizer.after_local_evaluation");
 }
 
-TEST_CASE("set_communicator refuses ranks whose tokenizers differ from rank 0's", "[mpi][tokenizer]") {
+TEST_CASE("set_communicator refuses ranks whose tokenizers differ from rank 0's", "[mpi][tokenizer][mismatch]") {
   const int rank = world->rank();
   gea::Rng data(31 + std::uint64_t(rank));  // each rank its own data
   const Matrix mine = actions(data, 50, 4);
