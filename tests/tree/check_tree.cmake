@@ -177,11 +177,19 @@ endif()
 # values is a ConstVectorRef / VectorRef (gea/matrix.hpp), never a bare
 # Eigen::Ref of a vector, which binds a column-major matrix as its first column.
 set(bare_ref "(^|[(,]) *(const )?Eigen::Ref<(const )?(Vector<|VectorType|Eigen::VectorX|Eigen::Matrix<[^,]+, *Eigen::Dynamic, *1>|TokenIdVector)[^(]*> *&? *[A-Za-z_]+ *([,)=]|$)")
+# A `const Vector<T>&` parameter converts a matrix argument the same way, through a
+# temporary; lambdas (local, their callers in sight) and a converting
+# constructor marked "exact type" (a matrix would need two conversions) are left out.
+set(vector_cref "(^|[(,]) *const (Vector<[^>]*>|VectorType|TokenIdVector|TaskIdVector)& *[A-Za-z_]+ *([,)=]|$)")
 foreach(h IN LISTS all_headers)
   file(STRINGS "${root}/${h}" refs REGEX "${bare_ref}")
-  foreach(l IN LISTS refs)
+  file(STRINGS "${root}/${h}" crefs REGEX "${vector_cref}")
+  foreach(l IN LISTS refs crefs)
+    if(l MATCHES "\\]\\(" OR l MATCHES "exact type")
+      continue()
+    endif()
     string(STRIP "${l}" l)
-    problem("${h}: a vector parameter is a bare Eigen::Ref (use gea::ConstVectorRef / gea::VectorRef): ${l}")
+    problem("${h}: a vector parameter is a bare Eigen::Ref or const Vector& (use gea::ConstVectorRef / gea::VectorRef): ${l}")
   endforeach()
 endforeach()
 

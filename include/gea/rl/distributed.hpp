@@ -77,7 +77,7 @@ namespace detail {
 // The two passes of the moments of every rank's values per task (one pool:
 // no ids, 1 task), each one all-reduce; a bad input fails through the
 // protocol before the first.
-inline std::vector<AdvantageMoments> reduced_moments(Communicator& comm, const Vector<double>& values,
+inline std::vector<AdvantageMoments> reduced_moments(Communicator& comm, const ConstVectorRef<double>& values,
                                                      const std::int32_t* ids, Index tasks,
                                                      std::exception_ptr failure, const char* where) {
   const Eigen::Map<const Vector<double>> v(values.data(), values.size());

@@ -210,7 +210,8 @@ namespace detail {
 
 // Per task k: sums[3k] the count of its returns, sums[3k + 1] their sum,
 // sums[3k + 2] their sum of squares (sums holds 3 entries per task, zeroed here).
-inline void task_return_sums(const Vector<double>& g, const Vector<std::int32_t>& ids, double* sums, Index tasks) {
+inline void task_return_sums(const ConstVectorRef<double>& g, const ConstVectorRef<std::int32_t>& ids, double* sums,
+                             Index tasks) {
   std::fill(sums, sums + 3 * tasks, 0.0);
   for (Index i = 0; i < g.size(); ++i) {
     double* m = sums + 3 * ids(i);

@@ -28,7 +28,7 @@ class ListView {
     if (size < 0 || (size > 0 && data == nullptr))
       detail::fail<value_error>("gea::PpoBatch::View::View(): need a non-null pointer for ", size, " values");
   }
-  ListView(const Vector<T>& v) : data_(v.data()), size_(v.size()) {}  // NOLINT: implicit on purpose
+  ListView(const Vector<T>& v) : data_(v.data()), size_(v.size()) {}  // NOLINT: implicit on purpose; exact type
   /// A T x E rollout array, flat in t * E + e order (its row-major memory order).
   ListView(const RowMatrix<T>& m) : data_(m.data()), size_(m.size()) {}  // NOLINT
   /// A Map, a Ref or a segment: a view of storage held elsewhere. A vector

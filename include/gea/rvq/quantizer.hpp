@@ -378,7 +378,7 @@ class ResidualVQT {
   /// place of this forward's own; restarts dead codes (drawing from `rng`)
   /// unless `dead` is DeadCodes::keep (the ranks of data-parallel training
   /// but rank 0, which restarts for all of them).
-  Index update_codebooks(const VectorType& stats, Rng& rng, DeadCodes dead) {
+  Index update_codebooks(const ConstVectorRef<Scalar>& stats, Rng& rng, DeadCodes dead) {
     static constexpr const char* where = "gea::ResidualVQ::update_codebooks()";
     require_forward(where);
     check_buffers(where);
