@@ -7,8 +7,11 @@
 
 #include <benchmark/benchmark.h>
 
+#include <algorithm>
+#include <chrono>
 #include <cstdint>
 #include <string>
+#include <vector>
 
 #include <gea/matrix.hpp>
 #include <gea/random.hpp>
@@ -50,6 +53,36 @@ inline void set_counters(benchmark::State& state, gea::Index batch, double flops
 /// Sets a GB/s counter for `bytes` moved per iteration.
 inline void set_bandwidth(benchmark::State& state, double bytes) {
   state.counters["GBps"] = benchmark::Counter(bytes * 1e-9 * double(state.iterations()), benchmark::Counter::kIsRate);
+}
+
+/// Calls a latency case makes, one at a time, and the untimed calls before them.
+constexpr int kLatencyCalls = 10000, kLatencyWarmup = 10;
+
+/// Times call(i) for i < kLatencyCalls one by one (after a few untimed calls
+/// that size the scratch) and reports the median, 99th and 99.9th percentile
+/// of the single calls in microseconds, and p99 / p50.
+template <class Call>
+void time_calls(benchmark::State& state, double flops_per_call, Call call) {
+  for (int i = 0; i < kLatencyWarmup; ++i) call(i);
+  std::vector<double> us;
+  us.reserve(kLatencyCalls);
+  for (auto _ : state) {
+    us.clear();
+    for (int i = 0; i < kLatencyCalls; ++i) {
+      const auto t0 = std::chrono::steady_clock::now();
+      call(i);
+      const auto t1 = std::chrono::steady_clock::now();
+      us.push_back(std::chrono::duration<double, std::micro>(t1 - t0).count());
+    }
+  }
+  if (us.empty()) return;  // the case was skipped
+  std::sort(us.begin(), us.end());
+  const double p50 = us[us.size() / 2], p99 = us[us.size() * 99 / 100], p999 = us[us.size() * 999 / 1000];
+  state.counters["p50_us"] = p50;
+  state.counters["p99_us"] = p99;
+  state.counters["p999_us"] = p999;
+  state.counters["p99_over_p50"] = p99 / p50;
+  set_counters(state, kLatencyCalls, flops_per_call);
 }
 
 }  // namespace gea_bench

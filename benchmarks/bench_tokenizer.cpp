@@ -115,32 +115,8 @@ auto guarded(Fn fn) {
 
 // ---- latency -------------------------------------------------------------------
 
-constexpr int kLatencyCalls = 1000, kLatencyWarmup = 10;
-
-// Times call(i) for i < kLatencyCalls one by one (after a few untimed calls
-// that size the scratch) and reports the median and 99th percentile.
-template <class Call>
-void time_calls(benchmark::State& state, double flops_per_call, Call call) {
-  for (int i = 0; i < kLatencyWarmup; ++i) call(i);
-  std::vector<double> us;
-  us.reserve(kLatencyCalls);
-  for (auto _ : state) {
-    us.clear();
-    for (int i = 0; i < kLatencyCalls; ++i) {
-      const auto t0 = std::chrono::steady_clock::now();
-      call(i);
-      const auto t1 = std::chrono::steady_clock::now();
-      us.push_back(std::chrono::duration<double, std::micro>(t1 - t0).count());
-    }
-  }
-  if (us.empty()) return;  // the case was skipped
-  std::sort(us.begin(), us.end());
-  const double p50 = us[us.size() / 2], p99 = us[us.size() * 99 / 100];
-  state.counters["p50_us"] = p50;
-  state.counters["p99_us"] = p99;
-  state.counters["p99_over_p50"] = p99 / p50;
-  gea_bench::set_counters(state, kLatencyCalls, flops_per_call);
-}
+using gea_bench::kLatencyCalls;
+using gea_bench::time_calls;
 
 // ---- gea -----------------------------------------------------------------------
 

@@ -41,7 +41,7 @@ CASES = {
     "mlp_train_step": "an MLP training step: forward, backward, optimiser (batch: rows)",
     "tokenize": "action tokenization (batch: actions)",
     "detokenize": "action detokenization (batch: actions)",
-    "detokenize_latency": "detokenization latency, p50 and p99 of single calls (batch: actions)",
+    "detokenize_latency": "detokenization latency, p50, p99 and p99.9 of 10,000 single calls (batch: actions)",
     "detokenize_table": "detokenization through a lookup table (batch: actions)",
     "train_step": "a tokenizer training step (batch: rows)",
     "rvq_encode": "greedy residual-VQ encode, 2 levels x 512 codes x 1024 dims; gea and FAISS codes "
@@ -175,7 +175,7 @@ def counters(row):
         return ""
     parts = []
     for name, unit in (("GFLOPS", " GFLOPS"), ("GBps", " GB/s"), ("p50_us", " us p50"), ("p99_us", " us p99"),
-                       ("p99_over_p50", " p99/p50"), ("ns_per_action", " ns/action"), ("rel_err", " rel. difference")):
+                       ("p999_us", " us p99.9"), ("p99_over_p50", " p99/p50"), ("ns_per_action", " ns/action"), ("rel_err", " rel. difference")):
         if row.get(name) is not None:
             parts.append(fmt_num(row[name]) + unit)
     return ", ".join(parts)

@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Installs the Debian 12 packages gea needs that are not installed yet.
 #   tools/deps.sh          build, test and example dependencies
-#   tools/deps.sh --peers  also the benchmark peers (libtorch, FAISS)
+#   tools/deps.sh --peers  also the benchmark peers (libtorch, FAISS, oneDNN)
 #   tools/deps.sh --golden also PyTorch, h5py and protobuf for regenerating tests/data, and
 #                          OpenCV's Python bindings for the Python baseline of the data benchmarks
 set -euo pipefail
@@ -11,7 +11,7 @@ packages=(g++ cmake make git libeigen3-dev nlohmann-json3-dev catch2 libbenchmar
 packages+=(libmujoco-dev gnuplot-nox)  # examples/mujoco_agent: the simulator and its plots
 for arg in "$@"; do
   case "$arg" in
-    --peers) packages+=(libtorch-dev libfaiss-dev) ;;
+    --peers) packages+=(libtorch-dev libfaiss-dev libdnnl-dev) ;;
     --golden) packages+=(python3-torch python3-numpy python3-h5py python3-protobuf python3-opencv) ;;
     *) echo "tools/deps.sh: unknown option $arg" >&2; exit 2 ;;
   esac
