@@ -5,14 +5,24 @@
 
 # gea_example_setup(<target> [ARGS <arguments for the test run>...]
 #                   [BAD_ARGS <a malformed command line>...]
-#                   [MPI_ARGS <arguments for a run under mpirun -np 2>...])
+#                   [MPI_ARGS <arguments for a run under mpirun -np 2>...]
+#                   [SMALL_ARGS <...>] [MPI_SMALL_ARGS <...>])
+# SMALL_ARGS / MPI_SMALL_ARGS replace ARGS / MPI_ARGS when GEA_TEST_SKIP_LARGE is
+# ON (the sanitizer build of tools/check.sh, where code runs 10-30x slower):
+# the same code paths on less work, without the checks that need the full run.
 # Besides the run, every example is checked to print its usage on --help
 # (exit 0) and to reject an unknown flag, and BAD_ARGS, with exit status 2.
 # With MPI_ARGS and gea::mpi, the example is built data-parallel
 # (GEA_EXAMPLE_MPI, examples/common/launch.hpp) and also run with 2 processes.
 set(GEA_EXPECT_EXIT "${CMAKE_CURRENT_LIST_DIR}/common/expect_exit.cmake")
 function(gea_example_setup target)
-  cmake_parse_arguments(EX "" "" "ARGS;BAD_ARGS;MPI_ARGS" ${ARGN})
+  cmake_parse_arguments(EX "" "" "ARGS;BAD_ARGS;MPI_ARGS;SMALL_ARGS;MPI_SMALL_ARGS" ${ARGN})
+  if(GEA_TEST_SKIP_LARGE AND EX_SMALL_ARGS)
+    set(EX_ARGS ${EX_SMALL_ARGS})
+  endif()
+  if(GEA_TEST_SKIP_LARGE AND EX_MPI_SMALL_ARGS)
+    set(EX_MPI_ARGS ${EX_MPI_SMALL_ARGS})
+  endif()
   if(GEA_NATIVE)
     target_compile_options(${target} PRIVATE -march=native)
   endif()
@@ -31,7 +41,9 @@ function(gea_example_setup target)
                COMMAND ${MPIEXEC_EXECUTABLE} ${MPIEXEC_NUMPROC_FLAG} 2 ${MPIEXEC_PREFLAGS} $<TARGET_FILE:${target}>
                        ${EX_MPI_ARGS} ${MPIEXEC_POSTFLAGS}
                WORKING_DIRECTORY ${CMAKE_CURRENT_BINARY_DIR})
-      set_tests_properties(example_${target}_mpi PROPERTIES ENVIRONMENT "${GEA_MPIRUN_ENV}" TIMEOUT 900)
+      # RUN_SERIAL: tools/check.sh runs ctest -j; a run under mpirun (2 ranks,
+      # each with its threads) runs alone.
+      set_tests_properties(example_${target}_mpi PROPERTIES ENVIRONMENT "${GEA_MPIRUN_ENV}" TIMEOUT 900 RUN_SERIAL ON)
     endif()
     if(EX_BAD_ARGS)
       add_test(NAME example_${target}_bad_args

@@ -8,6 +8,8 @@
 # component, and from a moved install prefix.
 set -euo pipefail
 cd "$(dirname "$0")/.."
+# Each stage's heading says how long the run has taken so far.
+stage() { echo "== $* ($(date -u +%H:%M:%S), ${SECONDS} s in)"; }
 tools/deps.sh --peers
 jobs=$(nproc)
 # gea's build leaves out what it cannot find (an optional target, the tests
@@ -23,29 +25,31 @@ for package in benchmark Torch faiss; do
   require_bench+=("-DCMAKE_REQUIRE_FIND_PACKAGE_$package=ON")
 done
 
-echo "== Release build and tests"
+stage "Release build and tests"
 cmake -S . -B build/release -DCMAKE_BUILD_TYPE=Release "${require_bench[@]}"
 cmake --build build/release -j "$jobs"
-ctest --test-dir build/release --output-on-failure
+stage "Release tests"
+ctest --test-dir build/release --output-on-failure -j "$jobs"
 
-echo "== Debug build with ASan + UBSan (tests tagged [large] skipped)"
+stage "Debug build with ASan + UBSan (tests tagged [large] skipped)"
 san="-fsanitize=address,undefined -fno-sanitize-recover=all -fno-omit-frame-pointer -O1"
 cmake -S . -B build/sanitize -DCMAKE_BUILD_TYPE=Debug -DCMAKE_CXX_FLAGS="$san" \
       -DGEA_BUILD_BENCHMARKS=OFF -DGEA_TEST_SKIP_LARGE=ON "${require[@]}"
 cmake --build build/sanitize -j "$jobs"
+stage "ASan + UBSan tests"
 ASAN_OPTIONS=detect_leaks=1 UBSAN_OPTIONS=print_stacktrace=1 \
-  ctest --test-dir build/sanitize --output-on-failure
+  ctest --test-dir build/sanitize --output-on-failure -j "$jobs"
 
-echo "== ThreadSanitizer: one const tokenizer shared by several threads"
+stage "ThreadSanitizer: one const tokenizer shared by several threads"
 cmake -S . -B build/tsan -DCMAKE_BUILD_TYPE=Debug -DCMAKE_CXX_FLAGS="-fsanitize=thread -O1 -g" \
       -DGEA_BUILD_EXAMPLES=OFF -DGEA_BUILD_BENCHMARKS=OFF
 cmake --build build/tsan -j "$jobs" --target test_concurrency
 TSAN_OPTIONS=halt_on_error=1 build/tsan/tests/test_concurrency
 
-echo "== Fuzzing (libFuzzer, clang 14): every target for a few seconds on its seed corpus"
+stage "Fuzzing (libFuzzer, clang 14): every target for a few seconds on its seed corpus"
 tests/fuzz/run "${GEA_FUZZ_SECONDS:-8}"
 
-echo "== Configure without the packages gea can do without"
+stage "Configure without the packages gea can do without"
 # The optional targets' packages turned off, as on a machine that lacks them.
 without=(-DCMAKE_DISABLE_FIND_PACKAGE_OpenCV=ON -DCMAKE_DISABLE_FIND_PACKAGE_geaHDF5=ON
          -DCMAKE_DISABLE_FIND_PACKAGE_ZLIB=ON -DCMAKE_DISABLE_FIND_PACKAGE_MPI=ON)
@@ -55,7 +59,7 @@ cmake -S . -B build/without "${without[@]}" -DCMAKE_DISABLE_FIND_PACKAGE_Catch2=
 cmake -S . -B build/without-peers -DGEA_BUILD_TESTS=OFF -DGEA_BUILD_EXAMPLES=OFF \
       -DCMAKE_DISABLE_FIND_PACKAGE_Torch=ON -DCMAKE_DISABLE_FIND_PACKAGE_faiss=ON
 
-echo "== Consumers"
+stage "Consumers"
 rm -rf build/prefix build/prefix-moved build/consumer-* build/package-*
 cmake --install build/release --prefix build/prefix >/dev/null
 # The package names no path of this machine: its optional targets link
@@ -101,4 +105,4 @@ cmake -S tests/consumer/package -B build/package-built-without -Dgea_DIR="$PWD/b
 # The installed tree still works once moved: nothing in it names its prefix.
 mv build/prefix build/prefix-moved
 consumer moved -DCMAKE_PREFIX_PATH="$PWD/build/prefix-moved" -DGEA_CONSUMER_COMPONENTS="$all" -DGEA_CONSUMER_LINK="$all"
-echo "== All checks passed"
+stage "All checks passed"

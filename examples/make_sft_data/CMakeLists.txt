@@ -85,7 +85,7 @@ if(TARGET gea::tfrecord AND TARGET gea::vision AND TARGET gea::hdf5)
                          ${make_sft_data_robomimic} ci_sft_robomimic_mpi --instruction "lift the cube"
                          --tokenizer ci_sft_robomimic/tokenizer.safetensors --domain calvin ${make_sft_data_hdf5_small} ${MPIEXEC_POSTFLAGS}
                  WORKING_DIRECTORY ${CMAKE_CURRENT_BINARY_DIR})
-        set_tests_properties(example_make_sft_data_robomimic_mpi PROPERTIES ENVIRONMENT "${GEA_MPIRUN_ENV}" TIMEOUT 300
+        set_tests_properties(example_make_sft_data_robomimic_mpi PROPERTIES ENVIRONMENT "${GEA_MPIRUN_ENV}" TIMEOUT 300 RUN_SERIAL ON
                              FIXTURES_REQUIRED make_sft_data_robomimic FIXTURES_SETUP make_sft_data_robomimic_mpi)
         add_test(NAME example_make_sft_data_robomimic_mpi_same
                  COMMAND ${CMAKE_COMMAND} -DA=ci_sft_robomimic -DB=ci_sft_robomimic_mpi -DWORK=ci_sft_robomimic_compare

@@ -21,7 +21,9 @@ if(TARGET gea::mpi)  # data-parallel under mpirun (examples/common/launch.hpp)
 endif()
 if(COMMAND gea_example_setup)
   gea_example_setup(train_tokenizer BAD_ARGS --seed -3 ARGS --steps 700 --require-usage 0.5 --out ci_tokenizer.safetensors
-                   MPI_ARGS --steps 300 --batch 128 --out ci_tokenizer_mpi.safetensors)
+                   MPI_ARGS --steps 300 --batch 128 --out ci_tokenizer_mpi.safetensors
+                   SMALL_ARGS --steps 100 --out ci_tokenizer.safetensors
+                   MPI_SMALL_ARGS --steps 40 --batch 128 --out ci_tokenizer_mpi.safetensors)
 endif()
 # Every reader on the generated files of tests/data (tools/golden/datasets.py).
 set(train_tokenizer_data ${CMAKE_CURRENT_SOURCE_DIR}/../../tests/data)

@@ -79,3 +79,9 @@ gea_mpi_failure(left_unchecked "rank 1 of 2 aborts the job: .*the other ranks di
 gea_mpi_failure(count "rank 0 reduces 'failure.wrong_count' .all_reduce_sum.float., 3 elements., rank 1 reduces 'failure.wrong_count' .all_reduce_sum.float., 4 elements.")
 gea_mpi_failure(order "rank 0 broadcasts 'failure.order' from rank 0 .broadcast.float., 1000 elements., rank 1 reduces 'failure.order'")
 gea_mpi_failure(tags "rank 0 reduces 'policy.gradients' .all_reduce_sum.float., 64 elements., rank 1 reduces 'value.gradients' .all_reduce_sum.float., 64 elements.")
+# tools/check.sh runs ctest -j: each run under mpirun runs alone, so that its
+# timeouts (a stuck rank must be named within seconds) measure it, not its neighbours.
+get_property(mpi_tests DIRECTORY PROPERTY TESTS)
+if(mpi_tests)
+  set_tests_properties(${mpi_tests} PROPERTIES RUN_SERIAL ON)
+endif()
