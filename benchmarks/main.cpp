@@ -14,14 +14,43 @@
 #include <ATen/Version.h>
 #include <torch/torch.h>
 #endif
-#ifdef GEA_BENCH_HAVE_FAISS
+#if defined(GEA_BENCH_HAVE_FAISS) || defined(GEA_BENCH_HAVE_ONEDNN)
 #include <omp.h>
+#endif
+#ifdef GEA_BENCH_HAVE_ONEDNN
+#include <oneapi/dnnl/dnnl.hpp>
 #endif
 
 #include "bench_support.hpp"
 
 extern "C" void openblas_set_num_threads(int) __attribute__((weak));
 extern "C" char* openblas_get_config(void) __attribute__((weak));
+
+#ifdef GEA_BENCH_HAVE_ONEDNN
+// "oneDNN 2.6.3 (hash), runtime OpenMP, ISA avx512_core_bf16": the version,
+// the CPU threading runtime it was built with and the best ISA its JIT uses here.
+std::string onednn_context() {
+  const dnnl_version_t* v = dnnl::version();
+  const char* runtime = v->cpu_runtime == DNNL_RUNTIME_OMP       ? "OpenMP"
+                        : v->cpu_runtime == DNNL_RUNTIME_TBB     ? "TBB"
+                        : v->cpu_runtime == DNNL_RUNTIME_SEQ     ? "sequential"
+                        : v->cpu_runtime == DNNL_RUNTIME_THREADPOOL ? "threadpool"
+                                                                  : "other";
+  using isa = dnnl::cpu_isa;
+  const isa i = dnnl::get_effective_cpu_isa();
+  const char* name = i == isa::avx512_core_amx    ? "avx512_core_amx"
+                     : i == isa::avx512_core_bf16 ? "avx512_core_bf16"
+                     : i == isa::avx512_core_vnni ? "avx512_core_vnni"
+                     : i == isa::avx512_core      ? "avx512_core"
+                     : i == isa::avx2_vnni        ? "avx2_vnni"
+                     : i == isa::avx2             ? "avx2"
+                     : i == isa::avx              ? "avx"
+                     : i == isa::sse41            ? "sse41"
+                                                  : "other";
+  return "oneDNN " + std::to_string(v->major) + "." + std::to_string(v->minor) + "." + std::to_string(v->patch) +
+         " (" + v->hash + "), runtime " + runtime + ", ISA " + name;
+}
+#endif
 
 int main(int argc, char** argv) {
   // --threads=N is gea_bench's own; every other flag goes to Google Benchmark.
@@ -46,7 +75,8 @@ int main(int argc, char** argv) {
 #ifdef GEA_BENCH_HAVE_TORCH
   torch::set_num_threads(threads);
 #endif
-#ifdef GEA_BENCH_HAVE_FAISS
+#if defined(GEA_BENCH_HAVE_FAISS) || defined(GEA_BENCH_HAVE_ONEDNN)
+  // FAISS and Debian's oneDNN (DNNL_CPU_RUNTIME OMP) run on libgomp, libtorch's runtime too.
   omp_set_num_threads(threads);
 #endif
   benchmark::AddCustomContext("threads", std::to_string(threads));
@@ -59,6 +89,9 @@ int main(int argc, char** argv) {
 #ifdef GEA_BENCH_HAVE_TORCH
   benchmark::AddCustomContext("torch", std::string("libtorch ") + TORCH_VERSION);
   benchmark::AddCustomContext("torch_config", at::show_config());
+#endif
+#ifdef GEA_BENCH_HAVE_ONEDNN
+  benchmark::AddCustomContext("onednn", onednn_context());
 #endif
   benchmark::AddCustomContext("hardware_threads", std::to_string(std::thread::hardware_concurrency()));
   benchmark::Initialize(&argc, argv);

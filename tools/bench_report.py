@@ -3,7 +3,8 @@
 
     python3 tools/bench_report.py benchmarks/results.json docs/benchmarks.md
 
-Cases are named <case>/<impl>/<batch> (impl gea, torch or faiss); the tables
+Cases are named <case>/<impl>/<batch> (impl gea, torch, faiss or onednn, and
+options such as gea-bf16 and onednn-bf16); the tables
 use the _median aggregates of a run with --benchmark_repetitions. The limits
 the counters are set against come from the same run: the machine_sgemm GFLOPS
 and the machine_read GBps rows. A results file that lacks some cases gives a
@@ -18,6 +19,20 @@ import subprocess
 import sys
 
 PEERS = ("torch", "faiss")
+# oneDNN is a second peer where it applies: its columns stand beside the first
+# peer's, each gea implementation's row against oneDNN's of the same option
+# (gea -> onednn, gea-bf16 -> onednn-bf16).
+ONEDNN = "onednn"
+
+# What oneDNN's cases compare with gea's before timing (they stop, an error row
+# in the JSON, when the results disagree).
+ONEDNN_CHECKED = {
+    "mlp_forward": "outputs within 1e-4 of the largest",
+    "mlp_train_step": "parameter and input gradients within 1e-3 of the largest",
+    "detokenize": "actions within 1e-4 of the largest (bf16: within 5e-2 of gea's float32 decode)",
+    "detokenize_latency": "as detokenize, on the first call",
+    "tokenize": "ids on at most 1% of the rows different (count: mismatch_rows)",
+}
 
 # Cases whose peer compares its results with gea's before timing and stops
 # (an error row in the JSON) when they disagree.
@@ -69,7 +84,7 @@ CASES = {
     "mixture_sample": "one draw from the training mixture",
 }
 
-NAME = re.compile(r"^(?P<case>[^/]+)/(?P<impl>gea(?:-[a-z0-9-]+)?|torch|faiss)/(?P<batch>\d+)(?:/.*)?$")
+NAME = re.compile(r"^(?P<case>[^/]+)/(?P<impl>(?:gea|onednn)(?:-[a-z0-9-]+)?|torch|faiss)/(?P<batch>\d+)(?:/.*)?$")
 TO_NS = {"ns": 1.0, "us": 1e3, "ms": 1e6, "s": 1e9}
 
 
@@ -181,12 +196,19 @@ def counters(row):
     return ", ".join(parts)
 
 
+def onednn_twin(impl):
+    """oneDNN's implementation that a gea implementation's row is set against."""
+    return ONEDNN + impl[len("gea"):] if impl else ONEDNN
+
+
 def case_table(case, impls, peak, bw):
     """One row per batch and gea implementation (gea and its options, such as
-    gea-bf16), each against the case's peer."""
+    gea-bf16), each against the case's peer and, where it has the case,
+    oneDNN's implementation of the same option."""
     peer = next((p for p in PEERS if p in impls), None)
     geas = sorted((i for i in impls if i == "gea" or i.startswith("gea-")), key=lambda i: (i != "gea", i))
     other = impls.get(peer, {}) if peer else {}
+    onednns = [i for i in impls if i == ONEDNN or i.startswith(ONEDNN + "-")]
     out = []
     head = ["batch"]
     if len(geas) > 1:
@@ -194,13 +216,17 @@ def case_table(case, impls, peak, bw):
     head.append("gea median")
     if peer:
         head += [peer + " median", "ratio (%s / gea)" % peer]
+    if onednns:
+        head += ["onednn median", "ratio (onednn / gea)"]
     head += ["gea counters", "gea vs limit"]
     if peer:
         head += [peer + " counters", peer + " vs limit"]
+    if onednns:
+        head += ["onednn counters", "onednn kernels"]
     out.append("| " + " | ".join(head) + " |")
     out.append("|" + "---|" * len(head))
     batches = set(other)
-    for impl in geas:
+    for impl in geas + onednns:
         batches |= set(impls[impl])
     for batch in sorted(batches):
         p = other.get(batch)
@@ -215,9 +241,16 @@ def case_table(case, impls, peak, bw):
             if peer:
                 ratio = "%.2f" % (real_ns(p) / real_ns(g)) if g and p else ""
                 cells += [time_cell(p) if n == 0 else "", ratio]
+            o = impls.get(onednn_twin(impl), {}).get(batch) if onednns else None
+            if onednns:
+                label = onednn_twin(impl) + ": " if o and impl and impl != "gea" else ""
+                cells += [label + time_cell(o) if o else "", "%.2f" % (real_ns(o) / real_ns(g)) if g and o else ""]
             cells += [counters(g), fraction(g, peak, bw)]
             if peer:
                 cells += [counters(p) if n == 0 else "", fraction(p, peak, bw) if n == 0 else ""]
+            if onednns:
+                cells += [(counters(o) + (", " if counters(o) else "") + fraction(o, peak, bw)).strip(", ") if o else "",
+                          "`%s`" % o["label"] if o and o.get("label") else ""]
             out.append("| " + " | ".join(cells) + " |")
     return out
 
@@ -362,6 +395,13 @@ def targets(cases, bw):
     against("`token_head/gea/64` at least 1x libtorch", "token_head", 64, "torch", 1.0)
     for b in (32, 256):
         against("`mlp_forward/gea/%d` at least 1x libtorch" % b, "mlp_forward", b, "torch", 1.0)
+    # The issue's parity with oneDNN where it applies.
+    for case, batches, impl in (("mlp_forward", (1, 32, 256), "gea"), ("detokenize", (1, 32, 256), "gea"),
+                                ("detokenize", (1, 32, 256), "gea-bf16"), ("tokenize", (4096,), "gea"),
+                                ("mlp_train_step", (256,), "gea")):
+        for b in batches:
+            against("`%s/%s/%d` at least 1x oneDNN (`%s`)" % (case, impl, b, onednn_twin(impl)), case, b,
+                    onednn_twin(impl), 1.0, impl)
     out.append("")
     return out
 
@@ -417,6 +457,7 @@ def main(argv):
     md.append("- %s" % ctx.get("torch", "libtorch: not in this run"))
     md.append("- FAISS %s (headers at /usr/include/faiss)" % faiss if faiss else "- FAISS: version unknown")
     md.append("- OpenBLAS: %s" % ctx.get("openblas", "not reported"))
+    md.append("- %s" % ctx.get("onednn", "oneDNN: not in this run"))
     md += ["", "Which BLAS each side used:", ""]
     md.append("- gea: %s" % ctx.get("gea_gemm", "not reported"))
     tb = torch_blas(ctx.get("torch_config"))
@@ -424,6 +465,9 @@ def main(argv):
         md.append("- libtorch: BLAS_INFO=%s in its build configuration%s" %
                   (tb, "; its BLAS calls go to libblas.so.3, here %s" % libblas if tb == "generic" else ""))
     md.append("- FAISS: libblas.so.3, here %s" % libblas)
+    if "onednn" in ctx:
+        md.append("- oneDNN: its own JIT kernels (no BLAS); the kernels each case used are in its table's "
+                  "onednn kernels column, as `DNNL_VERBOSE=1` names them")
     md.append("")
 
     if peak or bw:
@@ -455,6 +499,17 @@ def main(argv):
             state = "not in this run"
         md.append("- `%s`: %s; %s" % (case, what, state))
     md.append("")
+    if any(ONEDNN in impls or ONEDNN + "-bf16" in impls for impls in cases.values()):
+        md += ["oneDNN's cases compare with gea's on the same weights and inputs in the same way:", ""]
+        for case, what in ONEDNN_CHECKED.items():
+            if any(e[0][0] == case and e[0][1].startswith(ONEDNN) for e in errors):
+                state = "stopped in this run (below)"
+            elif any(i.startswith(ONEDNN) for i in cases.get(case, {})):
+                state = "passed in this run"
+            else:
+                state = "not in this run"
+            md.append("- `%s`: %s; %s" % (case, what, state))
+        md.append("")
     if errors:
         md += ["## Cases that stopped", ""]
         for (case, impl, batch), msg in errors:
