@@ -153,7 +153,15 @@ GEA_BF16_AVX512_TARGET void tile_avx512(const Linear& p, Index r, Index j) {
       wf[c] = _mm512_castsi512_ps(_mm512_maskz_slli_epi32(all, _mm512_maskz_cvtepu16_epi32(all, h), 16));
     }
     for (int q = 0; q < R; ++q) {
-      const __m512 xv = _mm512_loadu_ps(p.x + (r + q) * p.ldx + k);
+      __m512 xv = _mm512_loadu_ps(p.x + (r + q) * p.ldx + k);
+      // xv into a register once: left to itself GCC folds the load into each
+      // of the C multiply-adds, C loads where one does, and at a large batch
+      // the loads then bound the loop (measured: 0.85x of float32's GEMM rate
+      // with the folded loads, 1.1x without, at 1024 x 4096 -> 1024). It
+      // changes no arithmetic.
+#if defined(__GNUC__) || defined(__clang__)
+      __asm__("" : "+v"(xv));
+#endif
       for (int c = 0; c < C; ++c) acc[q][c] = _mm512_fmadd_ps(wf[c], xv, acc[q][c]);
     }
   }
@@ -182,19 +190,35 @@ void tile_rows(Isa isa, const Linear& p, Index r, Index j, Index block) {
   for (; c < block; ++c) tile_portable<R, 1>(p, r, j + c);
 }
 
+// Input rows per pass over a slice's weights: as many as fill 2 MB of
+// float32 inputs (a multiple of 4, at least 4; gea's choice, 1 to 4 MB
+// measured alike). Each block of output rows then meets inputs that the
+// last-level cache still holds; with all rows at once (a 4096-row batch of
+// 4096 inputs is 64 MB) every block of 16 outputs read the whole batch from
+// memory again, and the product ran at 0.7x the float32 GEMM's rate.
+inline Index row_block(Index depth) {
+  const Index rows = Index(1 << 21) / (depth * Index(sizeof(float))) / 4 * 4;
+  return std::max<Index>(4, rows);
+}
+
 // Outputs [begin, end): blocks of output rows small enough to stay in cache
-// while every input row passes over them, so W is read from memory once.
+// while a block of input rows (row_block()) passes over them, so W is read
+// from memory once per block of rows.
 inline void slice(Isa isa, const Linear& p, Index begin, Index end) {
   constexpr Index block = 16;
-  for (Index j = begin; j < end; j += block) {
-    const Index len = std::min(block, end - j);
-    Index r = 0;
-    for (; r + 4 <= p.n; r += 4) tile_rows<4>(isa, p, r, j, len);
-    switch (p.n - r) {
-      case 3: tile_rows<3>(isa, p, r, j, len); break;
-      case 2: tile_rows<2>(isa, p, r, j, len); break;
-      case 1: tile_rows<1>(isa, p, r, j, len); break;
-      default: break;
+  const Index rows = row_block(p.depth);
+  for (Index r0 = 0; r0 < p.n; r0 += rows) {
+    const Index r1 = std::min(p.n, r0 + rows);
+    for (Index j = begin; j < end; j += block) {
+      const Index len = std::min(block, end - j);
+      Index r = r0;
+      for (; r + 4 <= r1; r += 4) tile_rows<4>(isa, p, r, j, len);
+      switch (r1 - r) {
+        case 3: tile_rows<3>(isa, p, r, j, len); break;
+        case 2: tile_rows<2>(isa, p, r, j, len); break;
+        case 1: tile_rows<1>(isa, p, r, j, len); break;
+        default: break;
+      }
     }
   }
 }
