@@ -2,10 +2,12 @@
 // actions, encoder {21, 4096, 4096, 4096, 1024}, 2 codebooks x 512 codes x
 // 1024, decoder {1024, 4096, 4096, 4096, 21}) on a 7-d arm: detokenize
 // (ids -> actions), its per-call latency and its compiled table, tokenize
-// (actions -> ids) and one training step, each against libtorch doing the
-// same on the same weights, codebooks and data. Every torch case checks its
-// result against gea's in setup.
+// (actions -> ids; also with the encoder's weights in bfloat16) and one
+// training step, each against libtorch doing the same on the same weights,
+// codebooks and data. Every torch case checks its result against gea's in
+// setup.
 #include <gea/tokenizer/decoder_bf16.hpp>
+#include <gea/tokenizer/encoder_bf16.hpp>
 #include <gea/tokenizer/training.hpp>
 
 #include <algorithm>
@@ -13,6 +15,7 @@
 #include <cmath>
 #include <cstdint>
 #include <exception>
+#include <map>
 #include <memory>
 #include <stdexcept>
 #include <string>
@@ -242,6 +245,43 @@ void gea_tokenize(benchmark::State& state, Index batch) {
     benchmark::ClobberMemory();
   }
   gea_bench::set_counters(state, batch, encode_flops(m));
+}
+
+// The same encode with the encoder's weights in bfloat16
+// (TokenizerEncoderBf16; the search stays float32 on the float32 codebooks).
+// ids_changed counts the ids (of batch x Q) that differ from the float32
+// model's on the same actions, rows_changed the actions with any such id.
+const gea::TokenizerEncoderBf16& bf16_encoder() {
+  static const gea::TokenizerEncoderBf16 e(gea_tokenizer());
+  return e;
+}
+
+void gea_bf16_tokenize(benchmark::State& state, Index batch) {
+  const gea::TokenizerModel& m = gea_tokenizer();
+  const gea::TokenizerEncoderBf16& e = bf16_encoder();
+  const Matrix actions = arm_actions(batch, 31);
+  // The float32 ids once per batch size: Google Benchmark calls a case more
+  // than once, and at 4096 rows the float32 encode is a second and more.
+  static std::map<Index, gea::IndexMatrix> float32_ids;
+  if (!float32_ids.count(batch)) float32_ids[batch] = m.encode(actions, kArm);
+  const gea::IndexMatrix& ref = float32_ids[batch];
+  gea::IndexMatrix ids(batch, m.config().rvq.levels);
+  gea::TokenizerEncoderBf16::Workspace ws;
+  e.encode_into(actions, kArm, ids, ws);
+  const auto ids_changed = Index((ids.array() != ref.array()).count());
+  Index rows_changed = 0;
+  for (Index i = 0; i < batch; ++i) rows_changed += ids.row(i) != ref.row(i) ? 1 : 0;
+  // A rounding of the weights moves a latent by about 2^-9 of its size: past
+  // a code boundary for a few rows, not for most (a broken path would).
+  if (2 * rows_changed > batch) state.SkipWithError("bf16 and float32 ids differ in most rows (see rows_changed)");
+  for (auto _ : state) {
+    e.encode_into(actions, kArm, ids, ws);
+    benchmark::DoNotOptimize(ids.data());
+    benchmark::ClobberMemory();
+  }
+  gea_bench::set_counters(state, batch, encode_flops(m));
+  state.counters["ids_changed"] = double(ids_changed);
+  state.counters["rows_changed"] = double(rows_changed);
 }
 
 // ---- training ------------------------------------------------------------------
@@ -603,6 +643,7 @@ const bool registered = [] {
 #endif
   gea_bench::add("detokenize_table", "gea", {1, 256}, guarded(gea_detokenize_table), benchmark::kMicrosecond);
   gea_bench::add("tokenize", "gea", {256, 4096}, guarded(gea_tokenize));
+  gea_bench::add("tokenize", "gea-bf16", {256, 4096}, guarded(gea_bf16_tokenize));
 #ifdef GEA_BENCH_HAVE_TORCH
   gea_bench::add("tokenize", "torch", {256, 4096}, guarded(torch_tokenize));
 #endif

@@ -5,6 +5,7 @@
 //   gea/tokenizer/action.hpp        continuous actions of any embodiment, padded to one width
 //   gea/tokenizer/config.hpp        TokenizerConfig: the tokenizer's shape and behaviour
 //   gea/tokenizer/decoder_bf16.hpp  TokenizerDecoderBf16: detokenization with bfloat16 weights
+//   gea/tokenizer/encoder_bf16.hpp  TokenizerEncoderBf16: tokenization with bfloat16 weights
 //   gea/tokenizer/io.hpp            checkpoints and the config as JSON
 //   gea/tokenizer/model.hpp         TokenizerModel: const, shareable inference
 //   gea/tokenizer/tokens.hpp        mapping RVQ codes to LLM token ids and back
@@ -14,6 +15,7 @@
 #include "gea/tokenizer/action.hpp"
 #include "gea/tokenizer/config.hpp"
 #include "gea/tokenizer/decoder_bf16.hpp"
+#include "gea/tokenizer/encoder_bf16.hpp"
 #include "gea/tokenizer/io.hpp"
 #include "gea/tokenizer/model.hpp"
 #include "gea/tokenizer/tokens.hpp"
