@@ -156,9 +156,9 @@ GEA_BF16_AVX512_TARGET void tile_avx512(const Linear& p, Index r, Index j) {
       __m512 xv = _mm512_loadu_ps(p.x + (r + q) * p.ldx + k);
       // xv into a register once: left to itself GCC folds the load into each
       // of the C multiply-adds, C loads where one does, and at a large batch
-      // the loads then bound the loop (measured: 0.85x of float32's GEMM rate
-      // with the folded loads, 1.1x without, at 1024 x 4096 -> 1024). It
-      // changes no arithmetic.
+      // the loads then bound the loop (measured: 0.9x of float32's GEMM rate
+      // with the folded loads, 1.1x without, at 1024 x 4096 -> 1024 on one
+      // thread). It changes no arithmetic.
 #if defined(__GNUC__) || defined(__clang__)
       __asm__("" : "+v"(xv));
 #endif
