@@ -6,6 +6,8 @@
 // same on the same weights, codebooks and data. Every torch case checks its
 // result against gea's in setup.
 #include <gea/tokenizer/decoder_bf16.hpp>
+#include <gea/detail/gemm.hpp>
+#include <gea/detail/thread_pool.hpp>
 #include <gea/tokenizer/training.hpp>
 
 #include <algorithm>
@@ -13,6 +15,8 @@
 #include <cmath>
 #include <cstdint>
 #include <exception>
+#include <functional>
+#include <limits>
 #include <memory>
 #include <stdexcept>
 #include <string>
@@ -571,12 +575,101 @@ Training& training() {
   return t;
 }
 
+// The step's bound: its products' FLOPs at the machine's SGEMM rate plus one
+// AdamW pass over the parameters at its read bandwidth, both measured here as
+// machine_sgemm and machine_read measure them (gea's GEMM plan on 4096^3;
+// a 256 MB sum over gea's pool), each the best of a few runs.
+struct TrainBound {
+  double sgemm_flops_per_s = 0, read_bytes_per_s = 0;
+  double gemm_flops = 0, adamw_bytes = 0;
+
+  explicit TrainBound(const gea::ActionTokenizer& t) {
+    // Forward: every layer of both MLPs and each level's distance product;
+    // backward: every layer's weight gradient and input gradient, but the
+    // encoder's first layer's (the actions need none).
+    const Index n = kTrainBatch;
+    const auto products = [&](const gea::Mlp& m, bool first_input_grad) {
+      double f = 0;
+      for (Index l = 0; l < m.num_layers(); ++l) {
+        const double layer = 2.0 * double(n) * double(m.widths()[std::size_t(l)] * m.widths()[std::size_t(l + 1)]);
+        f += layer * (l == 0 && !first_input_grad ? 2 : 3);
+      }
+      return f;
+    };
+    gemm_flops = products(t.encoder(), false) + products(t.decoder(), true) + double(n) * search_flops(t);
+    // AdamW reads parameters, gradients and both moments and writes back
+    // parameters and moments.
+    adamw_bytes = 7.0 * double(sizeof(float)) * double(t.encoder().num_parameters() + t.decoder().num_parameters());
+    measure();
+  }
+
+  double gemm_ms() const { return gemm_flops / sgemm_flops_per_s * 1e3; }
+  double adamw_ms() const { return adamw_bytes / read_bytes_per_s * 1e3; }
+  double ms() const { return gemm_ms() + adamw_ms(); }
+
+ private:
+  static double best_seconds(int runs, const std::function<void()>& f) {
+    double best = std::numeric_limits<double>::infinity();
+    for (int r = 0; r < runs; ++r) {
+      const auto t0 = std::chrono::steady_clock::now();
+      f();
+      best = std::min(best, std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());
+    }
+    return best;
+  }
+
+  void measure() {
+    constexpr Index k = 4096;
+    const Matrix a = gea_bench::normal(k, k, 1), b = gea_bench::normal(k, k, 2);
+    Matrix c(k, k);
+    gea::detail::GemmPlan<float> plan;
+    const auto gemm = [&] {
+      plan.run<false, false>(k, k, k, 1.0f, a.data(), k, b.data(), k, 0.0f, c.data(), k);
+      benchmark::DoNotOptimize(c.data());
+    };
+    gemm();  // sizes the plan's workspace
+    sgemm_flops_per_s = 2.0 * double(k) * double(k) * double(k) / best_seconds(3, gemm);
+    const Eigen::VectorXf buffer = Eigen::VectorXf::Ones(Index(64) << 20);  // 256 MB
+    const int parts = gea_bench::threads();
+    std::vector<double> partial(std::size_t(parts));
+    const auto read = [&] {
+      gea::detail::ThreadPool::instance().parallel_for(parts, [&](int p) {
+        const Index begin = buffer.size() * p / parts, end = buffer.size() * (p + 1) / parts;
+        partial[std::size_t(p)] = double(buffer.segment(begin, end - begin).sum());
+      });
+      benchmark::DoNotOptimize(partial.data());
+    };
+    read_bytes_per_s = double(buffer.size()) * double(sizeof(float)) / best_seconds(8, read);
+  }
+};
+
 void gea_train_step(benchmark::State& state, Index batch) {
   Training& tr = training();
   if (!tr.stepped) tr.tokenizer.train_step(tr.batch);
   tr.stepped = true;
-  for (auto _ : state) benchmark::DoNotOptimize(tr.tokenizer.train_step(tr.batch).loss);
+  static const TrainBound bound(tr.tokenizer);
+  // Each part's time, from the step's own TokenizerTrainTimes, per iteration.
+  gea::TokenizerTrainTimes sum;
+  for (auto _ : state) {
+    const gea::TokenizerTrainStats st = tr.tokenizer.train_step(tr.batch);
+    benchmark::DoNotOptimize(st.loss);
+    sum.forward += st.times.forward;
+    sum.rvq += st.times.rvq;
+    sum.backward += st.times.backward;
+    sum.optimiser += st.times.optimiser;
+    sum.total += st.times.total;
+  }
   gea_bench::set_counters(state, batch, train_flops(tr.tokenizer));
+  const double per = 1e3 / double(std::max<benchmark::IterationCount>(1, state.iterations()));
+  state.counters["forward_ms"] = sum.forward * per;
+  state.counters["rvq_ms"] = sum.rvq * per;
+  state.counters["backward_ms"] = sum.backward * per;
+  state.counters["optimiser_ms"] = sum.optimiser * per;
+  state.counters["other_ms"] = (sum.total - sum.forward - sum.rvq - sum.backward - sum.optimiser) * per;
+  state.counters["gemm_bound_ms"] = bound.gemm_ms();
+  state.counters["adamw_bound_ms"] = bound.adamw_ms();
+  state.counters["bound_ms"] = bound.ms();
+  state.counters["over_bound"] = sum.total * per / bound.ms();
 }
 
 #ifdef GEA_BENCH_HAVE_TORCH

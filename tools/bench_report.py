@@ -355,6 +355,18 @@ def targets(cases, bw):
         line("`detokenize_table`: under 1 us per action", "not in this run", None)
     against("`tokenize/gea/4096` at least 1.05x libtorch", "tokenize", 4096, "torch", 1.05)
     against("`train_step/gea/256` at least 1.2x libtorch", "train_step", 256, "torch", 1.2)
+    ts = row(cases, "train_step", "gea", 256)
+    bound_target = ("`train_step/gea/256` within 1.3x of its bound (the forward and backward products at the SGEMM "
+                    "rate plus one AdamW pass at the read bandwidth, both measured by the case)")
+    if ts and ts.get("bound_ms"):
+        x = real_ns(ts) / (ts["bound_ms"] * 1e6)
+        parts = ", ".join("%s %s ms" % (p, fmt_num(ts[p + "_ms"])) for p in ("forward", "rvq", "backward", "optimiser", "other")
+                          if (p + "_ms") in ts)
+        line(bound_target, "%s against %s (products %s ms + AdamW %s ms), %.2fx; %s"
+             % (fmt_time(real_ns(ts)), fmt_time(ts["bound_ms"] * 1e6), fmt_num(ts.get("gemm_bound_ms")),
+                fmt_num(ts.get("adamw_bound_ms")), x, parts), x <= 1.3)
+    else:
+        line(bound_target, "not in this run", None)
     against("`rvq_encode/gea/4096` at least 2x FAISS, identical codes", "rvq_encode", 4096, "faiss", 2.0)
     against("`rvq_encode_beam8/gea/4096` at least 2x FAISS, identical codes", "rvq_encode_beam8", 4096, "faiss", 2.0)
     against("`ppo_loss/gea/1048576` at least 1x libtorch", "ppo_loss", 1048576, "torch", 1.0)

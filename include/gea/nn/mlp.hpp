@@ -26,6 +26,7 @@
 
 #include "gea/detail/gemm.hpp"
 #include "gea/detail/enum_names.hpp"
+#include "gea/detail/flat.hpp"
 #include "gea/error.hpp"
 #include "gea/matrix.hpp"
 #include "gea/random.hpp"
@@ -228,7 +229,10 @@ class MlpT {
   }
   bool training() const { return training_; }
 
-  void zero_grad() { grads().setZero(); }
+  void zero_grad() {
+    VectorType& g = grads();
+    detail::set_zero(g.data(), g.size());  // a memory-bound pass: over gea's pool
+  }
 
   /// Y = MLP(X) for X of N x in_features(). Keeps what backward() needs (in
   /// training mode). The returned reference stays valid until the next

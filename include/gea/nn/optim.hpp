@@ -17,6 +17,7 @@
 #include <type_traits>
 #include <vector>
 
+#include "gea/detail/flat.hpp"
 #include "gea/detail/thread_pool.hpp"
 #include "gea/error.hpp"
 #include "gea/matrix.hpp"
@@ -310,12 +311,12 @@ double clip_grad_norm_over(ForEach for_each, double max_norm, bool error_if_nonf
   if (!(max_norm >= 0.0))
     detail::fail<value_error>(where, ": max_norm must be >= 0, got ", max_norm);
   double sq = 0.0;
-  for_each([&](auto& g) { sq += double(g.squaredNorm()); });
+  for_each([&](auto& g) { sq += squared_norm(g.data(), Index(g.size())); });
   const double norm = std::sqrt(sq);
   if (error_if_nonfinite && !std::isfinite(norm))
     detail::fail<value_error>(where, ": the gradient norm is ", norm);
   const double coef = max_norm / (norm + 1e-6);
-  if (coef < 1.0) for_each([&](auto& g) { g *= Scalar(coef); });
+  if (coef < 1.0) for_each([&](auto& g) { scale(g.data(), Index(g.size()), Scalar(coef)); });
   return norm;
 }
 

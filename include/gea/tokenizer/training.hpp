@@ -25,6 +25,7 @@
 
 #include <Eigen/Core>
 #include <algorithm>
+#include <chrono>
 #include <cmath>
 #include <cstdint>
 #include <exception>
@@ -110,6 +111,16 @@ class ActionBatchT {
 using ActionBatch = ActionBatchT<float>;
 using ActionBatchD = ActionBatchT<double>;
 
+/// Where one train_step()'s wall-clock time went, in seconds: a few clock
+/// reads per step, so always measured (gea's choice of parts).
+struct TokenizerTrainTimes {
+  double forward = 0;    ///< zeroing the gradients, encoder and decoder forward, the loss
+  double rvq = 0;        ///< the quantiser: search, straight-through, commitment gradient, EMA update
+  double backward = 0;   ///< decoder and encoder backward
+  double optimiser = 0;  ///< gradient norm (and clip), the update's bound check, AdamW
+  double total = 0;      ///< the whole call, the parts and the rest (batch assembly, rollback point)
+};
+
 /// What one train_step() did.
 struct TokenizerTrainStats {
   std::int64_t step = 0;
@@ -124,6 +135,7 @@ struct TokenizerTrainStats {
   Index restarted_codes = 0;
   bool skipped = false;     ///< the step was refused (TrainOptions::skip_bad_steps) and changed nothing
   std::string skip_reason;  ///< why, when skipped
+  TokenizerTrainTimes times;  ///< this rank's, collectives included
 };
 
 /// GEA's action tokenizer with training: a TokenizerModelT plus what training needs.
@@ -263,6 +275,7 @@ class ActionTokenizerT : public TokenizerModelT<Scalar>, public detail::Tokenize
   /// does not advance.
   TokenizerTrainStats train_step(const ActionBatchT<Scalar>& batch) {
     static constexpr const char* where = "gea::ActionTokenizer::train_step()";
+    const Clock::time_point start = Clock::now();
     // Shape errors come before anything changes; data-parallel, this rank's
     // error waits for the loss reduction, where the other ranks learn of it
     // (a rank that threw here would leave them in a collective).
@@ -271,23 +284,28 @@ class ActionTokenizerT : public TokenizerModelT<Scalar>, public detail::Tokenize
         batch.rows() < config_.rvq.codebook_size)
       detail::fail<value_error>(where, ": the codebooks are not initialised and k-means needs at least ",
                                 config_.rvq.codebook_size, " actions; call init_codebooks() with more data first");
-    Rollback before = rollback_point();
+    Rollback& before = rollback_point();
     TokenizerTrainStats stats;
     stats.step = step_;
     stats.lr = schedule_.lr(step_);
     if (!rvq_.initialized()) init_codebooks(batch);  // assembles x_ again, from the same batch
 
     std::string bad;
+    lap_ = Clock::now();
     if (!failure) failure = on_this_rank([&] { bad = forward_backward(stats); });
     if (distributed()) reduce_losses(stats, bad, failure, where);
+    lap(stats.times.forward);
     if (bad.empty()) bad = average_and_clip_gradients(stats);
+    lap(stats.times.optimiser);
     if (bad.empty()) bad = update(stats, before);
+    stats.times.total = seconds_since(start);
     if (!bad.empty()) return refuse(before, std::move(stats), bad, where);
     this->weights_changed();
     ++step_;
     if (distributed())
       replica_check_(*comm_, step_, {&encoder_.parameters(), &decoder_.parameters(), &rvq_.codebooks()},
                      "tokenizer parameters");
+    stats.times.total = seconds_since(start);
     return stats;
   }
 
@@ -538,14 +556,17 @@ class ActionTokenizerT : public TokenizerModelT<Scalar>, public detail::Tokenize
   // What a refused step restores: the quantiser (Q*K*D values, small next to
   // the MLPs, whose updates are checked before they happen), the random state
   // and, once stepped, the codebooks' AdamW moments.
+  // It is a member, so that its buffers are reused from step to step.
   struct Rollback {
     typename Base::Quantizer::VectorType books, counts, sums, book_m, book_v;
     std::int64_t book_steps = 0;
+    bool book_moments = false;  // book_m, book_v and book_steps were saved this step
     bool initialized = false;
     RngState rng;
   };
-  Rollback rollback_point() const {
-    Rollback r;
+  Rollback& rollback_point() {
+    Rollback& r = rollback_;
+    r.book_moments = false;
     r.books = rvq_.codebooks();
     r.counts = rvq_.ema_counts();
     r.sums = rvq_.ema_sums();
@@ -561,7 +582,7 @@ class ActionTokenizerT : public TokenizerModelT<Scalar>, public detail::Tokenize
     rvq_.ema_sums() = r.sums;
     rvq_.set_initialized(r.initialized);
     rng_.set_state(r.rng);
-    if (r.book_m.size()) opt_codebooks_.restore(r.book_m, r.book_v, r.book_steps);
+    if (r.book_moments) opt_codebooks_.restore(r.book_m, r.book_v, r.book_steps);
     if (!train_.skip_bad_steps)
       detail::fail<value_error>(where, ": step ", step_, " refused: ", reason,
                                 "; parameters, optimiser and EMA state are unchanged");
@@ -651,8 +672,8 @@ class ActionTokenizerT : public TokenizerModelT<Scalar>, public detail::Tokenize
       const double t = double(opt.steps() + 1);
       const double move = lr / (1 - std::pow(o.beta1, t)) * std::sqrt(1 - std::pow(o.beta2, t)) * c;
       const double shrink = std::max(1.0, std::abs(1 - lr * o.weight_decay));
-      const double bound = double(mlp.parameters().cwiseAbs().maxCoeff()) * shrink + move;
-      if (bound <= limit * (1 - 1e-6)) return bound;
+      const double bound = detail::max_abs(mlp.parameters().data(), mlp.num_parameters()) * shrink + move;
+      if (bound <= limit * (1 - 1e-6)) return bound;  // false for NaN: the exact dry run decides
     }
     return opt.max_abs_after_step(mlp.parameters(), mlp.gradients(), lr);
   }
@@ -669,6 +690,7 @@ class ActionTokenizerT : public TokenizerModelT<Scalar>, public detail::Tokenize
     };
     const double enc_after = max_abs_after_step(encoder_, opt_encoder_, stats.lr, limit);
     const double dec_after = max_abs_after_step(decoder_, opt_decoder_, stats.lr, limit);
+    lap(stats.times.optimiser);
     if (too_large(enc_after) || too_large(dec_after))
       return detail::cat("the update would leave an encoder or decoder parameter at |", std::max(enc_after, dec_after),
                          "|", limit_text());
@@ -676,6 +698,7 @@ class ActionTokenizerT : public TokenizerModelT<Scalar>, public detail::Tokenize
       before.book_m = opt_codebooks_.first_moment();
       before.book_v = opt_codebooks_.second_moment();
       before.book_steps = opt_codebooks_.steps();
+      before.book_moments = true;
       opt_codebooks_.step(rvq_.codebooks(), rvq_.codebook_gradients(), stats.lr);
     }
     stats.levels = rvq_.level_stats();
@@ -687,8 +710,10 @@ class ActionTokenizerT : public TokenizerModelT<Scalar>, public detail::Tokenize
       return detail::cat("the update would leave a code at |", books_after, "|", limit_text());
     if (!rvq_.ema_counts().allFinite() || !rvq_.ema_sums().allFinite())
       return "the update would leave a non-finite EMA count or sum";
+    lap(stats.times.rvq);
     opt_encoder_.step(encoder_.parameters(), encoder_.gradients(), stats.lr);
     opt_decoder_.step(decoder_.parameters(), decoder_.gradients(), stats.lr);
+    lap(stats.times.optimiser);
     return {};
   }
 
@@ -704,16 +729,23 @@ class ActionTokenizerT : public TokenizerModelT<Scalar>, public detail::Tokenize
     rvq_.zero_grad();
     const Matrix& z = encoder_.forward(x_);
     if (!z.allFinite()) return "the encoder output is not finite";
+    lap(stats.times.forward);
     const Matrix& zq = rvq_.forward_train(z);
+    lap(stats.times.rvq);
     const Matrix& xhat = decoder_.forward(zq);
     stats.reconstruction_mse = reconstruction(xhat, &grad_out_);
     stats.commitment_loss = rvq_.commitment_loss();
     stats.codebook_loss = config_.rvq.update == CodebookUpdate::gradient ? rvq_.codebook_loss() : 0.0;
     stats.loss = stats.reconstruction_mse + stats.commitment_loss + stats.codebook_loss;
     if (!std::isfinite(stats.loss)) return detail::cat("the loss is ", stats.loss, "; lower the learning rate");
+    lap(stats.times.forward);
     const Matrix& d_zq = decoder_.backward(grad_out_);
     if (!d_zq.allFinite()) return "the gradient is not finite";
-    encoder_.backward(rvq_.backward(d_zq, 1.0, 1.0));
+    lap(stats.times.backward);
+    const Matrix& d_z = rvq_.backward(d_zq, 1.0, 1.0);
+    lap(stats.times.rvq);
+    encoder_.backward(d_z);
+    lap(stats.times.backward);
     return {};
   }
 
@@ -780,6 +812,16 @@ class ActionTokenizerT : public TokenizerModelT<Scalar>, public detail::Tokenize
     return total / double(n);
   }
 
+  // Per-part timing of train_step() (TokenizerTrainTimes): lap() adds the
+  // time since the last lap to `part`.
+  using Clock = std::chrono::steady_clock;
+  static double seconds_since(Clock::time_point t) { return std::chrono::duration<double>(Clock::now() - t).count(); }
+  void lap(double& part) {
+    const Clock::time_point now = Clock::now();
+    part += std::chrono::duration<double>(now - lap_).count();
+    lap_ = now;
+  }
+
   friend struct detail::TokenizerIo;
 
   ActionTokenizerT(TokenizerConfig config, detail::TokenizerZeroInit zero) : Base(std::move(config), zero) {
@@ -817,6 +859,8 @@ class ActionTokenizerT : public TokenizerModelT<Scalar>, public detail::Tokenize
   Communicator* comm_ = nullptr;
   ReplicaCheck replica_check_{0};
   Vector<Scalar> rvq_statistics_;
+  Clock::time_point lap_{};
+  Rollback rollback_;
 };
 
 using ActionTokenizer = ActionTokenizerT<float>;
