@@ -631,7 +631,7 @@ struct TrainBound {
     sgemm_flops_per_s = 2.0 * double(k) * double(k) * double(k) / best_seconds(3, gemm);
     const Eigen::VectorXf buffer = Eigen::VectorXf::Ones(Index(64) << 20);  // 256 MB
     const int parts = gea_bench::threads();
-    std::vector<double> partial(std::size_t(parts));
+    std::vector<double> partial(static_cast<std::size_t>(parts));
     const auto read = [&] {
       gea::detail::ThreadPool::instance().parallel_for(parts, [&](int p) {
         const Index begin = buffer.size() * p / parts, end = buffer.size() * (p + 1) / parts;
