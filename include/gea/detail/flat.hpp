@@ -7,6 +7,7 @@
 
 #include <Eigen/Core>
 #include <algorithm>
+#include <cmath>
 #include <cstddef>
 #include <limits>
 
@@ -53,16 +54,13 @@ double squared_norm(const Scalar* x, Index n) {
 template <class Scalar>
 double max_abs(const Scalar* x, Index n) {
   double part[flat_blocks] = {};
-  bool nan[flat_blocks] = {};
   for_flat_blocks(n, [&](int b, Index begin, Index len) {
-    const Eigen::Map<const Vector<Scalar>> v(x + begin, len);
-    part[b] = double(v.cwiseAbs().maxCoeff());
-    nan[b] = v.hasNaN();
+    part[b] = double(Eigen::Map<const Vector<Scalar>>(x + begin, len).cwiseAbs().template maxCoeff<Eigen::PropagateNaN>());
   });
   double m = 0;
-  for (int b = 0; b < flat_blocks; ++b) {
-    if (nan[b]) return std::numeric_limits<double>::quiet_NaN();
-    m = std::max(m, part[b]);
+  for (double v : part) {
+    if (std::isnan(v)) return v;
+    m = std::max(m, v);
   }
   return m;
 }
