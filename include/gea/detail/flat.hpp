@@ -65,6 +65,13 @@ double max_abs(const Scalar* x, Index n) {
   return m;
 }
 
+// Whether every x[i] is finite, by max_abs() (Eigen's allFinite() is a
+// scalar loop).
+template <class Scalar>
+bool all_finite(const Scalar* x, Index n) {
+  return std::isfinite(max_abs(x, n));
+}
+
 // x *= s.
 template <class Scalar>
 void scale(Scalar* x, Index n, Scalar s) {

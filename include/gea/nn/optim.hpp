@@ -235,8 +235,13 @@ class AdamWT {
       Out(m_buf, n) = m;
       Out(v_buf, n) = v;
     }
-    if (!p.allFinite()) finite = false;
-    max_abs = std::max(max_abs, p.abs().maxCoeff());
+    // One vectorised pass (allFinite() is a scalar loop): a NaN propagates
+    // into the maximum, an infinity is the maximum.
+    const Scalar top = p.abs().template maxCoeff<Eigen::PropagateNaN>();
+    if (!(top <= std::numeric_limits<Scalar>::max()))
+      finite = false;
+    else
+      max_abs = std::max(max_abs, top);
   }
 
   struct Group {

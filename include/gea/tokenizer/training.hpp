@@ -35,6 +35,7 @@
 #include <utility>
 #include <vector>
 
+#include "gea/detail/flat.hpp"
 #include "gea/distributed/communicator.hpp"
 #include "gea/error.hpp"
 #include "gea/limits.hpp"
@@ -705,10 +706,11 @@ class ActionTokenizerT : public TokenizerModelT<Scalar>, public detail::Tokenize
     stats.distinct_tuples = rvq_.distinct_tuples();
     if (config_.rvq.update == CodebookUpdate::ema)
       stats.restarted_codes = distributed() ? update_codebooks_together() : rvq_.update_codebooks(rng_);
-    const double books_after = rvq_.codebooks().size() ? double(rvq_.codebooks().cwiseAbs().maxCoeff()) : 0.0;
-    if (!rvq_.codebooks().allFinite() || too_large(books_after))
+    const double books_after = detail::max_abs(rvq_.codebooks().data(), rvq_.codebooks().size());
+    if (too_large(books_after))  // NaN and infinity included
       return detail::cat("the update would leave a code at |", books_after, "|", limit_text());
-    if (!rvq_.ema_counts().allFinite() || !rvq_.ema_sums().allFinite())
+    if (!detail::all_finite(rvq_.ema_counts().data(), rvq_.ema_counts().size()) ||
+        !detail::all_finite(rvq_.ema_sums().data(), rvq_.ema_sums().size()))
       return "the update would leave a non-finite EMA count or sum";
     lap(stats.times.rvq);
     opt_encoder_.step(encoder_.parameters(), encoder_.gradients(), stats.lr);
@@ -728,7 +730,7 @@ class ActionTokenizerT : public TokenizerModelT<Scalar>, public detail::Tokenize
     decoder_.zero_grad();
     rvq_.zero_grad();
     const Matrix& z = encoder_.forward(x_);
-    if (!z.allFinite()) return "the encoder output is not finite";
+    if (!detail::all_finite(z.data(), z.size())) return "the encoder output is not finite";
     lap(stats.times.forward);
     const Matrix& zq = rvq_.forward_train(z);
     lap(stats.times.rvq);
@@ -740,7 +742,7 @@ class ActionTokenizerT : public TokenizerModelT<Scalar>, public detail::Tokenize
     if (!std::isfinite(stats.loss)) return detail::cat("the loss is ", stats.loss, "; lower the learning rate");
     lap(stats.times.forward);
     const Matrix& d_zq = decoder_.backward(grad_out_);
-    if (!d_zq.allFinite()) return "the gradient is not finite";
+    if (!detail::all_finite(d_zq.data(), d_zq.size())) return "the gradient is not finite";
     lap(stats.times.backward);
     const Matrix& d_z = rvq_.backward(d_zq, 1.0, 1.0);
     lap(stats.times.rvq);
