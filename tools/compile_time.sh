@@ -1,8 +1,11 @@
 #!/usr/bin/env bash
 # Compile time of small translation units that each include one gea header and
 # use it once, against <Eigen/Core> alone: the median CPU time (user + sys) of
-# 3 compiles of each, g++ -std=c++17 -O2 -c, in seconds.
-#   tools/compile_time.sh [CXX]
+# 5 compiles of each, g++ -std=c++17 -O2 -c, in seconds, and their spread
+# (slowest minus fastest), which shows how much other work on the machine
+# moved the figures. The units are compiled in turn, round after round, so a
+# busy spell slows every unit a little rather than one unit a lot.
+#   tools/compile_time.sh [CXX]   (GEA_COMPILE_RUNS=n for n compiles of each)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 cxx=${1:-g++}
@@ -26,25 +29,33 @@ unit gae "gea/rl/gae.hpp" 'const gea::RowMatrix<float> r = gea::RowMatrix<float>
   return int(gea::gae(r, r, r, done, done).advantages.size());'
 unit ppo_all "gea/rl.hpp" 'return 0;'
 
-printf '| translation unit | CPU seconds | x Eigen/Core |\n|---|---:|---:|\n'
-base=""
-for f in eigen_core rvq tokenizer_model tokenizer_all gae ppo_all; do
-  times=()
-  ok=1
-  for _ in 1 2 3; do
+runs=${GEA_COMPILE_RUNS:-5}
+units=(eigen_core rvq tokenizer_model tokenizer_all gae ppo_all)
+declare -A times failed
+for _ in $(seq "$runs"); do
+  for f in "${units[@]}"; do
+    [ -n "${failed[$f]:-}" ] && continue
     # CPU time (user + sys) of the compiler, which other work on the machine
     # inflates far less than wall time.
     if ! cpu=$( { TIMEFORMAT='%U %S'; time "$cxx" -std=c++17 -O2 -I include -I /usr/include/eigen3 \
                    -c "$dir/$f.cpp" -o "$dir/$f.o" 2>"$dir/$f.err"; } 2>&1 ); then
-      ok=0; break
+      failed[$f]=1
+      continue
     fi
-    times+=("$(echo "$cpu" | awk '{ print $1 + $2 }')")
+    times[$f]="${times[$f]:-} $(echo "$cpu" | awk '{ print $1 + $2 }')"
   done
-  if [ $ok -eq 0 ]; then
-    printf '| %s | does not compile here (%s) | |\n' "$f" "$(head -c 120 "$dir/$f.err" | tr '\n' ' ')"
+done
+
+printf '| translation unit | CPU seconds (median of %d) | spread | x Eigen/Core |\n|---|---:|---:|---:|\n' "$runs"
+base=""
+for f in "${units[@]}"; do
+  if [ -n "${failed[$f]:-}" ]; then
+    printf '| %s | does not compile here (%s) | | |\n' "$f" "$(head -c 120 "$dir/$f.err" | tr '\n' ' ')"
     continue
   fi
-  med=$(printf '%s\n' "${times[@]}" | sort -n | sed -n 2p)
+  sorted=$(printf '%s\n' ${times[$f]} | sort -n)
+  med=$(echo "$sorted" | awk '{ v[NR] = $1 } END { print NR % 2 ? v[(NR + 1) / 2] : (v[NR / 2] + v[NR / 2 + 1]) / 2 }')
+  spread=$(echo "$sorted" | awk 'NR == 1 { lo = $1 } { hi = $1 } END { print hi - lo }')
   [ -z "$base" ] && base=$med
-  printf '| %s | %.2f | %.2f |\n' "$f" "$med" "$(awk -v a="$med" -v b="$base" 'BEGIN { print a / b }')"
+  printf '| %s | %.2f | %.2f | %.2f |\n' "$f" "$med" "$spread" "$(awk -v a="$med" -v b="$base" 'BEGIN { print a / b }')"
 done

@@ -5,7 +5,9 @@
 //   gea::ActionTokenizer::decode(): token 30517 at position 3 is outside [30000, 30512)
 #pragma once
 
+#include <array>
 #include <charconv>
+#include <cstddef>
 #include <sstream>
 #include <stdexcept>
 #include <string>
@@ -56,13 +58,35 @@ class logic_error : public error {
 
 namespace detail {
 
-// Every distinct argument list of fail() is an instantiation of cat(), and a
-// translation unit has dozens: with an ostringstream in each, the error paths
-// cost more compile time than the code they guard. The common argument types
-// go through a few plain functions instead, written exactly as operator<< on
-// a default ostream writes them (integers in decimal, floating point as %g
-// with 6 digits in the classic locale, characters as themselves, bool as 0 or
-// 1); anything else still goes through a stream.
+// Every distinct argument list of fail() is an instantiation, and a
+// translation unit has dozens: if each built its own message (a stream, or
+// the number formatting inlined once per argument), the error paths would
+// cost more compile time than the code they guard. So an instantiation only
+// records what each argument is (MessagePart: a few stores) and calls
+// message_of(), one plain function that writes them all, exactly as
+// operator<< on a default ostream writes them (integers in decimal, floating
+// point as %g with 6 digits in the classic locale, characters as themselves,
+// bool as 0 or 1). Anything else still goes through a stream, through a
+// function made per type.
+struct MessagePart {
+  enum class Kind : unsigned char { text, signed_integer, unsigned_integer, floating, character, streamed };
+  Kind kind = Kind::text;
+  union {
+    struct {
+      const char* data;
+      std::size_t size;
+    } text;
+    long long signed_integer;
+    unsigned long long unsigned_integer;
+    double floating;
+    char character;
+    struct {
+      const void* object;
+      void (*write)(std::string&, const void*);
+    } streamed;
+  };
+};
+
 inline void append_text(std::string& s, std::string_view v) { s.append(v.data(), v.size()); }
 
 template <class T>
@@ -77,43 +101,83 @@ void append_number(std::string& s, T v) {
 }
 
 template <class T>
-void append_arg(std::string& s, const T& v) {
+void append_streamed(std::string& s, const void* v) {
+  std::ostringstream os;
+  os << *static_cast<const T*>(v);
+  s += os.str();
+}
+
+template <class T>
+MessagePart message_part(const T& v) {
   using D = std::decay_t<T>;
-  if constexpr (std::is_same_v<D, bool>)
-    s += v ? '1' : '0';
-  else if constexpr (std::is_same_v<D, char> || std::is_same_v<D, signed char> ||
-                     std::is_same_v<D, unsigned char>)
-    s += static_cast<char>(v);
-  else if constexpr (std::is_same_v<D, int> || std::is_same_v<D, long> || std::is_same_v<D, long long> ||
-                     std::is_same_v<D, short>)
-    append_number(s, static_cast<long long>(v));
-  else if constexpr (std::is_same_v<D, unsigned> || std::is_same_v<D, unsigned long> ||
-                     std::is_same_v<D, unsigned long long> || std::is_same_v<D, unsigned short>)
-    append_number(s, static_cast<unsigned long long>(v));
-  else if constexpr (std::is_same_v<D, float> || std::is_same_v<D, double>)
-    append_number(s, static_cast<double>(v));
-  else if constexpr (std::is_same_v<T, const char*> || std::is_same_v<T, char*>) {
-    if (v) append_text(s, v);  // a stream writes nothing for a null string either
-  } else if constexpr (std::is_convertible_v<const T&, std::string_view>)
-    append_text(s, v);
-  else {
-    std::ostringstream os;
-    os << v;
-    s += os.str();
+  using Kind = MessagePart::Kind;
+  MessagePart p;
+  if constexpr (std::is_same_v<D, bool>) {
+    p.kind = Kind::character;
+    p.character = v ? '1' : '0';
+  } else if constexpr (std::is_same_v<D, char> || std::is_same_v<D, signed char> ||
+                       std::is_same_v<D, unsigned char>) {
+    p.kind = Kind::character;
+    p.character = static_cast<char>(v);
+  } else if constexpr (std::is_same_v<D, int> || std::is_same_v<D, long> || std::is_same_v<D, long long> ||
+                       std::is_same_v<D, short>) {
+    p.kind = Kind::signed_integer;
+    p.signed_integer = static_cast<long long>(v);
+  } else if constexpr (std::is_same_v<D, unsigned> || std::is_same_v<D, unsigned long> ||
+                       std::is_same_v<D, unsigned long long> || std::is_same_v<D, unsigned short>) {
+    p.kind = Kind::unsigned_integer;
+    p.unsigned_integer = static_cast<unsigned long long>(v);
+  } else if constexpr (std::is_same_v<D, float> || std::is_same_v<D, double>) {
+    p.kind = Kind::floating;
+    p.floating = static_cast<double>(v);
+  } else if constexpr (std::is_same_v<T, const char*> || std::is_same_v<T, char*>) {
+    // A stream writes nothing for a null string either.
+    const std::string_view t = v ? std::string_view(v) : std::string_view();
+    p.text = {t.data(), t.size()};
+  } else if constexpr (std::is_convertible_v<const T&, std::string_view>) {
+    const std::string_view t = v;
+    p.text = {t.data(), t.size()};
+  } else {
+    p.kind = Kind::streamed;
+    p.streamed = {&v, &append_streamed<T>};
   }
+  return p;
+}
+
+/// The message the `n` parts at `parts` stand for.
+inline std::string message_of(const MessagePart* parts, std::size_t n) {
+  using Kind = MessagePart::Kind;
+  std::string s;
+  for (const MessagePart* p = parts; p != parts + n; ++p) {
+    switch (p->kind) {
+      case Kind::text: s.append(p->text.data, p->text.size); break;
+      case Kind::signed_integer: append_number(s, p->signed_integer); break;
+      case Kind::unsigned_integer: append_number(s, p->unsigned_integer); break;
+      case Kind::floating: append_number(s, p->floating); break;
+      case Kind::character: s += p->character; break;
+      case Kind::streamed: p->streamed.write(s, p->streamed.object); break;
+    }
+  }
+  return s;
 }
 
 template <class... Args>
-std::string cat(Args&&... args) {
-  std::string s;
-  (append_arg(s, args), ...);
-  return s;
+std::string cat(const Args&... args) {
+  const std::array<MessagePart, sizeof...(Args)> parts = {message_part(args)...};
+  return message_of(parts.data(), parts.size());
+}
+
+/// Throws E with the message of the `n` parts at `parts`: one per exception type.
+template <class E>
+[[noreturn]] void fail_parts(const MessagePart* parts, std::size_t n) {
+  throw E(message_of(parts, n));
 }
 
 /// Throws E with the concatenation of `args` as its message.
 template <class E = error, class... Args>
-[[noreturn]] void fail(Args&&... args) {
-  throw E(cat(std::forward<Args>(args)...));
+[[noreturn]] void fail(const Args&... args) {
+  const std::array<MessagePart, sizeof...(Args)> parts = {message_part(args)...};
+  fail_parts<E>(parts.data(), parts.size());
 }
 
 /// `options` once its validate() passed: for a constructor's initialiser list,

@@ -203,10 +203,20 @@ class ResidualVQT {
   /// code tuples of least total error ||z - sum e||^2 at every level and
   /// returns the best; B >= K^(Q-1) makes it exhaustive.
   /// With a workspace of its own per call (see encode_into() for loops).
-  IndexMatrix encode(const Eigen::Ref<const Matrix>& z, Index beam = 1) const {
+  IndexMatrix encode(const Eigen::Ref<const Matrix>& z, Index beam) const {
     IndexMatrix codes(z.rows(), Q());
     Workspace ws;
     encode_impl(z, codes, beam, ws, "gea::ResidualVQ::encode()");
+    return codes;
+  }
+  /// Greedy encode(), encode(z, 1). The overloads without a beam width are
+  /// separate functions, not a default argument, so that a program that
+  /// never asks for a beam does not compile the beam search (a third of the
+  /// compile time of a unit that encodes; docs/rvq.md).
+  IndexMatrix encode(const Eigen::Ref<const Matrix>& z) const {
+    IndexMatrix codes(z.rows(), Q());
+    Workspace ws;
+    greedy_encode(z, codes, ws, "gea::ResidualVQ::encode()");
     return codes;
   }
 
@@ -218,7 +228,7 @@ class ResidualVQT {
   }
   /// Greedy encode_into().
   void encode_into(const Eigen::Ref<const Matrix>& z, Eigen::Ref<IndexMatrix> codes, Workspace& ws) const {
-    encode_impl(z, codes, 1, ws, "gea::ResidualVQ::encode_into()");
+    greedy_encode(z, codes, ws, "gea::ResidualVQ::encode_into()");
   }
 
   /// Sum over the first `levels` levels (-1: all) of the chosen codes. `codes`
@@ -517,17 +527,30 @@ class ResidualVQT {
     return s;
   }
 
-  void encode_impl(const Eigen::Ref<const Matrix>& z, Eigen::Ref<IndexMatrix> codes, Index beam,
-                   Workspace& ws, const char* where) const {
+  // The checks every encode makes, in this order.
+  void check_encode(const Eigen::Ref<const Matrix>& z, const Eigen::Ref<IndexMatrix>& codes,
+                    const char* where) const {
     check_buffers(where);
     require_initialized(where);
     check_input(z, where, "z");
     detail::require_shape(codes, z.rows(), Q(), where, "codes");
+  }
+
+  // Only the overloads that take a beam width reach the beam search.
+  void encode_impl(const Eigen::Ref<const Matrix>& z, Eigen::Ref<IndexMatrix> codes, Index beam,
+                   Workspace& ws, const char* where) const {
+    if (beam == 1) return greedy_encode(z, codes, ws, where);
+    check_encode(z, codes, where);
     if (beam < 1) detail::fail<value_error>(where, ": beam must be >= 1, got ", beam);
+    if (z.rows() == 0) return;
+    detail::rvq_beam_encode(codebooks_.data(), Q(), K(), D(), z, codes, beam, ws.beam, where);
+  }
+
+  void greedy_encode(const Eigen::Ref<const Matrix>& z, Eigen::Ref<IndexMatrix> codes, Workspace& ws,
+                     const char* where) const {
+    check_encode(z, codes, where);
+    if (z.rows() == 0) return;
     const Index N = z.rows();
-    if (N == 0) return;
-    if (beam > 1)
-      return detail::rvq_beam_encode(codebooks_.data(), Q(), K(), D(), z, codes, beam, ws.beam, where);
     ws.work.resize(N, D());
     ws.work = z;
     for (Index q = 0; q < Q(); ++q) {
