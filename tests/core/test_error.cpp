@@ -37,8 +37,8 @@ TEST_CASE("cat writes each argument as a default ostream does", "[error]") {
   REQUIRE(gea::detail::cat() == std::string());
   REQUIRE(gea::detail::cat("a", 'b', true, false, s, v, text, buffer) == streamed("a", 'b', true, false, s, v, text, buffer));
   REQUIRE(gea::detail::cat(null_text, "|") == "|");
-  REQUIRE(gea::detail::cat(short(-7), -42, -42L, std::int64_t(-1) << 62, std::numeric_limits<long long>::min()) ==
-          streamed(short(-7), -42, -42L, std::int64_t(-1) << 62, std::numeric_limits<long long>::min()));
+  REQUIRE(gea::detail::cat(short(-7), -42, -42L, -(std::int64_t(1) << 62), std::numeric_limits<long long>::min()) ==
+          streamed(short(-7), -42, -42L, -(std::int64_t(1) << 62), std::numeric_limits<long long>::min()));
   REQUIRE(gea::detail::cat((unsigned short)7, 42u, 42UL, std::numeric_limits<unsigned long long>::max()) ==
           streamed((unsigned short)7, 42u, 42UL, std::numeric_limits<unsigned long long>::max()));
   REQUIRE(gea::detail::cat((signed char)'x', (unsigned char)'y', std::uint8_t('z')) ==

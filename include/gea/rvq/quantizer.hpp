@@ -210,9 +210,10 @@ class ResidualVQT {
     return codes;
   }
   /// Greedy encode(), encode(z, 1). The overloads without a beam width are
-  /// separate functions, not a default argument, so that a program that
-  /// never asks for a beam does not compile the beam search (a third of the
-  /// compile time of a unit that encodes; docs/rvq.md).
+  /// separate functions, not a default argument, so that a unit that never
+  /// asks for a beam does not compile the beam search (about 15% of the
+  /// compile time of a unit that includes gea/rvq.hpp and encodes once;
+  /// docs/compile_time.md).
   IndexMatrix encode(const Eigen::Ref<const Matrix>& z) const {
     IndexMatrix codes(z.rows(), Q());
     Workspace ws;
