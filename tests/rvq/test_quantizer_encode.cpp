@@ -1,6 +1,9 @@
 #include "rvq_test.hpp"
 
 #include <gea/io/safetensors.hpp>
+#include <gea/threads.hpp>
+
+#include <cstring>
 
 using gea::Index;
 using gea::IndexMatrix;
@@ -87,6 +90,24 @@ TEST_CASE("decode sums the chosen codes, partially for the first levels", "[rvq]
   }
   REQUIRE(rvq.decode(codes) == rvq.decode(codes, Q));
   REQUIRE(rvq.decode(IndexMatrix(0, Q)).rows() == 0);
+}
+
+TEST_CASE("a batch decode cut over the pool gives the one-thread bits", "[rvq][decode]") {
+  // 600 x 2 x 512 added values: above two slices' worth, so two threads split the rows.
+  const Index Q = 2, K = 16, D = 512, N = 600;
+  const auto rvq = rvq_test::random_rvq<float>(rvq_test::options(Q, K, D), 5);
+  gea::Rng rng(6);
+  IndexMatrix codes(N, Q);
+  for (Index i = 0; i < codes.size(); ++i) codes.data()[i] = std::int32_t(rng.below(K));
+  const int before = gea::num_threads();
+  gea::set_num_threads(1);
+  const Mat<float> one = rvq.decode(codes);
+  gea::set_num_threads(2);
+  const Mat<float> two = rvq.decode(codes);
+  gea::set_num_threads(before);
+  REQUIRE(std::memcmp(one.data(), two.data(), sizeof(float) * std::size_t(one.size())) == 0);
+  for (Index n : {Index(0), N / 2, N - 1})
+    REQUIRE(one.row(n) == rvq.codebook(0).row(codes(n, 0)) + rvq.codebook(1).row(codes(n, 1)));
 }
 
 TEST_CASE("encode then decode leaves exactly the quantisation error", "[rvq][decode]") {

@@ -26,6 +26,7 @@
 #include "gea/random.hpp"
 #include "gea/detail/rvq_beam.hpp"
 #include "gea/detail/rvq_distances.hpp"
+#include "gea/detail/thread_pool.hpp"
 #include "gea/rvq/kmeans.hpp"
 #include "gea/rvq/options.hpp"
 
@@ -553,12 +554,24 @@ class ResidualVQT {
                                 ", got ", codes.rows(), " x ", codes.cols());
     detail::require_shape(out, codes.rows(), D(), where, "output");
     check_codes(codes.leftCols(used), where);
-    out.setZero();
-    for (Index q = 0; q < used; ++q) {
-      const Eigen::Map<const Matrix> c = book(q);
-      for (Index n = 0; n < codes.rows(); ++n) out.row(n) += c.row(codes(n, q));
-    }
+    // Row by row, so that each output row stays in cache while its codes are
+    // added (0 + c_0 + c_1 + ... in level order, the same sum at every thread
+    // count), the rows of a large batch cut over gea's pool (gea/threads.hpp).
+    const Index N = codes.rows();
+    const detail::Slices slices =
+        detail::slice_work(N, 1, double(N) * double(used) * double(D()), min_decode_values_per_part);
+    detail::ThreadPool::instance().parallel_for(slices.parts, [&](int part) {
+      for (Index n = slices.begin(part); n < slices.end(part); ++n) {
+        auto o = out.row(n);
+        o.setZero();
+        for (Index q = 0; q < used; ++q) o += book(q).row(codes(n, q));
+      }
+    });
   }
+
+  // Below this many added values per slice, a hand-off to a worker costs more
+  // than the slice (gea's choice, measured with benchmarks/bench_rvq.cpp).
+  static constexpr double min_decode_values_per_part = double(1 << 18);
 
   Index restart_dead_codes(Rng& rng) {
     const double threshold = options_.dead_code_threshold;
