@@ -407,13 +407,53 @@ def targets(cases, bw):
     against("`token_head/gea/64` at least 1x libtorch", "token_head", 64, "torch", 1.0)
     for b in (32, 256):
         against("`mlp_forward/gea/%d` at least 1x libtorch" % b, "mlp_forward", b, "torch", 1.0)
-    # The issue's parity with oneDNN where it applies.
+    # Parity with oneDNN where it applies.
     for case, batches, impl in (("mlp_forward", (1, 32, 256), "gea"), ("detokenize", (1, 32, 256), "gea"),
                                 ("detokenize", (1, 32, 256), "gea-bf16"), ("tokenize", (4096,), "gea"),
                                 ("mlp_train_step", (256,), "gea")):
         for b in batches:
             against("`%s/%s/%d` at least 1x oneDNN (`%s`)" % (case, impl, b, onednn_twin(impl)), case, b,
                     onednn_twin(impl), 1.0, impl)
+    out.append("")
+    return out
+
+
+# Why a peer is ahead of gea where it is, from this suite's measurements
+# (docs text; keyed by (case, peer impl)); a row without an entry says so.
+WHY = {}
+
+
+def who_is_ahead(cases):
+    """Every case with a peer: for each batch, gea's fastest implementation of
+    the peer's precision against each peer implementation."""
+    out = ["## Who is ahead", "",
+           "For every case measured against a peer: the peer's time over gea's (above 1: gea is ahead), "
+           "gea's float32 implementations against a float32 peer and gea's bf16 ones against a bf16 peer "
+           "(`-bf16` in the name); where the peer is ahead, why.", "",
+           "| case | batch | gea impl | peer | ratio | ahead | why, where gea is not ahead |",
+           "|---|---|---|---|---|---|---|"]
+    order = [c for c in CASES if c in cases] + sorted(c for c in cases if c not in CASES)
+    for case in order:
+        impls = cases[case]
+        peers = [i for i in impls if not (i == "gea" or i.startswith("gea-"))]
+        if not peers or case.startswith("machine_"):
+            continue
+        for peer in sorted(peers, key=lambda p: (p.split("-")[0] == ONEDNN, p)):
+            bf16 = peer.endswith("-bf16")
+            for batch in sorted(impls[peer]):
+                best = None
+                for g in impls:
+                    if not (g == "gea" or g.startswith("gea-")) or ("bf16" in g) != bf16:
+                        continue
+                    r = impls[g].get(batch)
+                    if r and (best is None or real_ns(r) < real_ns(best[1])):
+                        best = (g, r)
+                if best is None:
+                    continue
+                ratio = real_ns(impls[peer][batch]) / real_ns(best[1])
+                ahead = "gea, %.2fx" % ratio if ratio >= 1 else "%s, %.2fx" % (peer, 1 / ratio)
+                why = "" if ratio >= 1 else WHY.get((case, peer), WHY.get((case, peer, batch), "not yet explained"))
+                out.append("| %s | %d | %s | %s | %.2f | %s | %s |" % (case, batch, best[0], peer, ratio, ahead, why))
     out.append("")
     return out
 
@@ -490,6 +530,7 @@ def main(argv):
     md.append("")
 
     md += targets(cases, bw)
+    md += who_is_ahead(cases)
     md += ["## Results", ""]
     order = [c for c in CASES if c in cases] + sorted(c for c in cases if c not in CASES)
     for case in order:
