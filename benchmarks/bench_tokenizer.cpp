@@ -16,7 +16,14 @@
 #include <memory>
 #include <stdexcept>
 #include <string>
+#include <utility>
 #include <vector>
+
+#if defined(__linux__)
+#include <sched.h>
+#endif
+
+#include <gea/threads.hpp>
 
 #include "bench_support.hpp"
 #include "bench_torch.hpp"
@@ -200,6 +207,91 @@ void gea_bf16_detokenize(benchmark::State& state, Index batch) {
 }
 void gea_first_layer_detokenize_latency(benchmark::State& state, Index) { latency_of(state, first_layer_tokenizer()); }
 void gea_bf16_detokenize_latency(benchmark::State& state, Index) { latency_of(state, bf16_decoder()); }
+
+// The latency mode (gea/threads.hpp): the same decoders with their products
+// on an InferenceExecutor, one pinned worker beside the caller when the
+// process may use two CPUs or more (the caller pinned to another for the
+// case), else the caller alone. Each case checks its actions against the
+// default mode's, bit for bit, on its first 100 calls.
+struct PinnedCaller {
+  // Pins the calling thread to `cpu` for the case and restores its mask after.
+  explicit PinnedCaller(int cpu) {
+#if defined(__linux__)
+    pinned = cpu >= 0 && sched_getaffinity(0, sizeof saved, &saved) == 0;
+    if (pinned) {
+      cpu_set_t one;
+      CPU_ZERO(&one);
+      CPU_SET(cpu, &one);
+      pinned = sched_setaffinity(0, sizeof one, &one) == 0;
+    }
+#else
+    (void)cpu;
+#endif
+  }
+  ~PinnedCaller() {
+#if defined(__linux__)
+    if (pinned) sched_setaffinity(0, sizeof saved, &saved);
+#endif
+  }
+#if defined(__linux__)
+  cpu_set_t saved;
+#endif
+  bool pinned = false;
+};
+
+// The process's first two CPUs (-1 where it has fewer).
+std::pair<int, int> two_cpus() {
+  std::pair<int, int> cpus{-1, -1};
+  for (int cpu = 0; cpu < 1024 && cpus.second < 0; ++cpu)
+    if (gea::detail::cpu_allowed(cpu)) (cpus.first < 0 ? cpus.first : cpus.second) = cpu;
+  return cpus;
+}
+
+template <class Decoder>
+void latency_mode_of(benchmark::State& state, const Decoder& d) {
+  const gea::TokenizerModel& m = gea_tokenizer();
+  const gea::IndexMatrix ids = random_ids(m, kLatencyCalls, 22);
+  const auto [caller_cpu, worker_cpu] = two_cpus();
+  gea::InferenceOptions options = gea::InferenceOptions::single_thread();
+  if (worker_cpu >= 0 && gea_bench::threads() >= 2) {
+    options = gea::InferenceOptions{};
+    options.cpus = {worker_cpu};
+  }
+  const gea::InferenceExecutor executor(options);
+  const PinnedCaller pin(worker_cpu >= 0 && gea_bench::threads() >= 2 ? caller_cpu : -1);
+  Matrix action(1, kArmDim), expected(1, kArmDim);
+  typename Decoder::Workspace ws, ref_ws;
+  for (int i = 0; i < 100; ++i) {
+    d.decode_into(ids.middleRows(i, 1), kArm, action, ws, executor);
+    d.decode_into(ids.middleRows(i, 1), kArm, expected, ref_ws);
+    if (!(action.array() == expected.array()).all()) {
+      state.SkipWithError("the latency mode's actions differ from the default mode's");
+      return;
+    }
+  }
+  time_calls(state, decode_flops(m), [&](int i) {
+    d.decode_into(ids.middleRows(i, 1), kArm, action, ws, executor);
+    benchmark::DoNotOptimize(action.data());
+    benchmark::ClobberMemory();
+  });
+  state.counters["workers"] = options.workers;
+}
+
+// A latency-mode case runs one iteration: its 10,000 timed calls already
+// take seconds, and Google Benchmark need not repeat them.
+template <class Fn>
+void add_once(const std::string& name, Fn fn) {
+  benchmark::RegisterBenchmark(name.c_str(), [fn](benchmark::State& s) { fn(s, 1); })
+      ->Unit(benchmark::kMillisecond)
+      ->UseRealTime()
+      ->Iterations(1);
+}
+
+void gea_detokenize_latency_mode(benchmark::State& state, Index) { latency_mode_of(state, gea_tokenizer()); }
+void gea_first_layer_detokenize_latency_mode(benchmark::State& state, Index) {
+  latency_mode_of(state, first_layer_tokenizer());
+}
+void gea_bf16_detokenize_latency_mode(benchmark::State& state, Index) { latency_mode_of(state, bf16_decoder()); }
 
 // The table holds the decoded padded action of every code tuple, K^Q x
 // padded_dim, whatever the decoder's widths: a narrow decoder (hidden 64 here)
@@ -598,6 +690,9 @@ const bool registered = [] {
   gea_bench::add("detokenize_latency", "gea", {1}, guarded(gea_detokenize_latency));
   gea_bench::add("detokenize_latency", "gea-first-layer", {1}, guarded(gea_first_layer_detokenize_latency));
   gea_bench::add("detokenize_latency", "gea-bf16", {1}, guarded(gea_bf16_detokenize_latency));
+  add_once("detokenize_latency/gea-latency/1", guarded(gea_detokenize_latency_mode));
+  add_once("detokenize_latency/gea-first-layer-latency/1", guarded(gea_first_layer_detokenize_latency_mode));
+  add_once("detokenize_latency/gea-bf16-latency/1", guarded(gea_bf16_detokenize_latency_mode));
 #ifdef GEA_BENCH_HAVE_TORCH
   gea_bench::add("detokenize_latency", "torch", {1}, guarded(torch_detokenize_latency));
 #endif

@@ -127,3 +127,46 @@ TEST_CASE("threads share one const quantiser for greedy and beam encoding", "[co
     for (const auto& g : got) REQUIRE(g == serial);
   }
 }
+
+// The latency mode's workers (gea/threads.hpp): several threads decoding with
+// one model and one executor at once. The first caller's products go to the
+// executor's worker; a caller that finds it busy runs its own in its own
+// thread. Layers of 512 x 512 are cut into slices at two threads, so the
+// hand-off to the worker really happens.
+TEST_CASE("threads share one model and one InferenceExecutor", "[concurrency][latency]") {
+  gea::TokenizerConfig c;
+  c.hidden = 512;
+  c.latent = 512;
+  c.rvq.codebook_size = 16;
+  c.embodiments.add({"arm7", 7});
+  gea::TokenizerModel model(c, 9);
+  gea::Rng rng(10);
+  gea::Vector<float> codebooks(2 * 16 * 512);
+  for (gea::Index i = 0; i < codebooks.size(); ++i) codebooks[i] = float(0.1 * rng.normal());
+  model.set_codebooks(codebooks);
+  const gea::TokenizerDecoderBf16 bf(model);
+  gea::IndexMatrix ids(8, 2);
+  for (gea::Index i = 0; i < ids.rows(); ++i)
+    for (std::int32_t q = 0; q < 2; ++q) ids(i, q) = model.token_map().id(q, std::int32_t(rng.below(16)));
+  const gea::RowMatrix<float> serial = model.decode(ids, "arm7"), serial_bf = bf.decode(ids, "arm7");
+  const gea::InferenceExecutor executor;  // one worker
+  std::vector<int> ok(kThreads, 0);
+  std::vector<std::thread> threads;
+  for (int t = 0; t < kThreads; ++t)
+    threads.emplace_back([&, t] {
+      gea::TokenizerWorkspace ws;
+      gea::TokenizerDecoderBf16::Workspace bws;
+      gea::RowMatrix<float> one(1, 7);
+      bool same = true;
+      for (int r = 0; r < 4; ++r)
+        for (gea::Index i = 0; i < ids.rows(); ++i) {
+          model.decode_into(ids.middleRows(i, 1), "arm7", one, ws, executor);
+          same = same && one == serial.row(i);
+          bf.decode_into(ids.middleRows(i, 1), "arm7", one, bws, executor);
+          same = same && one == serial_bf.row(i);
+        }
+      ok[std::size_t(t)] = same;
+    });
+  for (auto& th : threads) th.join();
+  for (int t = 0; t < kThreads; ++t) REQUIRE(ok[std::size_t(t)] == 1);
+}

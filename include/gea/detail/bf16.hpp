@@ -215,7 +215,7 @@ inline void linear(const Linear& p, Isa isa = best_isa()) {
   GEA_ASSERT(isa == Isa::portable || has_avx512());
   if (p.n <= 0 || p.out <= 0) return;
   const Slices slices = slice_work(p.out, grain, double(p.out) * double(p.depth), min_weights_per_part);
-  ThreadPool::instance().parallel_for(slices.parts,
+  ThreadPool::current().parallel_for(slices.parts,
                                       [&](int part) { slice(isa, p, slices.begin(part), slices.end(part)); });
 }
 

@@ -130,7 +130,7 @@ class GemmPlan {
     const Slices slices = slice_work(side, grain, double(m) * double(n) * double(k), min_macs_per_part);
     prepare(m, n, k, slices.parts);
     constexpr int R = Eigen::RowMajor, C = Eigen::ColMajor;
-    ThreadPool::instance().parallel_for(slices.parts, [&](int p) {
+    ThreadPool::current().parallel_for(slices.parts, [&](int p) {
       const Index begin = slices.begin(p), len = slices.end(p) - begin;
       // op(A) of a row-major buffer is row-major; its transpose is column-major.
       if (by_rows)
@@ -167,7 +167,7 @@ class GemmPlan {
     using OutMap = Eigen::Map<Eigen::Matrix<Scalar, Eigen::Dynamic, 1>>;
     const VecMap x(a, k, Eigen::InnerStride<>(TransA ? lda : 1));
     const Slices slices = slice_work(n, gemv_grain, double(n) * double(k), min_gemv_values_per_part);
-    ThreadPool::instance().parallel_for(slices.parts, [&](int p) {
+    ThreadPool::current().parallel_for(slices.parts, [&](int p) {
       const Index begin = slices.begin(p), len = slices.end(p) - begin;
       OutMap y(c + begin, len);
       if constexpr (TransB) {
@@ -192,7 +192,7 @@ class GemmPlan {
     using VecMap = Eigen::Map<const Eigen::Matrix<Scalar, Eigen::Dynamic, 1>>;
     using OutMap = Eigen::Map<Eigen::Matrix<Scalar, Eigen::Dynamic, 1>>;
     const Slices slices = slice_work(n, gemv_grain, double(m) * double(n) * double(k), min_gemv_values_per_part);
-    ThreadPool::instance().parallel_for(slices.parts, [&](int p) {
+    ThreadPool::current().parallel_for(slices.parts, [&](int p) {
       const Index begin = slices.begin(p), end = slices.end(p);
       for (Index j = begin; j < end; j += few_rows_block) {
         const Index len = std::min(few_rows_block, end - j);

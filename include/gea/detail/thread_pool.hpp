@@ -6,16 +6,25 @@
 // std::function, nothing allocated per call). If the pool is busy with another
 // caller, or the caller is one of its workers, every part runs in the caller,
 // in order: the result is the same, only slower.
+//
+// A pool can also be owned (gea::InferenceExecutor, gea/threads.hpp): its own
+// workers, optionally pinned to CPUs, spinning for a set time before they
+// sleep. ThreadPool::current() is the pool the products of the calling thread
+// go to: the program's pool, or, inside a call given an executor, that
+// executor's (a thread-local scope the call opens and closes; nothing global
+// changes).
 #pragma once
 
 #include <algorithm>
 #include <atomic>
+#include <chrono>
 #include <condition_variable>
 #include <cstddef>
 #include <cstdlib>
 #include <limits>
 #include <memory>
 #include <mutex>
+#include <optional>
 #include <thread>
 #include <vector>
 
@@ -25,6 +34,7 @@
 #include <unistd.h>
 #endif
 #if defined(__linux__)
+#include <pthread.h>
 #include <sched.h>
 #endif
 
@@ -55,12 +65,59 @@ inline int available_cpus() {
   return int(std::max(1u, std::thread::hardware_concurrency()));
 }
 
+/// Whether `cpu` is in this process's affinity mask (false off Linux).
+inline bool cpu_allowed(int cpu) {
+#if defined(__linux__)
+  if (cpu < 0 || cpu >= CPU_SETSIZE) return false;
+  cpu_set_t set;
+  CPU_ZERO(&set);
+  return sched_getaffinity(0, sizeof set, &set) == 0 && CPU_ISSET(cpu, &set);
+#else
+  (void)cpu;
+  return false;
+#endif
+}
+
 class ThreadPool {
  public:
   static ThreadPool& instance() {
     static ThreadPool pool;
     return pool;
   }
+
+  /// The pool the calling thread's products go to: the one a Scope set, else
+  /// instance().
+  static ThreadPool& current() {
+    ThreadPool* p = scoped();
+    return p ? *p : instance();
+  }
+
+  /// Routes the calling thread's products to `pool` until the scope ends
+  /// (then back to whatever was routed before).
+  class Scope {
+   public:
+    explicit Scope(ThreadPool& pool) : saved_(scoped()) { scoped() = &pool; }
+    ~Scope() { scoped() = saved_; }
+    Scope(const Scope&) = delete;
+    Scope& operator=(const Scope&) = delete;
+
+   private:
+    ThreadPool* saved_;
+  };
+
+  /// An owned pool of `threads` (the caller counted) whose workers spin for
+  /// `spin` before sleeping and run pinned, worker i to cpus[i], when `cpus`
+  /// is not empty. The workers start with the pool, so that no call pays for
+  /// their start. The caller checks the arguments (gea::InferenceExecutor).
+  ThreadPool(int threads, std::chrono::nanoseconds spin, std::vector<int> cpus)
+      : threads_(threads), spin_(spin), cpus_(std::move(cpus)) {
+    if (threads > 1) {
+      std::lock_guard<std::mutex> busy(run_mutex_);
+      start_workers(threads - 1);
+    }
+  }
+  ThreadPool(const ThreadPool&) = delete;
+  ThreadPool& operator=(const ThreadPool&) = delete;
 
   int threads() const { return threads_.load(std::memory_order_relaxed); }
 
@@ -102,7 +159,7 @@ class ThreadPool {
     // The workers usually finish just after the caller: spin a
     // little before sleeping, so a chain of products (an MLP's layers) does
     // not pay a sleep and a wake-up per layer.
-    for (int i = 0; i < spin_rounds && pending_.load(std::memory_order_acquire) != 0; ++i) pause();
+    spin_while([&] { return pending_.load(std::memory_order_acquire) != 0; });
     if (pending_.load(std::memory_order_acquire) != 0) {
       std::unique_lock<std::mutex> lock(mutex_);
       done_.wait(lock, [&] { return pending_.load(std::memory_order_acquire) == 0; });
@@ -142,13 +199,34 @@ class ThreadPool {
 #endif
   }
 
+  // The program's pool spins 2^14 pause instructions (a fixed count, so its
+  // timing is what it always was); an owned pool spins for its set time,
+  // reading the clock every 64 pauses.
   static constexpr int spin_rounds = 1 << 14;
+  template <class Busy>
+  void spin_while(const Busy& busy) const {
+    if (!spin_) {
+      for (int i = 0; i < spin_rounds && busy(); ++i) pause();
+      return;
+    }
+    if (spin_->count() <= 0) return;
+    const auto until = std::chrono::steady_clock::now() + *spin_;
+    while (busy()) {
+      for (int i = 0; i < 64; ++i) pause();
+      if (std::chrono::steady_clock::now() >= until) return;
+    }
+  }
   static void pause() {
 #if defined(__x86_64__) || defined(__i386__)
     __builtin_ia32_pause();
 #else
     std::this_thread::yield();
 #endif
+  }
+
+  static ThreadPool*& scoped() {
+    thread_local ThreadPool* pool = nullptr;
+    return pool;
   }
 
   static bool& in_worker() {
@@ -169,9 +247,28 @@ class ThreadPool {
     // No job runs now (the caller holds run_mutex_), so generation_ is still:
     // a worker that starts late still sees the next job as new.
     const unsigned long seen = generation_.load(std::memory_order_relaxed);
-    for (int i = 0; i < helpers; ++i) workers_.emplace_back([this, seen] { worker_loop(seen); });
+    for (int i = 0; i < helpers; ++i) {
+      workers_.emplace_back([this, seen] { worker_loop(seen); });
+      if (std::size_t(i) < cpus_.size() && !pin(workers_.back(), cpus_[std::size_t(i)])) {
+        stop_workers();
+        fail<error>("gea::InferenceExecutor: could not pin a worker to CPU ", cpus_[std::size_t(i)]);
+      }
+    }
 #if defined(__unix__)
     owner_pid_ = ::getpid();
+#endif
+  }
+
+  static bool pin(std::thread& t, int cpu) {
+#if defined(__linux__)
+    cpu_set_t set;
+    CPU_ZERO(&set);
+    CPU_SET(cpu, &set);
+    return pthread_setaffinity_np(t.native_handle(), sizeof set, &set) == 0;
+#else
+    (void)t;
+    (void)cpu;
+    return false;
 #endif
   }
 
@@ -188,6 +285,7 @@ class ThreadPool {
     {
       std::lock_guard<std::mutex> lock(mutex_);
       stopping_ = true;
+      generation_.fetch_add(1, std::memory_order_release);  // ends a worker's spin too
     }
     wake_.notify_all();
     for (auto& t : workers_) t.join();
@@ -197,9 +295,9 @@ class ThreadPool {
   void worker_loop(unsigned long seen) {
     in_worker() = true;
     for (;;) {
-      // Spin for the next job for a while (about a third of a millisecond)
-      // before sleeping on the condition variable.
-      for (int i = 0; i < spin_rounds && generation_.load(std::memory_order_acquire) == seen; ++i) pause();
+      // Spin for the next job for a while (the program's pool: about a third
+      // of a millisecond) before sleeping on the condition variable.
+      spin_while([&] { return generation_.load(std::memory_order_acquire) == seen; });
       Job* job = nullptr;
       {
         std::unique_lock<std::mutex> lock(mutex_);
@@ -225,6 +323,8 @@ class ThreadPool {
   std::atomic<int> pending_{0};               // workers still in the current job
   bool stopping_ = false;
   std::vector<std::thread> workers_;
+  std::optional<std::chrono::nanoseconds> spin_;  // unset: the program pool's spin_rounds
+  std::vector<int> cpus_;                         // worker i runs on cpus_[i] (empty: anywhere)
 #if defined(__unix__)
   pid_t owner_pid_ = 0;
 #endif
@@ -251,7 +351,7 @@ struct Slices {
 inline Slices slice_work(std::ptrdiff_t size, std::ptrdiff_t grain, double work, double min_work_per_part,
                          int max_parts = std::numeric_limits<int>::max()) {
   Slices s{size, grain, 1};
-  const int threads = ThreadPool::instance().threads();
+  const int threads = ThreadPool::current().threads();
   if (threads > 1 && work >= 2 * min_work_per_part) {
     const double by_work = work / min_work_per_part, by_size = double((size + grain - 1) / grain);
     s.parts = int(std::max(1.0, std::min({double(threads), double(max_parts), by_work, by_size})));

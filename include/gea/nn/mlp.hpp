@@ -15,6 +15,9 @@
 // Inference is const: predict(x) returns Y, predict_into(x, y, workspace)
 // writes it into the caller's buffer with the scratch in the caller's
 // workspace, so one MLP can serve several threads, each with its own.
+// predict_into(x, y, workspace, executor) is the latency mode: the products
+// run on an InferenceExecutor's own workers, or all in the calling thread
+// (gea/threads.hpp), with the same numbers.
 #pragma once
 
 #include <Eigen/Core>
@@ -29,6 +32,7 @@
 #include "gea/error.hpp"
 #include "gea/matrix.hpp"
 #include "gea/random.hpp"
+#include "gea/threads.hpp"
 
 namespace gea {
 
@@ -260,6 +264,14 @@ class MlpT {
     check_input(x, where);
     detail::require_shape(y, x.rows(), out_features(), where, "output");
     run(x.data(), x.outerStride(), x.rows(), ws, 0, &y);
+  }
+
+  /// predict_into() with the products on `executor` (the latency mode,
+  /// gea/threads.hpp): the same numbers, bit for bit.
+  void predict_into(const Eigen::Ref<const Matrix>& x, Eigen::Ref<Matrix> y, Workspace& ws,
+                    const InferenceExecutor& executor) const {
+    const auto scope = executor.scope();
+    predict_into(x, y, ws);
   }
 
   /// Layers [first, num_layers()) on X, the activated input of layer `first`

@@ -11,6 +11,8 @@
 // weight: bfloat16 keeps 8 significant bits) plus float summation order. The
 // kernel and its summation order are in gea/detail/bf16.hpp;
 // gea/tokenizer/decoder_bf16.hpp decodes action tokens through such a decoder.
+// predict_into(x, y, workspace, executor) is the latency mode
+// (gea/threads.hpp), with the same numbers.
 #pragma once
 
 #include <Eigen/Core>
@@ -21,6 +23,7 @@
 #include "gea/error.hpp"
 #include "gea/matrix.hpp"
 #include "gea/nn/mlp.hpp"
+#include "gea/threads.hpp"
 
 namespace gea {
 
@@ -124,6 +127,14 @@ class MlpBf16 {
       in = h.data();
       ld = h.cols();
     }
+  }
+
+  /// predict_into() with the products on `executor` (the latency mode,
+  /// gea/threads.hpp): the same numbers, bit for bit.
+  void predict_into(const Eigen::Ref<const Matrix>& x, Eigen::Ref<Matrix> y, Workspace& ws,
+                    const InferenceExecutor& executor) const {
+    const auto scope = executor.scope();
+    predict_into(x, y, ws);
   }
 
  private:

@@ -12,6 +12,10 @@
 // The object copies what decoding needs from a TokenizerModel (codebooks,
 // token map, embodiments and the rounded decoder), so it does not refer to the
 // model afterwards: rebuild it after the model is trained further.
+//
+// decode_into(..., executor) and decode_codes_into(..., executor) are the
+// latency mode (gea/threads.hpp): the products on an InferenceExecutor's own
+// workers or in the calling thread, with the same numbers.
 #pragma once
 
 #include <cstdint>
@@ -21,6 +25,7 @@
 #include "gea/nn/mlp_bf16.hpp"
 #include "gea/error.hpp"
 #include "gea/matrix.hpp"
+#include "gea/threads.hpp"
 #include "gea/tokenizer/model.hpp"
 
 namespace gea {
@@ -63,6 +68,13 @@ class TokenizerDecoderBf16 {
     decoder_.predict_into(ws.code_sum, ws.padded, ws.decoder);
     detail::padded_to_actions<float>(e, ws.padded, actions);
   }
+  /// decode_codes_into() with the products on `executor` (the latency mode,
+  /// gea/threads.hpp): the same numbers, bit for bit.
+  void decode_codes_into(const Eigen::Ref<const IndexMatrix>& codes, const std::string& embodiment,
+                         Eigen::Ref<Matrix> actions, Workspace& ws, const InferenceExecutor& executor) const {
+    const auto scope = executor.scope();
+    decode_codes_into(codes, embodiment, actions, ws);
+  }
   /// N x Q codes -> N x d actions of `embodiment`.
   Matrix decode_codes(const Eigen::Ref<const IndexMatrix>& codes, const std::string& embodiment) const {
     Matrix actions(codes.rows(), embodiments_.get(embodiment).dim);
@@ -76,6 +88,13 @@ class TokenizerDecoderBf16 {
                    Eigen::Ref<Matrix> actions, Workspace& ws) const {
     detail::ids_to_codes(tokens_, ids, ws.codes);
     decode_codes_into(ws.codes, embodiment, actions, ws);
+  }
+  /// decode_into() with the products on `executor` (the latency mode,
+  /// gea/threads.hpp): the same numbers, bit for bit.
+  void decode_into(const Eigen::Ref<const IndexMatrix>& ids, const std::string& embodiment,
+                   Eigen::Ref<Matrix> actions, Workspace& ws, const InferenceExecutor& executor) const {
+    const auto scope = executor.scope();
+    decode_into(ids, embodiment, actions, ws);
   }
   /// N x Q token ids -> N x d actions of `embodiment`.
   Matrix decode(const Eigen::Ref<const IndexMatrix>& ids, const std::string& embodiment) const {

@@ -13,6 +13,10 @@
 // a table never outlives the weights it was computed from. Neither JSON nor
 // training code is included here; gea/tokenizer/training.hpp adds training,
 // gea/tokenizer/io.hpp checkpoints (include it to call save() or load()).
+//
+// encode_into(), decode_codes_into() and decode_into() also take an
+// InferenceExecutor, the latency mode (gea/threads.hpp): the products on its
+// own workers or in the calling thread, with the same numbers.
 #pragma once
 
 #include <Eigen/Core>
@@ -29,6 +33,7 @@
 #include "gea/matrix.hpp"
 #include "gea/nn/mlp.hpp"
 #include "gea/rvq/quantizer.hpp"
+#include "gea/threads.hpp"
 #include "gea/tokenizer/action.hpp"
 #include "gea/tokenizer/config.hpp"
 #include "gea/tokenizer/tokens.hpp"
@@ -219,6 +224,13 @@ class TokenizerModelT : public detail::TokenizerLoaders<TokenizerModelT<Scalar>>
     encode_codes_into(actions, embodiment, ws.codes, ws);
     tokens_.to_ids(ws.codes, ids);
   }
+  /// encode_into() with the products on `executor` (the latency mode,
+  /// gea/threads.hpp): the same ids.
+  void encode_into(const Eigen::Ref<const Matrix>& actions, const std::string& embodiment,
+                   Eigen::Ref<IndexMatrix> ids, Workspace& ws, const InferenceExecutor& executor) const {
+    const auto scope = executor.scope();
+    encode_into(actions, embodiment, ids, ws);
+  }
   /// N x d actions of `embodiment` -> N x Q LLM token ids.
   IndexMatrix encode(const Eigen::Ref<const Matrix>& actions, const std::string& embodiment) const {
     return tokens_.to_ids(encode_codes(actions, embodiment));
@@ -265,6 +277,13 @@ class TokenizerModelT : public detail::TokenizerLoaders<TokenizerModelT<Scalar>>
     decode_padded_into(codes, ws.padded_output, ws);
     detail::padded_to_actions<Scalar>(e, ws.padded_output, actions);
   }
+  /// decode_codes_into() with the products on `executor` (the latency mode,
+  /// gea/threads.hpp): the same numbers, bit for bit.
+  void decode_codes_into(const Eigen::Ref<const IndexMatrix>& codes, const std::string& embodiment,
+                         Eigen::Ref<Matrix> actions, Workspace& ws, const InferenceExecutor& executor) const {
+    const auto scope = executor.scope();
+    decode_codes_into(codes, embodiment, actions, ws);
+  }
   /// N x Q codes -> N x d actions of `embodiment`.
   Matrix decode_codes(const Eigen::Ref<const IndexMatrix>& codes, const std::string& embodiment) const {
     static constexpr const char* where = "gea::TokenizerModel::decode()";
@@ -280,6 +299,13 @@ class TokenizerModelT : public detail::TokenizerLoaders<TokenizerModelT<Scalar>>
                    Eigen::Ref<Matrix> actions, Workspace& ws) const {
     detail::ids_to_codes(tokens_, ids, ws.codes);
     decode_codes_into(ws.codes, embodiment, actions, ws);
+  }
+  /// decode_into() with the products on `executor` (the latency mode,
+  /// gea/threads.hpp): the same numbers, bit for bit.
+  void decode_into(const Eigen::Ref<const IndexMatrix>& ids, const std::string& embodiment,
+                   Eigen::Ref<Matrix> actions, Workspace& ws, const InferenceExecutor& executor) const {
+    const auto scope = executor.scope();
+    decode_into(ids, embodiment, actions, ws);
   }
   /// N x Q token ids -> N x d actions.
   Matrix decode(const Eigen::Ref<const IndexMatrix>& ids, const std::string& embodiment) const {
