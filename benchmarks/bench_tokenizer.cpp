@@ -16,12 +16,7 @@
 #include <memory>
 #include <stdexcept>
 #include <string>
-#include <utility>
 #include <vector>
-
-#if defined(__linux__)
-#include <sched.h>
-#endif
 
 #include <gea/threads.hpp>
 
@@ -209,56 +204,19 @@ void gea_first_layer_detokenize_latency(benchmark::State& state, Index) { latenc
 void gea_bf16_detokenize_latency(benchmark::State& state, Index) { latency_of(state, bf16_decoder()); }
 
 // The latency mode (gea/threads.hpp): the same decoders with their products
-// on an InferenceExecutor, one pinned worker beside the caller when the
-// process may use two CPUs or more (the caller pinned to another for the
-// case), else the caller alone. Each case checks its actions against the
-// default mode's, bit for bit, on its first 100 calls.
-struct PinnedCaller {
-  // Pins the calling thread to `cpu` for the case and restores its mask after.
-  explicit PinnedCaller(int cpu) {
-#if defined(__linux__)
-    pinned = cpu >= 0 && sched_getaffinity(0, sizeof saved, &saved) == 0;
-    if (pinned) {
-      cpu_set_t one;
-      CPU_ZERO(&one);
-      CPU_SET(cpu, &one);
-      pinned = sched_setaffinity(0, sizeof one, &one) == 0;
-    }
-#else
-    (void)cpu;
-#endif
-  }
-  ~PinnedCaller() {
-#if defined(__linux__)
-    if (pinned) sched_setaffinity(0, sizeof saved, &saved);
-#endif
-  }
-#if defined(__linux__)
-  cpu_set_t saved;
-#endif
-  bool pinned = false;
-};
-
-// The process's first two CPUs (-1 where it has fewer).
-std::pair<int, int> two_cpus() {
-  std::pair<int, int> cpus{-1, -1};
-  for (int cpu = 0; cpu < 1024 && cpus.second < 0; ++cpu)
-    if (gea::detail::cpu_allowed(cpu)) (cpus.first < 0 ? cpus.first : cpus.second) = cpu;
-  return cpus;
-}
-
+// on an InferenceExecutor of no workers, every product in the calling thread.
+// On this 2-core machine shared with other work, that mode had the tightest
+// tail of those measured (one pinned worker, one unpinned worker, the
+// caller alone pinned or not): a split product waits for whichever of its two
+// threads was preempted, a single-thread one only for its own. Each case
+// checks its actions against the default mode's, bit for bit, on its first
+// 100 calls.
 template <class Decoder>
 void latency_mode_of(benchmark::State& state, const Decoder& d) {
   const gea::TokenizerModel& m = gea_tokenizer();
   const gea::IndexMatrix ids = random_ids(m, kLatencyCalls, 22);
-  const auto [caller_cpu, worker_cpu] = two_cpus();
-  gea::InferenceOptions options = gea::InferenceOptions::single_thread();
-  if (worker_cpu >= 0 && gea_bench::threads() >= 2) {
-    options = gea::InferenceOptions{};
-    options.cpus = {worker_cpu};
-  }
+  const gea::InferenceOptions options = gea::InferenceOptions::single_thread();
   const gea::InferenceExecutor executor(options);
-  const PinnedCaller pin(worker_cpu >= 0 && gea_bench::threads() >= 2 ? caller_cpu : -1);
   Matrix action(1, kArmDim), expected(1, kArmDim);
   typename Decoder::Workspace ws, ref_ws;
   for (int i = 0; i < 100; ++i) {
