@@ -25,6 +25,8 @@
 #include <string>
 #include <vector>
 
+#include <gea/threads.hpp>
+
 #include "bench_support.hpp"
 #include "bench_torch.hpp"
 
@@ -207,6 +209,54 @@ void gea_bf16_detokenize(benchmark::State& state, Index batch) {
 }
 void gea_first_layer_detokenize_latency(benchmark::State& state, Index) { latency_of(state, first_layer_tokenizer()); }
 void gea_bf16_detokenize_latency(benchmark::State& state, Index) { latency_of(state, bf16_decoder()); }
+
+// The latency mode (gea/threads.hpp): the same decoders with their products
+// on an InferenceExecutor of no workers, every product in the calling thread.
+// On this 2-core machine shared with other work, that mode had the tightest
+// tail of those measured (one pinned worker, one unpinned worker, the
+// caller alone pinned or not): a split product waits for whichever of its two
+// threads was preempted, a single-thread one only for its own. Each case
+// checks its actions against the default mode's, bit for bit, on its first
+// 100 calls.
+template <class Decoder>
+void latency_mode_of(benchmark::State& state, const Decoder& d) {
+  const gea::TokenizerModel& m = gea_tokenizer();
+  const gea::IndexMatrix ids = random_ids(m, kLatencyCalls, 22);
+  const gea::InferenceOptions options = gea::InferenceOptions::single_thread();
+  const gea::InferenceExecutor executor(options);
+  Matrix action(1, kArmDim), expected(1, kArmDim);
+  typename Decoder::Workspace ws, ref_ws;
+  for (int i = 0; i < 100; ++i) {
+    d.decode_into(ids.middleRows(i, 1), kArm, action, ws, executor);
+    d.decode_into(ids.middleRows(i, 1), kArm, expected, ref_ws);
+    if (!(action.array() == expected.array()).all()) {
+      state.SkipWithError("the latency mode's actions differ from the default mode's");
+      return;
+    }
+  }
+  time_calls(state, decode_flops(m), [&](int i) {
+    d.decode_into(ids.middleRows(i, 1), kArm, action, ws, executor);
+    benchmark::DoNotOptimize(action.data());
+    benchmark::ClobberMemory();
+  });
+  state.counters["workers"] = options.workers;
+}
+
+// A latency-mode case runs one iteration: its 10,000 timed calls already
+// take seconds, and Google Benchmark need not repeat them.
+template <class Fn>
+void add_once(const std::string& name, Fn fn) {
+  benchmark::RegisterBenchmark(name.c_str(), [fn](benchmark::State& s) { fn(s, 1); })
+      ->Unit(benchmark::kMillisecond)
+      ->UseRealTime()
+      ->Iterations(1);
+}
+
+void gea_detokenize_latency_mode(benchmark::State& state, Index) { latency_mode_of(state, gea_tokenizer()); }
+void gea_first_layer_detokenize_latency_mode(benchmark::State& state, Index) {
+  latency_mode_of(state, first_layer_tokenizer());
+}
+void gea_bf16_detokenize_latency_mode(benchmark::State& state, Index) { latency_mode_of(state, bf16_decoder()); }
 
 // The table holds the decoded padded action of every code tuple, K^Q x
 // padded_dim, whatever the decoder's widths: a narrow decoder (hidden 64 here)
@@ -731,6 +781,9 @@ const bool registered = [] {
   gea_bench::add("detokenize_latency", "gea", {1}, guarded(gea_detokenize_latency));
   gea_bench::add("detokenize_latency", "gea-first-layer", {1}, guarded(gea_first_layer_detokenize_latency));
   gea_bench::add("detokenize_latency", "gea-bf16", {1}, guarded(gea_bf16_detokenize_latency));
+  add_once("detokenize_latency/gea-latency/1", guarded(gea_detokenize_latency_mode));
+  add_once("detokenize_latency/gea-first-layer-latency/1", guarded(gea_first_layer_detokenize_latency_mode));
+  add_once("detokenize_latency/gea-bf16-latency/1", guarded(gea_bf16_detokenize_latency_mode));
 #ifdef GEA_BENCH_HAVE_TORCH
   gea_bench::add("detokenize_latency", "torch", {1}, guarded(torch_detokenize_latency));
 #endif
