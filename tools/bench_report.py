@@ -54,6 +54,7 @@ CASES = {
     "machine_read": "the machine's memory read bandwidth (the GBps limit below)",
     "mlp_forward": "an MLP forward pass (batch: rows)",
     "mlp_train_step": "an MLP training step: forward, backward, optimiser (batch: rows)",
+    "linear_parts": "one 4096 x 4096 Linear + ReLU at batch 256 split into its parts, ms (gea: layer, GEMM, weight and input packing, bias + ReLU; oneDNN: fused inner product)",
     "tokenize": "action tokenization (batch: actions)",
     "detokenize": "action detokenization (batch: actions)",
     "detokenize_latency": "detokenization latency, p50, p99 and p99.9 of 10,000 single calls (batch: actions)",
