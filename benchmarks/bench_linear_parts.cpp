@@ -16,6 +16,10 @@
 //                 per block of mc weight rows and kc depth, as Eigen's loop does;
 //   bias_relu_ms  gea::Mlp's passes around the product: the bias copied into
 //                 every output row, then ReLU into the activation buffer.
+//   prepacked_gemm_ms  the same product with the weight packed once in setup:
+//                 per call only the input packing and Eigen's GEBP kernel, in
+//                 Eigen's loop order (prepacked_diff: its largest difference to
+//                 GemmPlan's result, 0 when the sums are the same).
 // Its time is total_ms's (manual time). In gea_bench_cblas (GEA_USE_CBLAS)
 // the product is CBLAS's and the packing counters describe Eigen's path only.
 //
@@ -124,6 +128,55 @@ class Packing {
     });
   }
 
+  // What GemmPlan's product would cost with the weight packed once: every
+  // mc x kc block of the weight packed here, then per call only the input
+  // packing and Eigen's GEBP kernel, in Eigen's loop order, into c (batch x
+  // kWidth row-major, accumulated).
+  void prepack_weight() {
+    packed_.resize(std::size_t(slices_.parts));
+    for (int p = 0; p < slices_.parts; ++p)
+      packed_[std::size_t(p)].resize(std::size_t((slices_.end(p) - slices_.begin(p)) * kWidth));
+    gea::detail::ThreadPool::instance().parallel_for(slices_.parts, [&](int p) {
+      const Index begin = slices_.begin(p), rows = slices_.end(p) - begin;
+      const Index kc = blocking_.kc(), mc = std::min(rows, blocking_.mc());
+      const LhsMapper lhs(w_ + begin * kWidth, kWidth);
+      Eigen::internal::gemm_pack_lhs<float, Index, LhsMapper, Traits::mr, Traits::LhsProgress,
+                                     typename Traits::LhsPacket4Packing, Eigen::RowMajor>
+          pack;
+      float* dst = packed_[std::size_t(p)].data();
+      for (Index i2 = 0; i2 < rows; i2 += mc)
+        for (Index k2 = 0; k2 < kWidth; k2 += kc) {
+          const Index kk = std::min(k2 + kc, kWidth) - k2, mm = std::min(i2 + mc, rows) - i2;
+          pack(dst, lhs.getSubMapper(i2, k2), kk, mm);
+          dst += kk * mm;
+        }
+    });
+  }
+
+  void prepacked_product(float* c) {
+    using ResMapper = Eigen::internal::blas_data_mapper<float, Index, Eigen::ColMajor, Eigen::Unaligned, 1>;
+    gea::detail::ThreadPool::instance().parallel_for(slices_.parts, [&](int p) {
+      const Index begin = slices_.begin(p), rows = slices_.end(p) - begin;
+      const Index kc = blocking_.kc(), mc = std::min(rows, blocking_.mc()), nc = std::min(batch_, blocking_.nc());
+      const RhsMapper rhs(x_, kWidth);
+      const ResMapper res(c + begin, kWidth);
+      Eigen::internal::gemm_pack_rhs<float, Index, RhsMapper, Traits::nr, Eigen::ColMajor> pack;
+      Eigen::internal::gebp_kernel<float, float, Index, ResMapper, Traits::mr, Traits::nr, false, false> gebp;
+      const float* a = packed_[std::size_t(p)].data();
+      float* b = b_[std::size_t(p)].data();
+      for (Index i2 = 0; i2 < rows; i2 += mc)
+        for (Index k2 = 0; k2 < kWidth; k2 += kc) {
+          const Index kk = std::min(k2 + kc, kWidth) - k2, mm = std::min(i2 + mc, rows) - i2;
+          for (Index j2 = 0; j2 < batch_; j2 += nc) {
+            const Index nn = std::min(j2 + nc, batch_) - j2;
+            pack(b, rhs.getSubMapper(k2, j2), kk, nn);
+            gebp(res.getSubMapper(i2, j2), a, b, mm, kk, nn, 1.f);
+          }
+          a += kk * mm;
+        }
+    });
+  }
+
   std::string describe() const {
     return "Eigen blocking mc=" + std::to_string(blocking_.mc()) + " kc=" + std::to_string(blocking_.kc()) +
            " nc=" + std::to_string(blocking_.nc()) + ", " + std::to_string(slices_.parts) + " slices";
@@ -135,7 +188,7 @@ class Packing {
   const float* x_;
   Blocking blocking_;
   gea::detail::Slices slices_;
-  std::vector<std::vector<float, Eigen::aligned_allocator<float>>> a_, b_;  // Eigen stores packets aligned
+  std::vector<std::vector<float, Eigen::aligned_allocator<float>>> a_, b_, packed_;  // Eigen stores packets aligned
 };
 
 void gea_parts(benchmark::State& state, Index batch) {
@@ -163,8 +216,15 @@ void gea_parts(benchmark::State& state, Index batch) {
   gemm();
   packing.pack_weight();
   packing.pack_input();
+  // The prepacked product agrees with GemmPlan's (same kernel, same sums).
+  packing.prepack_weight();
+  Matrix pre2(batch, kWidth);
+  for (Index r = 0; r < batch; ++r) pre.row(r) = pre2.row(r) = bias.transpose();
+  gemm();
+  packing.prepacked_product(pre2.data());
+  state.counters["prepacked_diff"] = double((pre - pre2).cwiseAbs().maxCoeff());
 
-  std::vector<double> total, gemm_t, pack_w, pack_x, br;
+  std::vector<double> total, gemm_t, pack_w, pack_x, br, pre_t;
   for (auto _ : state) {
     const double t = time_ms(model);
     total.push_back(t);
@@ -173,6 +233,7 @@ void gea_parts(benchmark::State& state, Index batch) {
     gemm_t.push_back(time_ms(gemm));
     pack_w.push_back(time_ms([&] { packing.pack_weight(); }));
     pack_x.push_back(time_ms([&] { packing.pack_input(); }));
+    pre_t.push_back(time_ms([&] { packing.prepacked_product(pre2.data()); }));
     benchmark::DoNotOptimize(y.data());
     benchmark::DoNotOptimize(act.data());
     benchmark::ClobberMemory();
@@ -182,6 +243,7 @@ void gea_parts(benchmark::State& state, Index batch) {
   state.counters["pack_rhs_ms"] = median(pack_w);
   state.counters["pack_input_ms"] = median(pack_x);
   state.counters["bias_relu_ms"] = median(br);
+  state.counters["prepacked_gemm_ms"] = median(pre_t);
   gea_bench::set_counters(state, batch, 2.0 * double(kWidth) * double(kWidth));
 }
 
