@@ -9,6 +9,7 @@
 #include <cmath>
 #include <vector>
 
+#include "bench_models.hpp"
 #include "bench_support.hpp"
 #include "bench_torch.hpp"
 
@@ -20,19 +21,10 @@
 namespace {
 
 using gea::Index;
+using gea_bench::encoder;
+using gea_bench::kEncoder;
+using gea_bench::kTrainFlopsFactor;
 
-const std::vector<Index> kEncoder = {21, 4096, 4096, 4096, 1024};
-
-// The forward cases use its const forward with a workspace; the training
-// cases accumulate gradients into it without stepping, so its weights stay
-// those the torch twins copied.
-gea::Mlp& encoder() {
-  static gea::Mlp mlp(kEncoder, gea::Activation::relu, 0);
-  return mlp;
-}
-
-// A backward pass costs about twice the forward's products.
-constexpr double kTrainFlopsFactor = 3;
 
 // A GEA-size case runs about one timed iteration, so each case makes one
 // untimed call first (the torch cases' setup check is theirs): the first call

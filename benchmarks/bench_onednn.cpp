@@ -23,6 +23,7 @@
 #include <unordered_map>
 #include <vector>
 
+#include "bench_models.hpp"
 #include "bench_support.hpp"
 #include "bench_torch.hpp"
 
@@ -30,6 +31,17 @@ namespace {
 
 using gea::Index;
 using Matrix = gea::RowMatrix<float>;
+using gea_bench::arm_actions;
+using gea_bench::decode_flops;
+using gea_bench::encode_flops;
+using gea_bench::encoder;
+using gea_bench::gea_tokenizer;
+using gea_bench::guarded;
+using gea_bench::kArm;
+using gea_bench::kArmDim;
+using gea_bench::kEncoder;
+using gea_bench::kTrainFlopsFactor;
+using gea_bench::random_ids;
 using dt = dnnl::memory::data_type;
 using tag = dnnl::memory::format_tag;
 using Args = std::unordered_map<int, dnnl::memory>;
@@ -39,18 +51,6 @@ dnnl::engine& engine() {
   return e;
 }
 
-// A case body whose setup may throw (a gea error, a dnnl::error) reports the
-// error instead of ending the program.
-template <class Fn>
-auto guarded(Fn fn) {
-  return [fn](benchmark::State& state, Index batch) {
-    try {
-      fn(state, batch);
-    } catch (const std::exception& e) {
-      state.SkipWithError(e.what());
-    }
-  };
-}
 
 // The distinct kernel names (impl_info_str(), e.g. "brgemm:avx512_core") of
 // a case's primitives, in order of first use.
@@ -162,13 +162,6 @@ class OnednnMlp {
 
 // ---- mlp_forward ---------------------------------------------------------------
 
-// gea's encoder-shape MLP with bench_mlp.cpp's widths, seed and input.
-const std::vector<Index> kEncoder = {21, 4096, 4096, 4096, 1024};
-
-const gea::Mlp& encoder() {
-  static const gea::Mlp mlp(kEncoder, gea::Activation::relu, 0);
-  return mlp;
-}
 
 void onednn_forward(benchmark::State& state, Index batch) {
   const gea::Mlp& mlp = encoder();
@@ -296,8 +289,6 @@ class OnednnTrainer {
   Kernels kernels_;
 };
 
-// A backward pass costs about twice the forward's products (bench_mlp.cpp's factor).
-constexpr double kTrainFlopsFactor = 3;
 
 void onednn_train_step(benchmark::State& state, Index batch) {
   gea::Mlp mlp = encoder();
@@ -322,61 +313,6 @@ void onednn_train_step(benchmark::State& state, Index batch) {
 
 // ---- the tokenizer -------------------------------------------------------------
 
-// bench_tokenizer.cpp's tokenizer, arm and data (same seeds, so the same
-// weights, codebooks, ids and actions as its gea cases).
-const std::string kArm = "arm";
-constexpr Index kArmDim = 7;
-constexpr Index kInitRows = 1024;
-
-gea::Embodiment arm() {
-  gea::Vector<double> low(kArmDim), high(kArmDim);
-  for (Index j = 0; j < kArmDim; ++j) {
-    low(j) = -0.1 * double(j + 1);
-    high(j) = 0.2 * double(j + 1);
-  }
-  return {kArm, kArmDim, gea::Normalizer::min_max(low, high)};
-}
-
-Matrix arm_actions(Index n, std::uint64_t seed) {
-  const gea::Normalizer norm = arm().normalizer;
-  gea::Rng rng(seed);
-  Matrix a(n, kArmDim);
-  for (Index i = 0; i < n; ++i)
-    for (Index j = 0; j < kArmDim; ++j) a(i, j) = float(rng.uniform(norm.first()(j), norm.second()(j)));
-  return a;
-}
-
-const gea::ActionTokenizer& gea_tokenizer() {
-  static const gea::ActionTokenizer t = [] {
-    gea::TokenizerConfig config;
-    config.embodiments.add(arm(), config.padded_dim);
-    gea::ActionTokenizer tok(config, 0);
-    gea::ActionBatch batch;
-    batch.add(kArm, arm_actions(kInitRows, 11));
-    tok.init_codebooks(batch);
-    return tok;
-  }();
-  return t;
-}
-
-gea::IndexMatrix random_ids(const gea::TokenizerModel& m, Index n, std::uint64_t seed) {
-  const gea::TokenMap& map = m.token_map();
-  gea::Rng rng(seed);
-  gea::IndexMatrix ids(n, map.levels);
-  for (Index i = 0; i < n; ++i)
-    for (std::int32_t q = 0; q < map.levels; ++q)
-      ids(i, q) = map.id(q, std::int32_t(rng.below(std::uint64_t(map.codebook_size))));
-  return ids;
-}
-
-double search_flops(const gea::TokenizerModel& m) {
-  const gea::RvqOptions& o = m.config().rvq;
-  return 2.0 * double(o.levels * o.codebook_size * o.dim);
-}
-double decode_flops(const gea::TokenizerModel& m) { return gea_bench::flops_per_sample(m.decoder().widths()); }
-double encode_flops(const gea::TokenizerModel& m) {
-  return gea_bench::flops_per_sample(m.encoder().widths()) + search_flops(m);
-}
 
 // Detokenize with the decoder in oneDNN: ids -> codes -> the sum of their
 // codewords (gea's) -> the decoder (oneDNN) -> truncated and denormalised
@@ -490,10 +426,10 @@ const bool registered = [] {
                  guarded([](benchmark::State& s, Index b) { onednn_detokenize(s, b, dt::f32); }));
   gea_bench::add("detokenize", "onednn-bf16", {1, 32, 256},
                  guarded([](benchmark::State& s, Index b) { onednn_detokenize(s, b, dt::bf16); }));
-  gea_bench::add("detokenize_latency", "onednn", {1},
-                 guarded([](benchmark::State& s, Index) { onednn_detokenize_latency(s, dt::f32); }));
-  gea_bench::add("detokenize_latency", "onednn-bf16", {1},
-                 guarded([](benchmark::State& s, Index) { onednn_detokenize_latency(s, dt::bf16); }));
+  gea_bench::add_latency("detokenize_latency", "onednn",
+                         guarded([](benchmark::State& s, Index) { onednn_detokenize_latency(s, dt::f32); }));
+  gea_bench::add_latency("detokenize_latency", "onednn-bf16",
+                         guarded([](benchmark::State& s, Index) { onednn_detokenize_latency(s, dt::bf16); }));
   gea_bench::add("tokenize", "onednn", {4096}, guarded(onednn_tokenize));
   return true;
 }();

@@ -35,6 +35,17 @@ void add(const std::string& name, const std::string& impl, std::initializer_list
         ->UseRealTime();
 }
 
+/// Registers a latency case "<name>/<impl>/1": one iteration of
+/// time_calls()'s 10,000 calls, not repeated (the calls are the sample).
+template <class Fn>
+void add_latency(const std::string& name, const std::string& impl, Fn fn) {
+  benchmark::RegisterBenchmark((name + "/" + impl + "/1").c_str(), [fn](benchmark::State& s) { fn(s, 1); })
+      ->Unit(benchmark::kMillisecond)
+      ->UseRealTime()
+      ->Iterations(1)
+      ->Repetitions(1);
+}
+
 /// A row-major matrix of standard normals from `seed`.
 inline gea::RowMatrix<float> normal(gea::Index rows, gea::Index cols, std::uint64_t seed) {
   gea::Rng rng(seed);

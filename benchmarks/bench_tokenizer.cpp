@@ -27,6 +27,7 @@
 
 #include <gea/threads.hpp>
 
+#include "bench_models.hpp"
 #include "bench_support.hpp"
 #include "bench_torch.hpp"
 
@@ -39,88 +40,26 @@ namespace {
 
 using gea::Index;
 using Matrix = gea::RowMatrix<float>;
+using gea_bench::arm;
+using gea_bench::arm_actions;
+using gea_bench::decode_flops;
+using gea_bench::encode_flops;
+using gea_bench::gea_tokenizer;
+using gea_bench::guarded;
+using gea_bench::kArm;
+using gea_bench::kArmDim;
+using gea_bench::make_tokenizer;
+using gea_bench::random_ids;
+using gea_bench::search_flops;
 
-const std::string kArm = "arm";
-constexpr Index kArmDim = 7;
-constexpr Index kInitRows = 1024;  // actions whose encodings seed the k-means codebooks
 constexpr Index kTrainBatch = 256;
 
-// Bounds of the arm's min-max normaliser; any fixed ones make it do its work.
-gea::Embodiment arm() {
-  gea::Vector<double> low(kArmDim), high(kArmDim);
-  for (Index j = 0; j < kArmDim; ++j) {
-    low(j) = -0.1 * double(j + 1);
-    high(j) = 0.2 * double(j + 1);
-  }
-  return {kArm, kArmDim, gea::Normalizer::min_max(low, high)};
-}
-
-// n actions uniform inside the arm's bounds.
-Matrix arm_actions(Index n, std::uint64_t seed) {
-  const gea::Normalizer norm = arm().normalizer;
-  gea::Rng rng(seed);
-  Matrix a(n, kArmDim);
-  for (Index i = 0; i < n; ++i)
-    for (Index j = 0; j < kArmDim; ++j) a(i, j) = float(rng.uniform(norm.first()(j), norm.second()(j)));
-  return a;
-}
-
-// GEA's tokenizer with the arm, its hidden width `hidden`, codebooks from k-means.
-gea::ActionTokenizer make_tokenizer(Index hidden) {
-  gea::TokenizerConfig config;
-  config.hidden = hidden;
-  config.embodiments.add(arm(), config.padded_dim);
-  gea::ActionTokenizer t(config, 0);
-  gea::ActionBatch batch;
-  batch.add(kArm, arm_actions(kInitRows, 11));
-  t.init_codebooks(batch);
-  return t;
-}
-
-// The inference cases use it as a const TokenizerModel; the training cases train a copy.
-const gea::ActionTokenizer& gea_tokenizer() {
-  static const gea::ActionTokenizer t = make_tokenizer(gea::TokenizerConfig{}.hidden);
-  return t;
-}
-
-// n x Q token ids of uniformly drawn codes.
-gea::IndexMatrix random_ids(const gea::TokenizerModel& m, Index n, std::uint64_t seed) {
-  const gea::TokenMap& map = m.token_map();
-  gea::Rng rng(seed);
-  gea::IndexMatrix ids(n, map.levels);
-  for (Index i = 0; i < n; ++i)
-    for (std::int32_t q = 0; q < map.levels; ++q)
-      ids(i, q) = map.id(q, std::int32_t(rng.below(std::uint64_t(map.codebook_size))));
-  return ids;
-}
-
-// Per sample: the quantiser's one distance product per level (K x D).
-double search_flops(const gea::TokenizerModel& m) {
-  const gea::RvqOptions& o = m.config().rvq;
-  return 2.0 * double(o.levels * o.codebook_size * o.dim);
-}
-double encode_flops(const gea::TokenizerModel& m) {
-  return gea_bench::flops_per_sample(m.encoder().widths()) + search_flops(m);
-}
-double decode_flops(const gea::TokenizerModel& m) { return gea_bench::flops_per_sample(m.decoder().widths()); }
 // Forward and backward through both MLPs (a backward costs two forwards'
 // products) and the search.
 double train_flops(const gea::TokenizerModel& m) {
   return 3 * (gea_bench::flops_per_sample(m.encoder().widths()) + decode_flops(m)) + search_flops(m);
 }
 
-// A case body whose setup or step may throw (a gea error, a torch error)
-// reports the error instead of ending the program.
-template <class Fn>
-auto guarded(Fn fn) {
-  return [fn](benchmark::State& state, Index batch) {
-    try {
-      fn(state, batch);
-    } catch (const std::exception& e) {
-      state.SkipWithError(e.what());
-    }
-  };
-}
 
 // ---- latency -------------------------------------------------------------------
 
@@ -240,16 +179,6 @@ void latency_mode_of(benchmark::State& state, const Decoder& d) {
     benchmark::ClobberMemory();
   });
   state.counters["workers"] = options.workers;
-}
-
-// A latency-mode case runs one iteration: its 10,000 timed calls already
-// take seconds, and Google Benchmark need not repeat them.
-template <class Fn>
-void add_once(const std::string& name, Fn fn) {
-  benchmark::RegisterBenchmark(name.c_str(), [fn](benchmark::State& s) { fn(s, 1); })
-      ->Unit(benchmark::kMillisecond)
-      ->UseRealTime()
-      ->Iterations(1);
 }
 
 void gea_detokenize_latency_mode(benchmark::State& state, Index) { latency_mode_of(state, gea_tokenizer()); }
@@ -778,14 +707,14 @@ const bool registered = [] {
 #endif
   gea_bench::add("detokenize", "gea-first-layer", {1, 32, 256}, guarded(gea_first_layer_detokenize));
   gea_bench::add("detokenize", "gea-bf16", {1, 32, 256}, guarded(gea_bf16_detokenize));
-  gea_bench::add("detokenize_latency", "gea", {1}, guarded(gea_detokenize_latency));
-  gea_bench::add("detokenize_latency", "gea-first-layer", {1}, guarded(gea_first_layer_detokenize_latency));
-  gea_bench::add("detokenize_latency", "gea-bf16", {1}, guarded(gea_bf16_detokenize_latency));
-  add_once("detokenize_latency/gea-latency/1", guarded(gea_detokenize_latency_mode));
-  add_once("detokenize_latency/gea-first-layer-latency/1", guarded(gea_first_layer_detokenize_latency_mode));
-  add_once("detokenize_latency/gea-bf16-latency/1", guarded(gea_bf16_detokenize_latency_mode));
+  gea_bench::add_latency("detokenize_latency", "gea", guarded(gea_detokenize_latency));
+  gea_bench::add_latency("detokenize_latency", "gea-first-layer", guarded(gea_first_layer_detokenize_latency));
+  gea_bench::add_latency("detokenize_latency", "gea-bf16", guarded(gea_bf16_detokenize_latency));
+  gea_bench::add_latency("detokenize_latency", "gea-latency", guarded(gea_detokenize_latency_mode));
+  gea_bench::add_latency("detokenize_latency", "gea-first-layer-latency", guarded(gea_first_layer_detokenize_latency_mode));
+  gea_bench::add_latency("detokenize_latency", "gea-bf16-latency", guarded(gea_bf16_detokenize_latency_mode));
 #ifdef GEA_BENCH_HAVE_TORCH
-  gea_bench::add("detokenize_latency", "torch", {1}, guarded(torch_detokenize_latency));
+  gea_bench::add_latency("detokenize_latency", "torch", guarded(torch_detokenize_latency));
 #endif
   gea_bench::add("detokenize_table", "gea", {1, 256}, guarded(gea_detokenize_table), benchmark::kMicrosecond);
   gea_bench::add("tokenize", "gea", {256, 4096}, guarded(gea_tokenize));

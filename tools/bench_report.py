@@ -191,7 +191,8 @@ def counters(row):
         return ""
     parts = []
     for name, unit in (("GFLOPS", " GFLOPS"), ("GBps", " GB/s"), ("p50_us", " us p50"), ("p99_us", " us p99"),
-                       ("p999_us", " us p99.9"), ("p99_over_p50", " p99/p50"), ("ns_per_action", " ns/action"), ("rel_err", " rel. difference")):
+                       ("p999_us", " us p99.9"), ("p99_over_p50", " p99/p50"), ("ns_per_action", " ns/action"), ("rel_err", " rel. difference"),
+                       ("ids_changed", " ids changed"), ("rows_changed", " rows changed")):
         if row.get(name) is not None:
             parts.append(fmt_num(row[name]) + unit)
     return ", ".join(parts)
@@ -375,12 +376,23 @@ def targets(cases, bw):
     else:
         line("`detokenize/gea/1` within 1.1x of the bandwidth bound", "not in this run", None)
     against("`detokenize/gea-bf16/1` at least 3x libtorch", "detokenize", 1, "torch", 3.0, "gea-bf16")
-    lat = row(cases, "detokenize_latency", "gea", 1)
-    if lat and lat.get("p99_over_p50"):
-        line("`detokenize_latency/gea/1`: p99 within 1.5x of p50", "p50 %s us, p99 %s us (%.2fx)"
-             % (fmt_num(lat["p50_us"]), fmt_num(lat["p99_us"]), lat["p99_over_p50"]), lat["p99_over_p50"] <= 1.5)
-    else:
-        line("`detokenize_latency/gea/1`: p99 within 1.5x of p50", "not in this run", None)
+    # The latency mode (an InferenceExecutor) is held to the tail target; its
+    # p50 is set against the default mode's, which is listed without a target.
+    for mode, default in (("gea-latency", "gea"), ("gea-first-layer-latency", "gea-first-layer"),
+                          ("gea-bf16-latency", "gea-bf16")):
+        lat, base = row(cases, "detokenize_latency", mode, 1), row(cases, "detokenize_latency", default, 1)
+        target = "`detokenize_latency/%s/1`: p99 within 1.5x of p50" % mode
+        if lat and lat.get("p99_over_p50"):
+            cost = ""
+            if base and base.get("p50_us"):
+                cost = "; p50 %.2fx the default mode's (p50 %s us, p99 %s us, %.2fx)" % (
+                    lat["p50_us"] / base["p50_us"], fmt_num(base["p50_us"]), fmt_num(base["p99_us"]),
+                    base["p99_over_p50"])
+            line(target, "p50 %s us, p99 %s us, p99.9 %s us (%.2fx)%s"
+                 % (fmt_num(lat["p50_us"]), fmt_num(lat["p99_us"]), fmt_num(lat.get("p999_us")),
+                    lat["p99_over_p50"], cost), lat["p99_over_p50"] <= 1.5)
+        else:
+            line(target, "not in this run", None)
     tab = [r for r in (row(cases, "detokenize_table", "gea", b) for b in (1, 256)) if r and r.get("ns_per_action")]
     if tab:
         worst = max(r["ns_per_action"] for r in tab)
@@ -388,6 +400,14 @@ def targets(cases, bw):
     else:
         line("`detokenize_table`: under 1 us per action", "not in this run", None)
     against("`tokenize/gea/4096` at least 1.05x libtorch", "tokenize", 4096, "torch", 1.05)
+    bf = row(cases, "tokenize", "gea-bf16", 4096)
+    r = ratio("tokenize", 4096, "torch", "gea-bf16")
+    changed = ""
+    if bf and bf.get("ids_changed") is not None:
+        changed = "; %d of %d ids (%d of 4096 rows) differ from float32's" % (
+            bf["ids_changed"], 2 * 4096, bf.get("rows_changed", 0))
+    line("`tokenize/gea-bf16/4096` at least 1.5x libtorch's float32", ("%.2fx" % r if r else "not in this run")
+         + changed, None if r is None else r >= 1.5)
     against("`train_step/gea/256` at least 1.2x libtorch", "train_step", 256, "torch", 1.2)
     ts = row(cases, "train_step", "gea", 256)
     bound_target = ("`train_step/gea/256` within 1.3x of its bound (the forward and backward products at the SGEMM "

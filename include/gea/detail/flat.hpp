@@ -28,7 +28,7 @@ void for_flat_blocks(Index n, const F& f) {
   const Index block = (grains + flat_blocks - 1) / flat_blocks * flat_block_grain;
   const int blocks = int((n + block - 1) / block);
   const Slices parts = slice_work(blocks, 1, double(n), double(flat_min_per_part));
-  ThreadPool::instance().parallel_for(parts.parts, [&](int p) {
+  ThreadPool::current().parallel_for(parts.parts, [&](int p) {
     for (std::ptrdiff_t b = parts.begin(p); b < parts.end(p); ++b) {
       const Index begin = Index(b) * block;
       f(int(b), begin, std::min(n, begin + block) - begin);

@@ -83,12 +83,12 @@ void rvq_beam_encode(const Scalar* codebooks, Index Q, Index K, Index D,
     // is returned, so there the search keeps one beam (the first of the
     // sorted order the other levels keep).
     const Index kept = last ? 1 : next_width;
-    const int parts = int(std::min<Index>({Index(ThreadPool::instance().threads()), N,
+    const int parts = int(std::min<Index>({Index(ThreadPool::current().threads()), N,
                                            Index(RvqBeamScratch<Scalar>::max_parts)}));
     fit(ws.cand_score, parts * widest * K, 1);
     if (ws.cand.size() < std::size_t(parts * widest * K)) ws.cand.resize(std::size_t(parts * widest * K));
     bool overflow[RvqBeamScratch<Scalar>::max_parts] = {};
-    ThreadPool::instance().parallel_for(parts, [&](int part) {
+    ThreadPool::current().parallel_for(parts, [&](int part) {
       Scalar* s = ws.cand_score.data() + part * widest * K;
       Index* cand = ws.cand.data() + std::size_t(part * widest * K);
       const auto before = [s](Index a, Index b) { return s[a] < s[b] || (s[a] == s[b] && a < b); };

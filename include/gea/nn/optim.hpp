@@ -189,7 +189,7 @@ class AdamWT {
       bool part_finite[max_parts];
       Scalar* p = const_cast<Scalar*>(params.data());  // written only when Write
       const Scalar* g = grads.data();
-      detail::ThreadPool::instance().parallel_for(slices.parts, [&](int part) {
+      detail::ThreadPool::current().parallel_for(slices.parts, [&](int part) {
         const Index begin = grp.offset + slices.begin(part), end = grp.offset + slices.end(part);
         part_max[part] = Scalar(0);
         part_finite[part] = true;

@@ -584,7 +584,7 @@ class ResidualVQT {
     const Index N = codes.rows();
     const detail::Slices slices =
         detail::slice_work(N, 1, double(N) * double(used) * double(D()), min_decode_values_per_part);
-    detail::ThreadPool::instance().parallel_for(slices.parts, [&](int part) {
+    detail::ThreadPool::current().parallel_for(slices.parts, [&](int part) {
       for (Index n = slices.begin(part); n < slices.end(part); ++n) {
         auto o = out.row(n);
         o.setZero();
