@@ -11,9 +11,19 @@
 // weight: bfloat16 keeps 8 significant bits) plus float summation order. The
 // kernel and its summation order are in gea/detail/bf16.hpp;
 // gea/tokenizer/decoder_bf16.hpp decodes action tokens through such a decoder.
+//
+// Opt-in (gea's option): MlpBf16Options{Bf16Activations::round} also rounds
+// each layer's input to bfloat16 (to nearest even) and multiplies the two
+// bfloat16 operands with AVX512-BF16's vdpbf16ps where the processor has it
+// (twice the float32 multiply-add's rate; a portable path otherwise, same
+// bits but for subnormals), sums, bias and activation in float32, as
+// oneDNN's bf16 inner product does. The outputs then also carry each input's
+// rounding (relative 2^-9 per value); docs/tokenizer.md gives the measured
+// difference from float32 at GEA's decoder size.
 #pragma once
 
 #include <Eigen/Core>
+#include <algorithm>
 #include <cstdint>
 #include <vector>
 
@@ -24,6 +34,15 @@
 
 namespace gea {
 
+/// What MlpBf16 rounds besides the weights (gea's option): `keep` leaves
+/// every layer's input float32 (the default), `round` rounds it to bfloat16.
+enum class Bf16Activations { keep, round };
+
+/// MlpBf16's construction options.
+struct MlpBf16Options {
+  Bf16Activations activations = Bf16Activations::keep;
+};
+
 /// A float32 MLP's layers with bfloat16 weights, for inference: const, so one
 /// copy serves several threads, each with its own Workspace.
 class MlpBf16 {
@@ -31,18 +50,21 @@ class MlpBf16 {
   using Matrix = RowMatrix<float>;
 
   /// Scratch of one forward pass, owned by the caller: the input and each
-  /// hidden layer's output, rows padded to the kernel's multiple of 16.
+  /// hidden layer's output, rows padded to the kernel's multiple of 16 (and,
+  /// with rounded activations, the current layer's input as bfloat16).
   class Workspace {
     friend class MlpBf16;
     Matrix input;
     std::vector<Matrix> hidden;
+    std::vector<std::uint16_t> rounded;
   };
 
   MlpBf16() = default;
 
   /// Rounds every weight of `mlp` to bfloat16; copies the biases, widths and
-  /// activation.
-  explicit MlpBf16(const Mlp& mlp) : widths_(mlp.widths()), activation_(mlp.activation()) {
+  /// activation. `options` chooses whether predict() rounds the activations.
+  explicit MlpBf16(const Mlp& mlp, MlpBf16Options options = {})
+      : widths_(mlp.widths()), activation_(mlp.activation()), options_(checked(options)) {
     const Index L = num_layers();
     w_offsets_.resize(std::size_t(L));
     Index total = 0;
@@ -66,9 +88,11 @@ class MlpBf16 {
   Index in_features() const { return widths_.empty() ? 0 : widths_.front(); }
   Index out_features() const { return widths_.empty() ? 0 : widths_.back(); }
   Activation activation() const { return activation_; }
+  const MlpBf16Options& options() const { return options_; }
 
   /// Bytes of bfloat16 weights held, the zero padding of each row to a
-  /// multiple of 16 included (none when every input width is one).
+  /// multiple of 16 included (none when every input width is one; 32 with
+  /// rounded activations).
   std::size_t bytes() const { return weights_.size() * sizeof(std::uint16_t); }
 
   /// Layer l's weight [out x in] as the float32 values its bfloat16 hold.
@@ -98,6 +122,7 @@ class MlpBf16 {
     if (num_layers() == 0) detail::fail<logic_error>(where, ": the MLP has no layers");
     detail::require_cols(x, in_features(), where, "input");
     detail::require_shape(y, x.rows(), out_features(), where, "output");
+    if (options_.activations == Bf16Activations::round) return predict_rounded(x, y, ws);
     const Index n = x.rows(), L = num_layers();
     const float* in = x.data();
     Index ld = x.outerStride();
@@ -127,8 +152,49 @@ class MlpBf16 {
   }
 
  private:
+  // predict_into() with every layer's input rounded to bfloat16.
+  void predict_rounded(const Eigen::Ref<const Matrix>& x, Eigen::Ref<Matrix> y, Workspace& ws) const {
+    const Index n = x.rows(), L = num_layers();
+    Index widest = 0;
+    for (Index l = 0; l < L; ++l) widest = std::max(widest, stride(l));
+    if (ws.rounded.size() < std::size_t(n * widest)) ws.rounded.resize(std::size_t(n * widest));
+    if (Index(ws.hidden.size()) != L - 1) ws.hidden.resize(std::size_t(L - 1));
+    const float* in = x.data();
+    Index ld = x.outerStride();
+    for (Index l = 0; l < L; ++l) {
+      const Index out = widths_[l + 1];
+      detail::bf16::round_rows(in, ld, n, widths_[l], ws.rounded.data(), stride(l));
+      const detail::bf16::RoundedLinear p{weights_.data() + w_offsets_[std::size_t(l)], stride(l),
+                                          biases_[std::size_t(l)].data(), out, stride(l), ws.rounded.data(),
+                                          stride(l), n, y.data(), y.outerStride()};
+      if (l + 1 == L) {
+        detail::bf16::linear_rounded(p);
+        break;
+      }
+      Matrix& h = ws.hidden[std::size_t(l)];
+      if (h.rows() != n || h.cols() != out) h.resize(n, out);
+      detail::bf16::RoundedLinear ph = p;
+      ph.y = h.data();
+      ph.ldy = out;
+      detail::bf16::linear_rounded(ph);
+      for (Index r = 0; r < n; ++r) detail::activate(activation_, h.row(r).data(), h.row(r).data(), out);
+      in = h.data();
+      ld = out;
+    }
+  }
+
   // Row length of layer l's stored weight and of its input rows.
-  Index stride(Index l) const { return detail::bf16::padded(widths_[l]); }
+  Index stride(Index l) const {
+    return options_.activations == Bf16Activations::round ? detail::bf16::padded_pairs(widths_[l])
+                                                          : detail::bf16::padded(widths_[l]);
+  }
+
+  static MlpBf16Options checked(MlpBf16Options o) {
+    if (o.activations != Bf16Activations::keep && o.activations != Bf16Activations::round)
+      detail::fail<value_error>("gea::MlpBf16::MlpBf16(): options.activations is ", int(o.activations),
+                                ", expected Bf16Activations::keep or Bf16Activations::round");
+    return o;
+  }
 
   // Padding columns are never written after this, so they stay 0.
   static void resize_zero(Matrix& m, Index rows, Index cols) {
@@ -143,6 +209,7 @@ class MlpBf16 {
 
   std::vector<Index> widths_;
   Activation activation_ = Activation::relu;
+  MlpBf16Options options_;
   std::vector<std::uint16_t> weights_;  // layer after layer, rows padded to stride(l)
   std::vector<Index> w_offsets_;
   std::vector<Vector<float>> biases_;

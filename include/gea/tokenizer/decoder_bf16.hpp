@@ -41,12 +41,14 @@ class TokenizerDecoderBf16 {
   };
 
   /// Copies what decoding needs from `model`, whose codebooks must be
-  /// initialised, and rounds its decoder's weights to bfloat16.
-  explicit TokenizerDecoderBf16(const TokenizerModel& model)
+  /// initialised, and rounds its decoder's weights to bfloat16; `options`
+  /// passes to the MlpBf16 (Bf16Activations::round rounds its activations
+  /// too: opt-in, see gea/nn/mlp_bf16.hpp).
+  explicit TokenizerDecoderBf16(const TokenizerModel& model, MlpBf16Options options = {})
       : rvq_(checked(model).rvq()),
         tokens_(model.token_map()),
         embodiments_(model.embodiments()),
-        decoder_(model.decoder()) {}
+        decoder_(model.decoder(), options) {}
 
   const MlpBf16& decoder() const { return decoder_; }
   const EmbodimentRegistry& embodiments() const { return embodiments_; }

@@ -45,13 +45,15 @@ class TokenizerEncoderBf16 {
   };
 
   /// Copies what encoding needs from `model`, whose codebooks must be
-  /// initialised, and rounds its encoder's weights to bfloat16.
-  explicit TokenizerEncoderBf16(const TokenizerModel& model)
+  /// initialised, and rounds its encoder's weights to bfloat16; `options`
+  /// passes to the MlpBf16 (Bf16Activations::round rounds its activations
+  /// too: opt-in, see gea/nn/mlp_bf16.hpp).
+  explicit TokenizerEncoderBf16(const TokenizerModel& model, MlpBf16Options options = {})
       : rvq_(checked(model).rvq()),
         tokens_(model.token_map()),
         embodiments_(model.embodiments()),
         padded_dim_(model.config().padded_dim),
-        encoder_(model.encoder()) {}
+        encoder_(model.encoder(), options) {}
 
   const MlpBf16& encoder() const { return encoder_; }
   const ResidualVQ& rvq() const { return rvq_; }
