@@ -201,6 +201,18 @@ void gea_bf16_detokenize(benchmark::State& state, Index batch) {
   time_decode(state, bf16_decoder(), ids);
   gea_bench::set_counters(state, batch, decode_flops(gea_tokenizer()));
 }
+// The same with the activations rounded to bfloat16 too (MlpBf16Options,
+// Bf16Activations::round: vdpbf16ps where the processor has AVX512-BF16).
+const gea::TokenizerDecoderBf16& bf16_act_decoder() {
+  static const gea::TokenizerDecoderBf16 d(gea_tokenizer(), gea::MlpBf16Options{gea::Bf16Activations::round});
+  return d;
+}
+void gea_bf16_act_detokenize(benchmark::State& state, Index batch) {
+  const gea::IndexMatrix ids = random_ids(gea_tokenizer(), batch, 21);
+  report_difference(state, bf16_act_decoder(), ids);
+  time_decode(state, bf16_act_decoder(), ids);
+  gea_bench::set_counters(state, batch, decode_flops(gea_tokenizer()));
+}
 void gea_first_layer_detokenize_latency(benchmark::State& state, Index) { latency_of(state, first_layer_tokenizer()); }
 void gea_bf16_detokenize_latency(benchmark::State& state, Index) { latency_of(state, bf16_decoder()); }
 
@@ -635,6 +647,7 @@ const bool registered = [] {
 #endif
   gea_bench::add("detokenize", "gea-first-layer", {1, 32, 256}, guarded(gea_first_layer_detokenize));
   gea_bench::add("detokenize", "gea-bf16", {1, 32, 256}, guarded(gea_bf16_detokenize));
+  gea_bench::add("detokenize", "gea-bf16-act", {1, 32, 256}, guarded(gea_bf16_act_detokenize));
   gea_bench::add("detokenize_latency", "gea", {1}, guarded(gea_detokenize_latency));
   gea_bench::add("detokenize_latency", "gea-first-layer", {1}, guarded(gea_first_layer_detokenize_latency));
   gea_bench::add("detokenize_latency", "gea-bf16", {1}, guarded(gea_bf16_detokenize_latency));

@@ -149,3 +149,21 @@ TEST_CASE("MlpBf16 options: the default keeps float32 activations bit for bit, b
   Matrix wrong(6, 20);
   GEA_REQUIRE_THROWS(round.predict_into(x, wrong, ws), gea::shape_error, Catch::Contains("gea::MlpBf16::predict_into()"));
 }
+
+TEST_CASE("bf16 round_rows: both paths give round()'s bits, padding zero", "[bf16]") {
+  const float inf = INFINITY;
+  std::vector<float> v = {0.0f, -0.0f, 1.0f, 1.00390625f, 1.01171875f, 3.0e38f, -3.4e38f, inf, -inf, NAN, -NAN,
+                          1e-40f, -1e-40f, 1.1754944e-38f, 65504.0f, 0.1f, -2.5f};
+  const Matrix r = random_matrix(1, 40, 51);
+  v.insert(v.end(), r.data(), r.data() + r.size());
+  const Index k = Index(v.size()), ld = bf16::padded_pairs(k);
+  for (auto isa : {bf16::DotIsa::portable, bf16::DotIsa::avx512_bf16}) {
+    if (isa == bf16::DotIsa::avx512_bf16 && !bf16::has_avx512_bf16()) continue;
+    std::vector<std::uint16_t> d(std::size_t(2 * ld), 0xabcd);
+    bf16::round_rows(v.data(), 0, 2, k, d.data(), ld, isa);  // the same row twice
+    for (Index row = 0; row < 2; ++row) {
+      for (Index i = 0; i < k; ++i) CHECK(d[std::size_t(row * ld + i)] == bf16::round(v[std::size_t(i)]));
+      for (Index i = k; i < ld; ++i) CHECK(d[std::size_t(row * ld + i)] == 0);
+    }
+  }
+}

@@ -298,16 +298,39 @@ inline bool has_avx512_bf16() {
 
 inline DotIsa best_dot_isa() { return has_avx512_bf16() ? DotIsa::avx512_bf16 : DotIsa::portable; }
 
+#ifdef GEA_BF16_DOT
+// round() on 16 floats at once, the same bits (NaN included). Not
+// vcvtne2ps2bf16: it treats subnormal inputs as zero, which round() does not.
+GEA_BF16_DOT_TARGET inline void round16(const float* x, std::uint16_t* d) {
+  constexpr __mmask16 all = 0xffff;
+  const __m512i v = _mm512_loadu_si512(x);
+  const __m512i hi = _mm512_maskz_srli_epi32(all, v, 16);
+  const __m512i lsb = _mm512_and_si512(hi, _mm512_set1_epi32(1));
+  const __m512i r = _mm512_maskz_srli_epi32(all, _mm512_add_epi32(_mm512_add_epi32(v, _mm512_set1_epi32(0x7fff)), lsb), 16);
+  const __mmask16 nan =
+      _mm512_cmpgt_epu32_mask(_mm512_and_si512(v, _mm512_set1_epi32(0x7fffffff)), _mm512_set1_epi32(0x7f800000));
+  const __m512i out = _mm512_mask_or_epi32(r, nan, hi, _mm512_set1_epi32(0x40));
+  _mm256_storeu_si256(reinterpret_cast<__m256i*>(d), _mm512_maskz_cvtepi32_epi16(all, out));
+}
+#endif
+
 /// Rows [0, n) of x (k values each, leading dimension ldx) rounded to
-/// bfloat16 into dst (leading dimension ldd >= padded_pairs(k)), the row
-/// padding written as zeros.
-inline void round_rows(const float* x, Index ldx, Index n, Index k, std::uint16_t* dst, Index ldd) {
+/// bfloat16 by round() into dst (leading dimension ldd >= padded_pairs(k)),
+/// the row padding written as zeros.
+inline void round_rows(const float* x, Index ldx, Index n, Index k, std::uint16_t* dst, Index ldd,
+                       DotIsa isa = best_dot_isa()) {
   const Index kp = padded_pairs(k);
   for (Index r = 0; r < n; ++r) {
     const float* xr = x + r * ldx;
     std::uint16_t* d = dst + r * ldd;
-    for (Index i = 0; i < k; ++i) d[i] = round(xr[i]);
-    for (Index i = k; i < kp; ++i) d[i] = 0;
+    Index i = 0;
+#ifdef GEA_BF16_DOT
+    if (isa == DotIsa::avx512_bf16)
+      for (; i + 16 <= k; i += 16) round16(xr + i, d + i);
+#endif
+    (void)isa;
+    for (; i < k; ++i) d[i] = round(xr[i]);
+    for (; i < kp; ++i) d[i] = 0;
   }
 }
 
