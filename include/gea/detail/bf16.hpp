@@ -369,18 +369,7 @@ void dot_tile_portable(const RoundedLinear& p, Index r, Index j) {
 }
 
 #ifdef GEA_BF16_DOT
-GEA_BF16_DOT_TARGET inline float dot_fold(__m512 v) {
-  // fold()'s halving order: lanes s and s + 8 first.
-  const __m512d d = _mm512_castps_pd(v);
-  const __m256 lo = _mm256_castpd_ps(_mm512_maskz_extractf64x4_pd(0xff, d, 0));
-  const __m256 hi = _mm256_castpd_ps(_mm512_maskz_extractf64x4_pd(0xff, d, 1));
-  const __m256 a8 = _mm256_add_ps(lo, hi);
-  const __m128 a4 = _mm_add_ps(_mm256_castps256_ps128(a8), _mm256_extractf128_ps(a8, 1));
-  const __m128 a2 = _mm_add_ps(a4, _mm_movehl_ps(a4, a4));
-  const __m128 a1 = _mm_add_ss(a2, _mm_shuffle_ps(a2, a2, 1));
-  return _mm_cvtss_f32(a1);
-}
-
+// (GEA_BF16_DOT implies GEA_BF16_AVX512, so fold_avx512() is there.)
 template <int R, int C>
 GEA_BF16_DOT_TARGET void dot_tile_avx512(const RoundedLinear& p, Index r, Index j) {
   __m512 acc[R][C];
@@ -398,7 +387,7 @@ GEA_BF16_DOT_TARGET void dot_tile_avx512(const RoundedLinear& p, Index r, Index 
     }
   }
   for (int q = 0; q < R; ++q)
-    for (int c = 0; c < C; ++c) p.y[(r + q) * p.ldy + j + c] = dot_fold(acc[q][c]) + p.b[j + c];
+    for (int c = 0; c < C; ++c) p.y[(r + q) * p.ldy + j + c] = fold_avx512(acc[q][c]) + p.b[j + c];
 }
 #endif
 
