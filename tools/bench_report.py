@@ -200,6 +200,10 @@ def counters(row):
 
 def onednn_twin(impl):
     """oneDNN's implementation that a gea implementation's row is set against."""
+    # gea-bf16-act (bfloat16 activations too) is set against oneDNN's bf16,
+    # which rounds its activations as well.
+    if impl and impl.endswith("-act"):
+        impl = impl[:-len("-act")]
     return ONEDNN + impl[len("gea"):] if impl else ONEDNN
 
 
@@ -430,7 +434,7 @@ def targets(cases, bw):
         against("`mlp_forward/gea/%d` at least 1x libtorch" % b, "mlp_forward", b, "torch", 1.0)
     # Parity with oneDNN where it applies.
     for case, batches, impl in (("mlp_forward", (1, 32, 256), "gea"), ("detokenize", (1, 32, 256), "gea"),
-                                ("detokenize", (1, 32, 256), "gea-bf16"), ("tokenize", (4096,), "gea"),
+                                ("detokenize", (1, 32, 256), "gea-bf16-act"), ("tokenize", (4096,), "gea"),
                                 ("mlp_train_step", (256,), "gea")):
         for b in batches:
             against("`%s/%s/%d` at least 1x oneDNN (`%s`)" % (case, impl, b, onednn_twin(impl)), case, b,
