@@ -353,7 +353,7 @@ def row(cases, case, impl, batch):
     return cases.get(case, {}).get(impl, {}).get(batch)
 
 
-def targets(cases, bw):
+def targets(cases, bw, compile_ratios=None):
     """The targets gea is held to, each against this run's figures."""
     out = ["## Targets", "",
            "Each of gea's performance targets against this run (ratio: peer time / gea time).", "",
@@ -439,6 +439,9 @@ def targets(cases, bw):
         for b in batches:
             against("`%s/%s/%d` at least 1x oneDNN (`%s`)" % (case, impl, b, onednn_twin(impl)), case, b,
                     onednn_twin(impl), 1.0, impl)
+    rvq = (compile_ratios or {}).get("rvq")
+    line("compile time of a unit with `<gea/rvq.hpp>` that encodes within 1.5x of `<Eigen/Core>` alone",
+         "%.2fx (tools/compile_time.sh, below)" % rvq if rvq else "not in this run", None if rvq is None else rvq <= 1.5)
     out.append("")
     return out
 
@@ -481,6 +484,25 @@ def who_is_ahead(cases):
                 out.append("| %s | %d | %s | %s | %.2f | %s | %s |" % (case, batch, best[0], peer, ratio, ahead, why))
     out.append("")
     return out
+
+
+def compile_times(results):
+    """The compile-time table benchmarks/run wrote beside the results
+    (tools/compile_time.sh), as (markdown lines, {unit: x Eigen/Core})."""
+    path = os.path.join(os.path.dirname(os.path.abspath(results)), "compile_time.md")
+    try:
+        with open(path) as f:
+            table = [l.rstrip("\n") for l in f if l.startswith("|")]
+    except OSError:
+        return [], {}
+    ratios = {}
+    for l in table[2:]:
+        cells = [c.strip() for c in l.strip("|").split("|")]
+        try:
+            ratios[cells[0]] = float(cells[-1])
+        except (ValueError, IndexError):
+            pass
+    return table, ratios
 
 
 def torch_blas(config):
@@ -554,8 +576,15 @@ def main(argv):
         md.append("This run has no machine_sgemm or machine_read rows: no fractions of the limits.")
     md.append("")
 
-    md += targets(cases, bw)
+    compile_table, compile_ratios = compile_times(results)
+    md += targets(cases, bw, compile_ratios)
     md += who_is_ahead(cases)
+    if compile_table:
+        md += ["## Compile time", "",
+               "CPU seconds (user + sys) of `g++ -std=c++17 -O2 -c` on translation units that each include one "
+               "gea header and use it once, against `<Eigen/Core>` alone; the median of 5 compiles, measured by "
+               "`tools/compile_time.sh` after the cases of this run (docs/compile_time.md says what each unit "
+               "pays for).", ""] + compile_table + [""]
     md += ["## Results", ""]
     order = [c for c in CASES if c in cases] + sorted(c for c in cases if c not in CASES)
     for case in order:
