@@ -1,7 +1,7 @@
-// The parts of one 4096 x 4096 Linear + ReLU layer at batch 256 (a hidden
+// The parts of one 4096 x 4096 Linear + ReLU layer at batch 32 and 256 (a hidden
 // layer of GEA's tokenizer MLPs), in gea and in oneDNN, on the same weights:
 //
-// linear_parts/gea/256 times, one after another in every iteration (so load
+// linear_parts/gea/<batch> times, one after another in every iteration (so load
 // on the machine hits all of them alike), and reports the medians in ms:
 //   total_ms      the layer as gea::Mlp runs it (predict_into of an MLP
 //                 {4096, 4096, 1}: this layer, then a 4096 -> 1 layer of
@@ -309,10 +309,11 @@ void onednn_parts(benchmark::State& state, Index batch) {
 #endif
 
 void add(const char* impl, void (*fn)(benchmark::State&, Index)) {
-  benchmark::RegisterBenchmark((std::string("linear_parts/") + impl + "/256").c_str(),
-                               [fn](benchmark::State& s) { fn(s, 256); })
-      ->Unit(benchmark::kMillisecond)
-      ->UseManualTime();
+  for (Index batch : {32, 256})
+    benchmark::RegisterBenchmark((std::string("linear_parts/") + impl + "/" + std::to_string(batch)).c_str(),
+                                 [fn, batch](benchmark::State& s) { fn(s, batch); })
+        ->Unit(benchmark::kMillisecond)
+        ->UseManualTime();
 }
 
 const bool registered = [] {

@@ -54,7 +54,7 @@ CASES = {
     "machine_read": "the machine's memory read bandwidth (the GBps limit below)",
     "mlp_forward": "an MLP forward pass (batch: rows)",
     "mlp_train_step": "an MLP training step: forward, backward, optimiser (batch: rows)",
-    "linear_parts": "one 4096 x 4096 Linear + ReLU at batch 256 split into its parts, ms (gea: layer, GEMM, weight and input packing, bias + ReLU; oneDNN: fused inner product)",
+    "linear_parts": "one 4096 x 4096 Linear + ReLU split into its parts, ms (gea: layer, GEMM, weight and input packing, bias + ReLU; oneDNN: fused inner product)",
     "tokenize": "action tokenization (batch: actions)",
     "detokenize": "action detokenization (batch: actions)",
     "detokenize_latency": "detokenization latency, p50, p99 and p99.9 of 10,000 single calls (batch: actions)",
@@ -192,7 +192,12 @@ def counters(row):
     parts = []
     for name, unit in (("GFLOPS", " GFLOPS"), ("GBps", " GB/s"), ("p50_us", " us p50"), ("p99_us", " us p99"),
                        ("p999_us", " us p99.9"), ("p99_over_p50", " p99/p50"), ("ns_per_action", " ns/action"), ("rel_err", " rel. difference"),
-                       ("ids_changed", " ids changed"), ("rows_changed", " rows changed")):
+                       ("ids_changed", " ids changed"), ("rows_changed", " rows changed"),
+                       ("total_ms", " ms layer"), ("gemm_ms", " ms GEMM"), ("pack_rhs_ms", " ms weight packing"),
+                       ("pack_input_ms", " ms input packing"), ("bias_relu_ms", " ms bias + ReLU"),
+                       ("prepacked_gemm_ms", " ms GEMM on a weight packed once"),
+                       ("forward_ms", " ms forward"), ("rvq_ms", " ms RVQ"), ("backward_ms", " ms backward"),
+                       ("optimiser_ms", " ms optimiser"), ("bound_ms", " ms bound"), ("over_bound", "x the bound")):
         if row.get(name) is not None:
             parts.append(fmt_num(row[name]) + unit)
     return ", ".join(parts)
