@@ -453,7 +453,40 @@ def targets(cases, bw, compile_ratios=None):
 
 # Why a peer is ahead of gea where it is, from this suite's measurements
 # (docs text; keyed by (case, peer impl)); a row without an entry says so.
-WHY = {}
+# Measured in the 2026-12-25 run (benchmarks/results.json); linear_parts splits
+# one 4096 x 4096 layer into its parts.
+_KERNEL = ("oneDNN's JIT brgemm kernel (weights packed once into 16 x 64 blocks) runs one 4096 x 4096 layer at "
+           "379 GFLOPS against Eigen's GEBP kernel under gea at 264-292 (linear_parts/onednn/256 22.6 ms, "
+           "linear_parts/gea/256 32.5 ms; machine_sgemm 292 GFLOPS): gea also repacks each weight per call "
+           "(2.9 ms of the 32.5), but with the weight packed once its product still takes 29.5 ms, so most of "
+           "the gap is the microkernel's rate (both use AVX-512 FMAs)")
+_PACKING = ("at this batch the per-call packing of the weights dominates: Eigen's GEBP repacks each 4096 x 4096 "
+            "weight on every call, 2.8 ms of a 6.6 ms layer at batch 32 (linear_parts/gea/32), where oneDNN "
+            "reads weights it packed once (2.9 ms for the layer); packed once, gea's layer would take 4.6 ms, the "
+            "rest the microkernel's rate (367 against about 230 GFLOPS)")
+_BF16 = ("both multiply bfloat16 pairs with vdpbf16ps; oneDNN's brgemm reads weights it packed once into "
+         "blocks (719 GFLOPS at batch 256), gea-bf16-act's kernel reads row-major bfloat16 weights without "
+         "panel packing and is bound by its loads from L2 (485 GFLOPS, 1.4x gea-bf16's 340, where the "
+         "instruction allows 2x)")
+WHY = {
+    ("mlp_forward", "onednn", 32): _PACKING,
+    ("mlp_forward", "onednn", 256): _KERNEL,
+    ("linear_parts", "onednn", 32): _PACKING,
+    ("linear_parts", "onednn", 256): _KERNEL,
+    ("detokenize", "onednn", 32): _PACKING,
+    ("detokenize", "onednn", 256): _KERNEL,
+    ("tokenize", "onednn", 4096): _KERNEL + "; the residual search is gea's on both sides",
+    ("mlp_train_step", "onednn", 256): ("oneDNN's training primitives (x64:gemm:jit on plain weights, 304 GFLOPS "
+                                        "overall) run above Eigen's GEBP rate (machine_sgemm 292 GFLOPS); gea's "
+                                        "step is its products at Eigen's rate plus its element-wise passes"),
+    ("detokenize", "onednn-bf16", 32): _BF16,
+    ("detokenize", "onednn-bf16", 256): _BF16,
+    ("detokenize_latency", "onednn-bf16", 1): ("gea-bf16 keeps its activations in float32 and widens every "
+                                              "bfloat16 weight before its FMA (65 GB/s of weights at p50); "
+                                              "oneDNN's bf16 rounds the activations too and runs vdpbf16ps "
+                                              "(79 GB/s), as gea-bf16-act does: detokenize/gea-bf16-act/1 is "
+                                              "level with it (1.01x)"),
+}
 
 
 def who_is_ahead(cases):
@@ -485,7 +518,7 @@ def who_is_ahead(cases):
                     continue
                 ratio = real_ns(impls[peer][batch]) / real_ns(best[1])
                 ahead = "gea, %.2fx" % ratio if ratio >= 1 else "%s, %.2fx" % (peer, 1 / ratio)
-                why = "" if ratio >= 1 else WHY.get((case, peer), WHY.get((case, peer, batch), "not yet explained"))
+                why = "" if ratio >= 1 else WHY.get((case, peer, batch), WHY.get((case, peer), "not yet explained"))
                 out.append("| %s | %d | %s | %s | %.2f | %s | %s |" % (case, batch, best[0], peer, ratio, ahead, why))
     out.append("")
     return out
