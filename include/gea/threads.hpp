@@ -32,6 +32,8 @@
 // calls keep the shared pool. The products are cut as at the same thread
 // count of the shared pool (one slice per thread, on the same boundaries), and
 // the cut never changes a sum's order, so every mode gives the same bits.
+// With GEA_USE_CBLAS the float32 GEMMs are the BLAS's, on its own threads, in
+// every mode; the bfloat16 products and gea's other passes follow the executor.
 // docs/conventions.md ("Latency mode") gives the measured effect.
 #pragma once
 
@@ -106,7 +108,9 @@ class InferenceExecutor {
 
   /// Routes the calling thread's products to this executor's workers until
   /// the returned scope ends (what the inference calls given an executor do).
-  detail::ThreadPool::Scope scope() const {
+  /// The scope must end before the executor does (as in the inference calls,
+  /// which hold it for their own duration).
+  [[nodiscard]] detail::ThreadPool::Scope scope() const {
     if (!pool_) detail::fail<logic_error>("gea::InferenceExecutor: used after it was moved from");
     return detail::ThreadPool::Scope(*pool_);
   }
@@ -121,9 +125,14 @@ class InferenceExecutor {
     if (!o.cpus.empty() && o.cpus.size() != std::size_t(o.workers))
       detail::fail<value_error>(where, ": cpus must be empty or name one CPU per worker (", o.workers, "), got ",
                                 o.cpus.size());
-    for (int cpu : o.cpus)
-      if (!detail::cpu_allowed(cpu))
-        detail::fail<value_error>(where, ": CPU ", cpu, " is not one this process may run on");
+    for (std::size_t i = 0; i < o.cpus.size(); ++i) {
+      if (!detail::cpu_allowed(o.cpus[i]))
+        detail::fail<value_error>(where, ": CPU ", o.cpus[i], " is not one this process may run on");
+      for (std::size_t j = 0; j < i; ++j)
+        if (o.cpus[j] == o.cpus[i])
+          detail::fail<value_error>(where, ": CPU ", o.cpus[i], " is named twice in cpus (workers ", j, " and ", i,
+                                    "): two spinning workers would share one core");
+    }
     return o;
   }
 

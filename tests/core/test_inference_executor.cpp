@@ -140,6 +140,12 @@ TEST_CASE("gea::InferenceExecutor refuses bad options", "[threads][latency]") {
                      Catch::Contains("CPU -1 is not one this process may run on"));
   GEA_REQUIRE_THROWS(gea::InferenceExecutor(with(1, 10, {1 << 20})), gea::value_error,
                      Catch::Contains("is not one this process may run on"));
+  for (int cpu = 0; cpu < 1024; ++cpu)
+    if (gea::detail::cpu_allowed(cpu)) {
+      GEA_REQUIRE_THROWS(gea::InferenceExecutor(with(2, 10, {cpu, cpu})), gea::value_error,
+                         Catch::Contains("is named twice in cpus (workers 0 and 1)"));
+      break;
+    }
 
   gea::InferenceExecutor ex;
   REQUIRE(ex.threads() == 2);

@@ -224,7 +224,7 @@ void tile_rows(Isa isa, const Linear& p, Index r, Index j, Index block) {
 // 4096 inputs is 64 MB) every block of 16 outputs read the whole batch from
 // memory again, and the product ran at 0.7x the float32 GEMM's rate.
 inline Index row_block(Index depth) {
-  const Index rows = Index(1 << 21) / (depth * Index(sizeof(float))) / 4 * 4;
+  const Index rows = Index(1 << 21) / (std::max<Index>(1, depth) * Index(sizeof(float))) / 4 * 4;
   return std::max<Index>(4, rows);
 }
 
@@ -410,7 +410,8 @@ void dot_tile_rows(DotIsa isa, const RoundedLinear& p, Index r, Index j, Index b
 // slice() for bfloat16 inputs: 2 MB of them per pass over a block of outputs.
 inline void dot_slice(DotIsa isa, const RoundedLinear& p, Index begin, Index end) {
   constexpr Index block = 16;
-  const Index rows = std::max<Index>(4, Index(1 << 21) / (p.depth * Index(sizeof(std::uint16_t))) / 4 * 4);
+  const Index rows =
+      std::max<Index>(4, Index(1 << 21) / (std::max<Index>(1, p.depth) * Index(sizeof(std::uint16_t))) / 4 * 4);
   for (Index r0 = 0; r0 < p.n; r0 += rows) {
     const Index r1 = std::min(p.n, r0 + rows);
     for (Index j = begin; j < end; j += block) {

@@ -244,19 +244,24 @@ class ThreadPool {
     if (int(workers_.size()) >= helpers) return;
     stop_workers();
     stopping_ = false;
+#if defined(__unix__)
+    // Before any worker starts, so that a failure below joins the workers
+    // already started (stop_workers() lets go of them only in a fork child).
+    owner_pid_ = ::getpid();
+#endif
     // No job runs now (the caller holds run_mutex_), so generation_ is still:
     // a worker that starts late still sees the next job as new.
     const unsigned long seen = generation_.load(std::memory_order_relaxed);
-    for (int i = 0; i < helpers; ++i) {
-      workers_.emplace_back([this, seen] { worker_loop(seen); });
-      if (std::size_t(i) < cpus_.size() && !pin(workers_.back(), cpus_[std::size_t(i)])) {
-        stop_workers();
-        fail<error>("gea::InferenceExecutor: could not pin a worker to CPU ", cpus_[std::size_t(i)]);
+    try {
+      for (int i = 0; i < helpers; ++i) {
+        workers_.emplace_back([this, seen] { worker_loop(seen); });  // std::system_error when no thread starts
+        if (std::size_t(i) < cpus_.size() && !pin(workers_.back(), cpus_[std::size_t(i)]))
+          fail<error>("gea::InferenceExecutor: could not pin a worker to CPU ", cpus_[std::size_t(i)]);
       }
+    } catch (...) {
+      stop_workers();  // joins those started: none is left running on a pool about to go
+      throw;
     }
-#if defined(__unix__)
-    owner_pid_ = ::getpid();
-#endif
   }
 
   static bool pin(std::thread& t, int cpu) {
