@@ -34,7 +34,7 @@ ctest --test-dir build/release --output-on-failure -j "$jobs"
 stage "Debug build with ASan + UBSan (tests tagged [large] skipped)"
 san="-fsanitize=address,undefined -fno-sanitize-recover=all -fno-omit-frame-pointer -O1"
 cmake -S . -B build/sanitize -DCMAKE_BUILD_TYPE=Debug -DCMAKE_CXX_FLAGS="$san" \
-      -DGEA_BUILD_BENCHMARKS=OFF -DGEA_TEST_SKIP_LARGE=ON "${require[@]}"
+      -DGEA_BUILD_BENCHMARKS=OFF -DGEA_TEST_SKIP_LARGE=ON -DGEA_TEST_HEADERS_ALONE=OFF "${require[@]}"
 cmake --build build/sanitize -j "$jobs"
 stage "ASan + UBSan tests"
 ASAN_OPTIONS=detect_leaks=1 UBSAN_OPTIONS=print_stacktrace=1 \
