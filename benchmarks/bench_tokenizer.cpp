@@ -169,11 +169,14 @@ void gea_bf16_detokenize_latency(benchmark::State& state, Index) { latency_of(st
 // threads was preempted, a single-thread one only for its own. Each case
 // checks its actions against the default mode's, bit for bit, on its first
 // 100 calls.
+// The -pinned-latency cases run the other mode the executor offers: one
+// worker of its own beside the caller, pinned to the last CPU the process may
+// use (the split of the default mode, without sharing the program's pool).
 template <class Decoder>
-void latency_mode_of(benchmark::State& state, const Decoder& d) {
+void latency_mode_of(benchmark::State& state, const Decoder& d,
+                     const gea::InferenceOptions& options = gea::InferenceOptions::single_thread()) {
   const gea::TokenizerModel& m = gea_tokenizer();
   const gea::IndexMatrix ids = random_ids(m, kLatencyCalls, 22);
-  const gea::InferenceOptions options = gea::InferenceOptions::single_thread();
   const gea::InferenceExecutor executor(options);
   Matrix action(1, kArmDim), expected(1, kArmDim);
   typename Decoder::Workspace ws, ref_ws;
@@ -198,6 +201,21 @@ void gea_first_layer_detokenize_latency_mode(benchmark::State& state, Index) {
   latency_mode_of(state, first_layer_tokenizer());
 }
 void gea_bf16_detokenize_latency_mode(benchmark::State& state, Index) { latency_mode_of(state, bf16_decoder()); }
+
+gea::InferenceOptions pinned_worker() {
+  gea::InferenceOptions o;
+  o.workers = 1;
+  for (int cpu = 0; cpu < 1024; ++cpu)
+    if (gea::detail::cpu_allowed(cpu)) o.cpus = {cpu};
+  if (o.cpus.empty()) throw std::runtime_error("no CPU this process may run on to pin a worker to");
+  return o;
+}
+void gea_detokenize_pinned_latency(benchmark::State& state, Index) {
+  latency_mode_of(state, gea_tokenizer(), pinned_worker());
+}
+void gea_bf16_detokenize_pinned_latency(benchmark::State& state, Index) {
+  latency_mode_of(state, bf16_decoder(), pinned_worker());
+}
 
 // The table holds the decoded padded action of every code tuple, K^Q x
 // padded_dim, whatever the decoder's widths: a narrow decoder (hidden 64 here)
@@ -726,6 +744,8 @@ const bool registered = [] {
   gea_bench::add_latency("detokenize_latency", "gea-latency", guarded(gea_detokenize_latency_mode));
   gea_bench::add_latency("detokenize_latency", "gea-first-layer-latency", guarded(gea_first_layer_detokenize_latency_mode));
   gea_bench::add_latency("detokenize_latency", "gea-bf16-latency", guarded(gea_bf16_detokenize_latency_mode));
+  gea_bench::add_latency("detokenize_latency", "gea-pinned-latency", guarded(gea_detokenize_pinned_latency));
+  gea_bench::add_latency("detokenize_latency", "gea-bf16-pinned-latency", guarded(gea_bf16_detokenize_pinned_latency));
 #ifdef GEA_BENCH_HAVE_TORCH
   gea_bench::add_latency("detokenize_latency", "torch", guarded(torch_detokenize_latency));
 #endif

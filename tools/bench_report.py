@@ -387,10 +387,16 @@ def targets(cases, bw, compile_ratios=None):
     against("`detokenize/gea-bf16/1` at least 3x libtorch", "detokenize", 1, "torch", 3.0, "gea-bf16")
     # The latency mode (an InferenceExecutor) is held to the tail target; its
     # p50 is set against the default mode's, which is listed without a target.
+    # The pinned-worker rows are the executor's other mode, listed without a target.
     for mode, default in (("gea-latency", "gea"), ("gea-first-layer-latency", "gea-first-layer"),
-                          ("gea-bf16-latency", "gea-bf16")):
+                          ("gea-bf16-latency", "gea-bf16"), ("gea-pinned-latency", "gea"),
+                          ("gea-bf16-pinned-latency", "gea-bf16")):
         lat, base = row(cases, "detokenize_latency", mode, 1), row(cases, "detokenize_latency", default, 1)
-        target = "`detokenize_latency/%s/1`: p99 within 1.5x of p50" % mode
+        pinned = "pinned" in mode
+        if pinned and not lat:
+            continue
+        target = ("`detokenize_latency/%s/1` (one pinned worker): p99 over p50" % mode if pinned
+                  else "`detokenize_latency/%s/1`: p99 within 1.5x of p50" % mode)
         if lat and lat.get("p99_over_p50"):
             cost = ""
             if base and base.get("p50_us"):
@@ -399,7 +405,7 @@ def targets(cases, bw, compile_ratios=None):
                     base["p99_over_p50"])
             line(target, "p50 %s us, p99 %s us, p99.9 %s us (%.2fx)%s"
                  % (fmt_num(lat["p50_us"]), fmt_num(lat["p99_us"]), fmt_num(lat.get("p999_us")),
-                    lat["p99_over_p50"], cost), lat["p99_over_p50"] <= 1.5)
+                    lat["p99_over_p50"], cost), None if pinned else lat["p99_over_p50"] <= 1.5)
         else:
             line(target, "not in this run", None)
     tab = [r for r in (row(cases, "detokenize_table", "gea", b) for b in (1, 256)) if r and r.get("ns_per_action")]
