@@ -578,8 +578,9 @@ def main(argv):
           "Ratio is peer wall-clock time / gea wall-clock time (above 1: gea took less time).", ""]
     for key, when in sorted(ctx.items()):
         if key.endswith("_rerun"):
-            md += ["The `%s` rows were measured again on %s, after a change to that case's code, and replaced "
-                   "in the results file; every other row is from the main run (its date is under Machine)." % (key[:-len("_rerun")], when), ""]
+            md += ["The `%s` rows were measured on %s, after the main run (new rows, or a change to that case's "
+                   "code), and put in the results file; every other row is from the main run (its date is under "
+                   "Machine)." % (key[:-len("_rerun")], when), ""]
     md += ["## Machine", ""]
     md.append("- CPU: %s (%s logical CPUs%s, %s MHz per CPU as Google Benchmark read it)"
               % (model or "unknown", ctx.get("num_cpus", "?"),
