@@ -67,10 +67,7 @@ class TokenizerEncoderBf16 {
                          Eigen::Ref<IndexMatrix> codes, Workspace& ws) const {
     static constexpr const char* where = "gea::TokenizerEncoderBf16::encode()";
     const Embodiment& e = embodiments_.get(embodiment);
-    if (actions.cols() != e.dim)
-      detail::fail<shape_error>(where, ": embodiment '", e.name, "' has ", e.dim, "-d actions, got ",
-                                actions.rows(), " x ", actions.cols());
-    detail::require_finite(actions, where, "actions");
+    detail::check_embodiment_actions(actions, e, where);
     detail::require_shape(codes, actions.rows(), tokens_.levels, where, "codes");
     ws.padded_input.setZero(actions.rows(), padded_dim_);
     e.normalizer.normalize_into(actions, ws.padded_input.leftCols(e.dim));

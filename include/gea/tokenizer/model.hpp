@@ -135,6 +135,16 @@ void padded_to_actions(const Embodiment& e, const Eigen::Ref<const RowMatrix<Sca
                        Eigen::Ref<RowMatrix<Scalar>> actions) {
   e.normalizer.denormalize_into(padded.leftCols(e.dim), actions);
 }
+
+/// The actions an encoder of embodiment `e` takes: e.dim columns, all finite
+/// (TokenizerModel and TokenizerEncoderBf16 refuse the rest alike).
+template <class Actions>
+void check_embodiment_actions(const Actions& actions, const Embodiment& e, const char* where) {
+  if (actions.cols() != e.dim)
+    fail<shape_error>(where, ": embodiment '", e.name, "' has ", e.dim, "-d actions, got ", actions.rows(), " x ",
+                      actions.cols());
+  require_finite(actions, where, "actions");
+}
 }  // namespace detail
 
 /// GEA's action tokenizer for inference: encoder, residual VQ, decoder, token
@@ -447,10 +457,7 @@ class TokenizerModelT : public detail::TokenizerLoaders<TokenizerModelT<Scalar>>
   }
 
   static void check_actions(const Eigen::Ref<const Matrix>& actions, const Embodiment& e, const char* where) {
-    if (actions.cols() != e.dim)
-      detail::fail<shape_error>(where, ": embodiment '", e.name, "' has ", e.dim, "-d actions, got ",
-                                actions.rows(), " x ", actions.cols());
-    detail::require_finite(actions, where, "actions");
+    detail::check_embodiment_actions(actions, e, where);
   }
 
   // The compiled table's row of a code tuple checked by ResidualVQ::check_codes().
